@@ -1,0 +1,272 @@
+//! MuJoCo model loading and stepping, with load errors and simulation warnings as typed errors.
+//!
+//! One [`Sim`] owns an `Arc<MjModel>` and one `MjData`. For parallel rollouts share the model
+//! (`MjModel` is `Sync`) and give each worker its own data: [`Sim::fork`].
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use mujoco_rs::prelude::*;
+
+/// Errors from MuJoCo.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The MJCF file does not exist or cannot be read.
+    #[error("MJCF file {path}: cannot be read: {reason}")]
+    Unreadable {
+        /// File path.
+        path: PathBuf,
+        /// OS error.
+        reason: String,
+    },
+    /// MuJoCo rejected the model (its compiler message names the element and line).
+    #[error("MJCF file {path}: MuJoCo could not load it: {message}")]
+    Load {
+        /// File path (or `<string>`).
+        path: PathBuf,
+        /// MuJoCo's message.
+        message: String,
+    },
+    /// A name the code needs is not in the model.
+    #[error("MJCF model {model}: no {kind} named '{name}'")]
+    MissingName {
+        /// Model name.
+        model: String,
+        /// "joint", "site", ...
+        kind: &'static str,
+        /// The missing name.
+        name: String,
+    },
+    /// MuJoCo raised a warning that means the state is no longer trustworthy
+    /// (bad qpos/qvel/qacc: it resets the data when this happens).
+    #[error("simulation became unstable at t = {time:.4} s: MuJoCo warning {warning}")]
+    Unstable {
+        /// Simulated time.
+        time: f64,
+        /// Warning name.
+        warning: &'static str,
+    },
+}
+
+/// Warnings that make a step's result meaningless (indices of `mjtWarning`).
+const FATAL_WARNINGS: [(usize, &str); 3] = [(4, "mjWARN_BADQPOS"), (5, "mjWARN_BADQVEL"), (6, "mjWARN_BADQACC")];
+
+/// A MuJoCo model with one data instance.
+pub struct Sim {
+    model: Arc<MjModel>,
+    data: MjData<Arc<MjModel>>,
+    warnings_seen: [i32; 3],
+    name: String,
+}
+
+impl Sim {
+    /// Loads an MJCF file (includes resolve relative to it).
+    pub fn from_xml(path: impl AsRef<Path>) -> Result<Self, SimError> {
+        let path = path.as_ref();
+        if let Err(e) = std::fs::metadata(path) {
+            return Err(SimError::Unreadable { path: path.to_path_buf(), reason: e.to_string() });
+        }
+        let model = MjModel::from_xml(path).map_err(|e| SimError::Load { path: path.to_path_buf(), message: load_message(e) })?;
+        let mut sim = Self::from_model(Arc::new(model));
+        sim.name = path.display().to_string();
+        Ok(sim)
+    }
+
+    /// Loads MJCF from a string (assets by file name are not available).
+    pub fn from_xml_string(xml: &str) -> Result<Self, SimError> {
+        let model =
+            MjModel::from_xml_string(xml).map_err(|e| SimError::Load { path: PathBuf::from("<string>"), message: load_message(e) })?;
+        Ok(Self::from_model(Arc::new(model)))
+    }
+
+    /// A sim over an already loaded model.
+    pub fn from_model(model: Arc<MjModel>) -> Self {
+        let data = MjData::new(model.clone());
+        Self { model, data, warnings_seen: [0; 3], name: "<model>".into() }
+    }
+
+    /// A new data instance on the same model, with this sim's state copied in.
+    pub fn fork(&self) -> Self {
+        let mut other = Self::from_model(self.model.clone());
+        other.name = self.name.clone();
+        other.set_state(&self.state());
+        other
+    }
+
+    /// Where the model came from (file path, or `<model>`).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// The shared model.
+    pub fn model(&self) -> &Arc<MjModel> {
+        &self.model
+    }
+    /// The data (read-only).
+    pub fn data(&self) -> &MjData<Arc<MjModel>> {
+        &self.data
+    }
+    /// The data, for direct writes (ctrl, qpos, ...).
+    pub fn data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+        &mut self.data
+    }
+    /// Physics timestep in seconds.
+    pub fn timestep(&self) -> f64 {
+        self.model.ffi().opt.timestep
+    }
+    /// Simulated time.
+    pub fn time(&self) -> f64 {
+        self.data.ffi().time
+    }
+    /// (nq, nv, nu, na).
+    pub fn dims(&self) -> (usize, usize, usize, usize) {
+        let m = self.model.ffi();
+        (m.nq as usize, m.nv as usize, m.nu as usize, m.na as usize)
+    }
+
+    /// Id of a named object, or a [`SimError::MissingName`].
+    pub fn id(&self, kind: MjtObjBase, name: &str) -> Result<usize, SimError> {
+        self.model.name_to_id(kind, name).ok_or_else(|| SimError::MissingName {
+            model: self.name.clone(),
+            kind: obj_kind_name(kind),
+            name: name.to_string(),
+        })
+    }
+
+    /// Resets to the model's default state (qpos0, zero velocity, time 0).
+    pub fn reset(&mut self) {
+        self.data.reset();
+        self.warnings_seen = self.fatal_warning_counts();
+        self.data.forward();
+    }
+
+    /// Full physics state: `[time, qpos, qvel, act]`.
+    pub fn state(&self) -> Vec<f64> {
+        let mut s = Vec::with_capacity(1 + self.data.qpos().len() + self.data.qvel().len() + self.data.act().len());
+        s.push(self.time());
+        s.extend_from_slice(self.data.qpos());
+        s.extend_from_slice(self.data.qvel());
+        s.extend_from_slice(self.data.act());
+        s
+    }
+
+    /// Restores a state written by [`Sim::state`] and recomputes derived quantities.
+    ///
+    /// # Panics
+    /// If `state.len()` is not `1 + nq + nv + na`.
+    pub fn set_state(&mut self, state: &[f64]) {
+        let (nq, nv, _, na) = self.dims();
+        assert_eq!(state.len(), 1 + nq + nv + na, "state length");
+        // SAFETY-free path: the wrapper's slices are exactly nq/nv/na long.
+        self.data.set_time(state[0]);
+        self.data.qpos_mut().copy_from_slice(&state[1..1 + nq]);
+        self.data.qvel_mut().copy_from_slice(&state[1 + nq..1 + nq + nv]);
+        self.data.act_mut().copy_from_slice(&state[1 + nq + nv..]);
+        self.data.forward();
+    }
+
+    /// Sets `ctrl` and advances `n` physics steps; fails if MuJoCo flagged instability.
+    pub fn step(&mut self, ctrl: &[f64], n: usize) -> Result<(), SimError> {
+        self.data.ctrl_mut().copy_from_slice(ctrl);
+        for _ in 0..n {
+            self.data.step();
+        }
+        self.check_warnings()
+    }
+
+    fn fatal_warning_counts(&self) -> [i32; 3] {
+        let w = &self.data.ffi().warning;
+        FATAL_WARNINGS.map(|(i, _)| w[i].number)
+    }
+
+    fn check_warnings(&mut self) -> Result<(), SimError> {
+        let now = self.fatal_warning_counts();
+        for (k, (_, name)) in FATAL_WARNINGS.iter().enumerate() {
+            if now[k] > self.warnings_seen[k] {
+                self.warnings_seen = now;
+                return Err(SimError::Unstable { time: self.time(), warning: name });
+            }
+        }
+        Ok(())
+    }
+}
+
+fn load_message(e: MjModelError) -> String {
+    match e {
+        MjModelError::LoadFailed(m) => m.trim().to_string(),
+        other => format!("{other:?}"),
+    }
+}
+
+fn obj_kind_name(kind: MjtObjBase) -> &'static str {
+    match kind {
+        MjtObjBase::mjOBJ_BODY => "body",
+        MjtObjBase::mjOBJ_JOINT => "joint",
+        MjtObjBase::mjOBJ_GEOM => "geom",
+        MjtObjBase::mjOBJ_SITE => "site",
+        MjtObjBase::mjOBJ_ACTUATOR => "actuator",
+        MjtObjBase::mjOBJ_SENSOR => "sensor",
+        _ => "object",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn malformed_mjcf_is_a_typed_error_naming_the_file() {
+        let dir = std::env::temp_dir().join(format!("embodied-sim-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("bad.xml");
+        std::fs::write(&p, "<mujoco><worldbody><body><geom type='nosuchtype'/></body></worldbody></mujoco>").unwrap();
+        let err = Sim::from_xml(&p).err().expect("must fail");
+        let msg = err.to_string();
+        assert!(matches!(err, SimError::Load { .. }), "{msg}");
+        assert!(msg.contains("bad.xml"), "{msg}");
+        let err = Sim::from_xml(dir.join("missing.xml")).err().expect("must fail");
+        assert!(matches!(err, SimError::Unreadable { .. }));
+    }
+
+    #[test]
+    fn state_round_trips_and_fork_is_independent() {
+        let mut sim = Sim::from_xml_string(
+            "<mujoco><worldbody><body><joint name='h' type='hinge'/><geom size='.1' fromto='0 0 0 0 0 1' type='capsule'/></body></worldbody>\
+             <actuator><motor joint='h'/></actuator></mujoco>",
+        )
+        .unwrap();
+        sim.reset();
+        sim.step(&[1.0], 10).unwrap();
+        let s = sim.state();
+        let mut other = sim.fork();
+        other.step(&[1.0], 5).unwrap();
+        sim.step(&[1.0], 5).unwrap();
+        assert_eq!(sim.state(), other.state(), "same state + same controls = same result");
+        sim.set_state(&s);
+        assert_eq!(sim.state(), s);
+    }
+
+    /// One model shared by threads, one data per thread: the parallel-rollout pattern.
+    #[test]
+    fn parallel_rollouts_on_one_model_match_sequential_ones() {
+        let sim = Sim::from_xml(crate::assets::path("cartpole.xml")).unwrap();
+        let rollout = |mut s: Sim, u: f64| -> Vec<f64> {
+            s.set_state(&[0.0, 0.0, 3.0, 0.0, 0.0]);
+            for _ in 0..200 {
+                s.step(&[u], 1).unwrap();
+            }
+            s.state()
+        };
+        let seq: Vec<Vec<f64>> = [-1.0, 0.5].iter().map(|&u| rollout(sim.fork(), u)).collect();
+        let par: Vec<Vec<f64>> = std::thread::scope(|sc| {
+            let hs: Vec<_> = [-1.0, 0.5]
+                .iter()
+                .map(|&u| {
+                    let s = sim.fork();
+                    sc.spawn(move || rollout(s, u))
+                })
+                .collect();
+            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        assert_eq!(seq, par);
+        assert_ne!(seq[0], seq[1]);
+    }
+}

@@ -1,0 +1,21 @@
+//! burn modules for embodied: MLPs (and, as the method issues land, batched ensembles,
+//! policies, distributions and information-gating masks).
+//!
+//! Every module follows burn 0.22's shape: an `XConfig` (`#[derive(Config)]`), an `X`
+//! (`#[derive(Module)]`) and `XConfig::init(&self, &Device)`, with no backend type parameter;
+//! the caller picks the [`Device`](burn::tensor::Device) (flex or ndarray, `.autodiff()` for
+//! learners).
+//!
+//! # Crate map
+//! - [`mlp`]: [`Mlp`], a fully connected stack with a configurable activation.
+#![warn(missing_docs)]
+
+pub mod mlp;
+
+pub use mlp::{Mlp, MlpConfig};
+
+/// The device unit tests run on.
+#[cfg(test)]
+pub(crate) fn test_device() -> burn::tensor::Device {
+    burn::tensor::Device::flex()
+}

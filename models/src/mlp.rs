@@ -1,0 +1,95 @@
+//! A fully connected network: `d_in -> hidden... -> d_out`, one activation between layers.
+use burn::nn::activation::{Activation, ActivationConfig};
+use burn::nn::{Linear, LinearConfig};
+use burn::prelude::*;
+
+/// Configuration of an [`Mlp`].
+#[derive(Config, Debug)]
+pub struct MlpConfig {
+    /// Input features.
+    pub d_in: usize,
+    /// Output features.
+    pub d_out: usize,
+    /// Hidden layer widths (table A.6: `[256, 256]`).
+    #[config(default = "vec![256, 256]")]
+    pub hidden: Vec<usize>,
+    /// Activation between layers (none after the last).
+    #[config(default = "ActivationConfig::Relu")]
+    pub activation: ActivationConfig,
+}
+
+/// A multilayer perceptron.
+#[derive(Module, Debug)]
+pub struct Mlp {
+    layers: Vec<Linear>,
+    activation: Activation,
+}
+
+impl MlpConfig {
+    /// Builds the network on `device` (burn's default Kaiming-uniform weights).
+    pub fn init(&self, device: &Device) -> Mlp {
+        let mut widths = vec![self.d_in];
+        widths.extend(&self.hidden);
+        widths.push(self.d_out);
+        let layers = widths.windows(2).map(|w| LinearConfig::new(w[0], w[1]).init(device)).collect();
+        Mlp { layers, activation: self.activation.init(device) }
+    }
+}
+
+impl Mlp {
+    /// # Shapes
+    /// - `x`: `[batch, d_in]` -> `[batch, d_out]`
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        let last = self.layers.len() - 1;
+        let mut h = x;
+        for (i, layer) in self.layers.iter().enumerate() {
+            h = layer.forward(h);
+            if i < last {
+                h = self.activation.forward(h);
+            }
+        }
+        h
+    }
+
+    /// Number of linear layers.
+    pub fn depth(&self) -> usize {
+        self.layers.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_device;
+
+    #[test]
+    fn output_shape_and_parameter_count() {
+        let d = test_device();
+        let m = MlpConfig::new(10, 1).init(&d);
+        let y = m.forward(Tensor::zeros([7, 10], &d));
+        assert_eq!(y.dims(), [7, 1]);
+        assert_eq!(m.num_params(), 10 * 256 + 256 + 256 * 256 + 256 + 256 + 1);
+    }
+
+    /// The gradient of a scalar loss through the stack matches central finite differences.
+    #[test]
+    fn input_gradient_matches_finite_differences() {
+        let d = test_device().autodiff();
+        d.seed(3);
+        let m = MlpConfig::new(3, 1).with_hidden(vec![8]).with_activation(ActivationConfig::Tanh).init(&d);
+        let x0 = [0.3f32, -0.2, 0.5];
+        let x = Tensor::<2>::from_floats([x0], &d).require_grad();
+        let y = m.forward(x.clone()).sum();
+        let g = y.backward();
+        let grad: Vec<f32> = x.grad(&g).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        let f = |v: [f32; 3]| -> f64 { m.forward(Tensor::<2>::from_floats([v], &d)).into_scalar::<f32>() as f64 };
+        for i in 0..3 {
+            let (mut p, mut q) = (x0, x0);
+            let h = 1e-2;
+            p[i] += h;
+            q[i] -= h;
+            let fd = (f(p) - f(q)) / (2.0 * h as f64);
+            assert!((fd - grad[i] as f64).abs() < 1e-3, "dim {i}: fd {fd} vs autodiff {}", grad[i]);
+        }
+    }
+}

@@ -1,0 +1,71 @@
+//! Command-line arguments shared by every experiment binary.
+use std::path::PathBuf;
+
+use crate::device::Backend;
+use crate::viz::Live;
+
+/// Arguments every run takes (`cargo run --release --bin NAME -- [CONFIG] [OPTIONS]`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct RunArgs {
+    /// Run config (TOML). Defaults to the experiment's `runs/<experiment>/default.toml`.
+    pub config: Option<PathBuf>,
+    /// Override a config value: `--set section.key=value` (repeatable; value in TOML syntax).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// burn backend (overrides the config's `device`).
+    #[arg(long, value_enum)]
+    pub device: Option<Backend>,
+    /// Run folder (default: `runs/out/<experiment>/<env>__<experiment>__<seed>__<unix time>`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Continue from the latest checkpoint of `--out`, or of the newest run of this experiment.
+    #[arg(long)]
+    pub resume: bool,
+    /// Start a rerun viewer and stream to it live (the .rrd file is written as well).
+    #[arg(long, conflicts_with = "connect")]
+    pub spawn: bool,
+    /// Stream live to a running rerun viewer, e.g. `rerun+http://127.0.0.1:9876/proxy`.
+    #[arg(long, value_name = "URL")]
+    pub connect: Option<String>,
+    /// Stop as if interrupted (SIGINT) after this many training steps: checkpoint, exit 130.
+    /// For testing resume.
+    #[arg(long, hide = true)]
+    pub stop_after: Option<u64>,
+}
+
+impl RunArgs {
+    /// The live-viewer choice.
+    pub fn live(&self) -> Live {
+        match (&self.connect, self.spawn) {
+            (Some(u), _) => Live::Connect(u.clone()),
+            (None, true) => Live::Spawn,
+            (None, false) => Live::Off,
+        }
+    }
+    /// The config path, or `default`.
+    pub fn config_path(&self, default: &str) -> PathBuf {
+        self.config.clone().unwrap_or_else(|| PathBuf::from(default))
+    }
+}
+
+/// Exit status of a run that stopped on SIGINT (or `--stop-after`) after checkpointing.
+pub const EXIT_INTERRUPTED: i32 = 130;
+/// Exit status of a run whose training diverged (NaN or inf); `summary.json` says where.
+pub const EXIT_DIVERGED: i32 = 3;
+/// Exit status for bad input (config, CLI values, model or motion files).
+pub const EXIT_BAD_INPUT: i32 = 2;
+
+/// Runs `main`, printing an error chain and exiting non-zero instead of panicking.
+pub fn exit_on_error(main: impl FnOnce() -> anyhow::Result<i32>) -> ! {
+    match main() {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            let bad_input = e.chain().any(|c| c.is::<crate::config::ConfigError>() || c.is::<envs::EnvError>() || c.is::<envs::SimError>());
+            std::process::exit(if bad_input { EXIT_BAD_INPUT } else { 1 });
+        }
+    }
+}

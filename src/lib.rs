@@ -1,0 +1,26 @@
+//! embodied: a JAX-free research framework in Rust for embodied reinforcement learning and
+//! control, on burn 0.22 (CPU: flex and ndarray), MuJoCo (mujoco-rs) and rerun.
+//!
+//! # Crate map
+//! - [`config`]: TOML run configs with `--set` overrides and range checks.
+//! - [`device`]: the burn backend as a run-time choice.
+//! - [`run`]: run folders, `metrics.csv`, atomic checkpoints, `summary.json`.
+//! - [`viz`]: rerun recordings (file + live), primitives, heatmaps, blueprints.
+//! - [`plot`]: PNG learning curves.
+//! - [`progress`]: progress bars and the SIGINT stop flag.
+//! - [`cli`]: arguments shared by the experiment binaries, exit codes.
+//! - [`tensors`]: conversions between env buffers and burn tensors.
+//! - [`experiments`]: one module per experiment (config, loop, blueprint).
+#![warn(missing_docs)]
+
+pub mod cli;
+pub mod config;
+pub mod device;
+pub mod experiments;
+pub mod plot;
+pub mod progress;
+pub mod run;
+pub mod tensors;
+pub mod viz;
+
+pub use device::Backend;

@@ -1,0 +1,220 @@
+//! PNG learning curves from `metrics.csv` (plotters): one chart per scalar, mean ± std over
+//! runs when several run folders (seeds) are given.
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use anyhow::{bail, Context, Result};
+use plotters::prelude::*;
+
+use crate::run::MetricsTable;
+
+/// Registers a TrueType font for chart text (DejaVu Sans from the system, or the file named
+/// by `$EMBODIED_FONT`); returns false when none is found, and charts are drawn without text.
+fn font_ready() -> bool {
+    static READY: OnceLock<bool> = OnceLock::new();
+    *READY.get_or_init(|| {
+        let candidates = [
+            std::env::var("EMBODIED_FONT").unwrap_or_default(),
+            "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf".into(),
+            "/usr/share/fonts/TTF/DejaVuSans.ttf".into(),
+            "/usr/share/fonts/dejavu/DejaVuSans.ttf".into(),
+        ];
+        for c in candidates.iter().filter(|c| !c.is_empty()) {
+            if let Ok(bytes) = std::fs::read(c) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        eprintln!("plot: no TrueType font found (set EMBODIED_FONT to a .ttf); drawing charts without text");
+        false
+    })
+}
+
+/// One curve: x values and, per x, mean and std (std 0 for a single run).
+#[derive(Clone, Debug)]
+pub struct Curve {
+    /// Legend label.
+    pub label: String,
+    /// x (steps).
+    pub x: Vec<f64>,
+    /// Mean over runs.
+    pub mean: Vec<f64>,
+    /// Std over runs.
+    pub std: Vec<f64>,
+}
+
+/// Mean ± std of one column over several runs, on the steps every run has (finite values only).
+pub fn aggregate(tables: &[MetricsTable], column: &str, label: &str) -> Option<Curve> {
+    let first = tables.first()?;
+    first.column(column)?;
+    let mut curve = Curve { label: label.into(), x: vec![], mean: vec![], std: vec![] };
+    for (i, &step) in first.steps.iter().enumerate() {
+        let mut vals = vec![first.column(column)?[i]];
+        for t in &tables[1..] {
+            let j = t.steps.iter().position(|&s| s == step);
+            match (j, t.column(column)) {
+                (Some(j), Some(c)) => vals.push(c[j]),
+                _ => {
+                    vals.clear();
+                    break;
+                }
+            }
+        }
+        if vals.is_empty() || vals.iter().any(|v| !v.is_finite()) {
+            continue;
+        }
+        let n = vals.len() as f64;
+        let m = vals.iter().sum::<f64>() / n;
+        let var = vals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n;
+        curve.x.push(step as f64);
+        curve.mean.push(m);
+        curve.std.push(var.sqrt());
+    }
+    (!curve.x.is_empty()).then_some(curve)
+}
+
+/// Draws curves (mean line and a ±std band each) into a PNG.
+pub fn draw(path: &Path, title: &str, x_label: &str, y_label: &str, curves: &[Curve], log_y: bool) -> Result<()> {
+    if curves.is_empty() {
+        bail!("plot {}: nothing to draw", path.display());
+    }
+    let text = font_ready();
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for c in curves {
+        for i in 0..c.x.len() {
+            x0 = x0.min(c.x[i]);
+            x1 = x1.max(c.x[i]);
+            y0 = y0.min(c.mean[i] - c.std[i]);
+            y1 = y1.max(c.mean[i] + c.std[i]);
+        }
+    }
+    if log_y {
+        let lo = curves.iter().flat_map(|c| c.mean.iter().copied()).filter(|v| *v > 0.0).fold(f64::INFINITY, f64::min);
+        y0 = if y0 > 0.0 { y0 } else { lo };
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    if y1 <= y0 {
+        let pad = y0.abs().max(1.0) * 0.05;
+        y0 -= pad;
+        y1 += pad;
+    }
+    let root = BitMapBackend::new(path, (960, 600)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut builder = ChartBuilder::on(&root);
+    builder.margin(16).x_label_area_size(if text { 40 } else { 8 }).y_label_area_size(if text { 70 } else { 8 });
+    if text {
+        builder.caption(title, ("sans-serif", 24));
+    }
+    let palette = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+    ];
+    macro_rules! body {
+        ($chart:expr) => {{
+            let mut chart = $chart;
+            let mut mesh = chart.configure_mesh();
+            if text {
+                mesh.x_desc(x_label).y_desc(y_label).label_style(("sans-serif", 14));
+            } else {
+                mesh.disable_x_axis().disable_y_axis();
+            }
+            mesh.draw()?;
+            for (k, c) in curves.iter().enumerate() {
+                let col = palette[k % palette.len()];
+                let band: Vec<(f64, f64)> =
+                    c.x.iter()
+                        .zip(c.mean.iter().zip(&c.std))
+                        .map(|(x, (m, s))| (*x, m + s))
+                        .chain(
+                            c.x.iter()
+                                .zip(c.mean.iter().zip(&c.std))
+                                .rev()
+                                .map(|(x, (m, s))| (*x, if log_y { (m - s).max(y0) } else { m - s })),
+                        )
+                        .collect();
+                chart.draw_series(std::iter::once(Polygon::new(band, col.mix(0.2).filled())))?;
+                let s = chart.draw_series(LineSeries::new(c.x.iter().copied().zip(c.mean.iter().copied()), col.stroke_width(2)))?;
+                if text {
+                    s.label(c.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+                }
+            }
+            if text && curves.len() > 1 {
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 14))
+                    .draw()?;
+            }
+        }};
+    }
+    if log_y {
+        body!(builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?);
+    } else {
+        body!(builder.build_cartesian_2d(x0..x1, y0..y1)?);
+    }
+    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// `embodied plot`: one PNG per metric of the given run folders into `out`
+/// (default `<first run>/plots`); several folders are treated as seeds of one experiment.
+pub fn plot_runs(run_dirs: &[PathBuf], out: Option<&Path>) -> Result<Vec<PathBuf>> {
+    if run_dirs.is_empty() {
+        bail!("plot: give at least one run folder");
+    }
+    let tables = run_dirs.iter().map(|d| MetricsTable::read(d)).collect::<Result<Vec<_>>>()?;
+    let out = out.map(Path::to_path_buf).unwrap_or_else(|| run_dirs[0].join("plots"));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut written = Vec::new();
+    let label = if tables.len() > 1 { format!("mean ± std over {} runs", tables.len()) } else { "run".into() };
+    for col in &tables[0].columns {
+        let Some(curve) = aggregate(&tables, col, &label) else { continue };
+        let file = out.join(format!("{}.png", col.replace(['/', ' '], "_")));
+        draw(&file, col, "step", col, &[curve], false)?;
+        written.push(file);
+    }
+    if written.is_empty() {
+        bail!("plot: no column of {} has finite values", run_dirs[0].display());
+    }
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(steps: &[u64], v: &[f64]) -> MetricsTable {
+        MetricsTable { columns: vec!["r".into()], steps: steps.to_vec(), wall_time: vec![0.0; steps.len()], values: vec![v.to_vec()] }
+    }
+
+    #[test]
+    fn aggregate_takes_mean_and_population_std_on_common_steps() {
+        let a = table(&[1, 2, 3], &[1.0, 2.0, 3.0]);
+        let b = table(&[1, 2], &[3.0, 4.0]);
+        let c = aggregate(&[a, b], "r", "x").unwrap();
+        assert_eq!(c.x, vec![1.0, 2.0]);
+        assert_eq!(c.mean, vec![2.0, 3.0]);
+        assert_eq!(c.std, vec![1.0, 1.0]);
+    }
+
+    #[test]
+    fn draws_a_png() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.png");
+        let c = aggregate(&[table(&[1, 2, 3], &[1.0, 0.5, 0.2])], "r", "x").unwrap();
+        draw(&p, "t", "step", "r", &[c], true).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+    }
+}

@@ -1,0 +1,307 @@
+//! A run's folder and its outputs: `runs/out/<experiment>/<run-name>/` with the resolved
+//! `config.toml`, `metrics.csv`, `checkpoints/`, `recording.rrd`, `plots/` and `summary.json`.
+//!
+//! Checkpoints are written atomically: files go into `checkpoints/step_N.tmp/`, the folder is
+//! renamed to `checkpoints/step_N/`, then `checkpoints/latest` (a one-line file naming it) is
+//! replaced by rename. A crash at any point leaves the previous checkpoint intact.
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+
+/// Default root of all run folders.
+pub const DEFAULT_OUT_ROOT: &str = "runs/out";
+
+/// An open run folder.
+pub struct Run {
+    /// The folder.
+    pub dir: PathBuf,
+    /// Experiment name (`runs/out/<experiment>`).
+    pub experiment: String,
+    /// Run name (the folder's name).
+    pub name: String,
+    started: Instant,
+    /// Wall time carried over from before a resume, in seconds.
+    pub wall_offset: f64,
+}
+
+impl Run {
+    /// Creates a fresh run folder. `out`: the exact folder (from `--out`), else
+    /// `runs/out/<experiment>/<name>` with `name = {env}__{experiment}__{seed}__{unix_time}`.
+    pub fn create(experiment: &str, env: &str, seed: u64, out: Option<&Path>) -> Result<Self> {
+        let dir = match out {
+            Some(d) => d.to_path_buf(),
+            None => {
+                let t = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+                PathBuf::from(DEFAULT_OUT_ROOT).join(experiment).join(format!("{env}__{experiment}__{seed}__{t}"))
+            }
+        };
+        if dir.join("checkpoints").join("latest").exists() {
+            bail!("run folder {} already holds a run; pass --resume to continue it or choose another --out", dir.display());
+        }
+        fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create run folder {}", dir.display()))?;
+        Ok(Self::at(dir, experiment, 0.0))
+    }
+
+    /// Opens an existing run folder to resume it: `out` if given, else the newest folder
+    /// under `runs/out/<experiment>/` that has a checkpoint.
+    pub fn open_for_resume(experiment: &str, out: Option<&Path>) -> Result<Self> {
+        let dir = match out {
+            Some(d) => d.to_path_buf(),
+            None => newest_with_checkpoint(&PathBuf::from(DEFAULT_OUT_ROOT).join(experiment))?,
+        };
+        if latest_checkpoint(&dir)?.is_none() {
+            bail!("--resume: run folder {} has no checkpoint (checkpoints/latest is missing)", dir.display());
+        }
+        Ok(Self::at(dir, experiment, 0.0))
+    }
+
+    fn at(dir: PathBuf, experiment: &str, wall_offset: f64) -> Self {
+        let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        Self { dir, experiment: experiment.into(), name, started: Instant::now(), wall_offset }
+    }
+
+    /// Seconds of wall time this run has used, including before a resume.
+    pub fn wall_time(&self) -> f64 {
+        self.wall_offset + self.started.elapsed().as_secs_f64()
+    }
+
+    /// `<dir>/<name>`.
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    /// Writes the resolved config as `config.toml` (atomically).
+    pub fn write_config(&self, toml_text: &str) -> Result<()> {
+        write_atomic(&self.path("config.toml"), toml_text.as_bytes())
+    }
+
+    /// Writes `summary.json` (atomically) and prints its path.
+    pub fn write_summary<T: Serialize>(&self, summary: &T) -> Result<PathBuf> {
+        let p = self.path("summary.json");
+        let text = serde_json::to_string_pretty(summary)?;
+        write_atomic(&p, text.as_bytes())?;
+        println!("summary: {}", p.display());
+        Ok(p)
+    }
+}
+
+fn newest_with_checkpoint(root: &Path) -> Result<PathBuf> {
+    let mut best: Option<(SystemTime, PathBuf)> = None;
+    let entries = fs::read_dir(root).with_context(|| format!("--resume: no runs under {}", root.display()))?;
+    for e in entries.flatten() {
+        let latest = e.path().join("checkpoints").join("latest");
+        if let Ok(m) = fs::metadata(&latest).and_then(|m| m.modified()) {
+            if best.as_ref().is_none_or(|(t, _)| m > *t) {
+                best = Some((m, e.path()));
+            }
+        }
+    }
+    best.map(|(_, p)| p).with_context(|| format!("--resume: no run under {} has a checkpoint", root.display()))
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    {
+        let mut f = fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+/// The folder of the latest complete checkpoint, if any.
+pub fn latest_checkpoint(run_dir: &Path) -> Result<Option<PathBuf>> {
+    let latest = run_dir.join("checkpoints").join("latest");
+    match fs::read_to_string(&latest) {
+        Ok(name) => {
+            let p = run_dir.join("checkpoints").join(name.trim());
+            if !p.is_dir() {
+                bail!("{} names {}, which does not exist", latest.display(), p.display());
+            }
+            Ok(Some(p))
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e).with_context(|| format!("cannot read {}", latest.display())),
+    }
+}
+
+/// Writes one checkpoint atomically. `write` fills the temporary folder it is given.
+/// `keep_every`: checkpoints at multiples of it are kept; the others are removed once a
+/// newer one is complete (the latest is always kept).
+pub fn save_checkpoint(run_dir: &Path, step: u64, keep_every: u64, write: impl FnOnce(&Path) -> Result<()>) -> Result<PathBuf> {
+    let ckdir = run_dir.join("checkpoints");
+    fs::create_dir_all(&ckdir)?;
+    let name = format!("step_{step:09}");
+    let tmp = ckdir.join(format!("{name}.tmp"));
+    let fin = ckdir.join(&name);
+    if tmp.exists() {
+        fs::remove_dir_all(&tmp)?;
+    }
+    fs::create_dir_all(&tmp)?;
+    write(&tmp)?;
+    if fin.exists() {
+        fs::remove_dir_all(&fin)?;
+    }
+    fs::rename(&tmp, &fin)?;
+    let previous = latest_checkpoint(run_dir).ok().flatten();
+    write_atomic(&ckdir.join("latest"), name.as_bytes())?;
+    if let Some(prev) = previous {
+        let prev_step = prev.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_prefix("step_")).and_then(|s| s.parse::<u64>().ok());
+        if let Some(ps) = prev_step {
+            if ps != step && (keep_every == 0 || ps % keep_every != 0) {
+                let _ = fs::remove_dir_all(prev);
+            }
+        }
+    }
+    Ok(fin)
+}
+
+/// `metrics.csv`: `step,wall_time,<scalar names...>`; the columns are fixed by the first row.
+pub struct Metrics {
+    path: PathBuf,
+    columns: Vec<String>,
+    file: Option<fs::File>,
+}
+
+impl Metrics {
+    /// A writer for `<run>/metrics.csv`. On resume (`resume_step = Some(s)`), rows after step
+    /// `s` (written after the checkpoint) are dropped so the file continues exactly.
+    pub fn open(run_dir: &Path, resume_step: Option<u64>) -> Result<Self> {
+        let path = run_dir.join("metrics.csv");
+        let mut columns = Vec::new();
+        if let (Some(s), true) = (resume_step, path.exists()) {
+            let text = fs::read_to_string(&path)?;
+            let mut kept = String::new();
+            for (i, line) in text.lines().enumerate() {
+                if i == 0 {
+                    columns = line.split(',').skip(2).map(String::from).collect();
+                    kept.push_str(line);
+                    kept.push('\n');
+                    continue;
+                }
+                let step: u64 = line.split(',').next().and_then(|v| v.parse().ok()).unwrap_or(u64::MAX);
+                if step <= s {
+                    kept.push_str(line);
+                    kept.push('\n');
+                }
+            }
+            write_atomic(&path, kept.as_bytes())?;
+            let file = fs::OpenOptions::new().append(true).open(&path)?;
+            return Ok(Self { path, columns, file: Some(file) });
+        }
+        Ok(Self { path, columns, file: None })
+    }
+
+    /// Appends one row. Names missing from a later row are written empty; new names after the
+    /// first row are an error (the CSV header is fixed).
+    pub fn row(&mut self, step: u64, wall_time: f64, scalars: &[(&str, f64)]) -> Result<()> {
+        if self.file.is_none() {
+            self.columns = scalars.iter().map(|(k, _)| k.to_string()).collect();
+            let mut f = fs::File::create(&self.path)?;
+            writeln!(f, "step,wall_time,{}", self.columns.join(","))?;
+            self.file = Some(f);
+        }
+        for (k, _) in scalars {
+            if !self.columns.iter().any(|c| c == k) {
+                bail!("metrics.csv: scalar `{k}` is not among the columns fixed by the first row");
+            }
+        }
+        let vals: Vec<String> =
+            self.columns.iter().map(|c| scalars.iter().find(|(k, _)| k == c).map(|(_, v)| format!("{v}")).unwrap_or_default()).collect();
+        let f = self.file.as_mut().expect("opened above");
+        writeln!(f, "{step},{wall_time:.3},{}", vals.join(","))?;
+        Ok(())
+    }
+
+    /// Flushes to disk (before a checkpoint, so the CSV never lags behind it).
+    pub fn flush(&mut self) -> Result<()> {
+        if let Some(f) = self.file.as_mut() {
+            f.sync_data()?;
+        }
+        Ok(())
+    }
+}
+
+/// A parsed `metrics.csv`.
+#[derive(Debug, Clone)]
+pub struct MetricsTable {
+    /// Column names after `step` and `wall_time`.
+    pub columns: Vec<String>,
+    /// Steps, one per row.
+    pub steps: Vec<u64>,
+    /// Wall times, one per row.
+    pub wall_time: Vec<f64>,
+    /// Values per column (NaN where empty).
+    pub values: Vec<Vec<f64>>,
+}
+
+impl MetricsTable {
+    /// Reads `metrics.csv` of a run folder (or the file itself).
+    pub fn read(path: &Path) -> Result<Self> {
+        let file = if path.is_dir() { path.join("metrics.csv") } else { path.to_path_buf() };
+        let mut rdr = csv::Reader::from_path(&file).with_context(|| format!("cannot read {}", file.display()))?;
+        let header: Vec<String> = rdr.headers()?.iter().map(String::from).collect();
+        if header.len() < 2 || header[0] != "step" || header[1] != "wall_time" {
+            bail!("{}: header must start with `step,wall_time`, found {:?}", file.display(), header);
+        }
+        let columns = header[2..].to_vec();
+        let mut t = MetricsTable { values: vec![Vec::new(); columns.len()], columns, steps: Vec::new(), wall_time: Vec::new() };
+        for (i, rec) in rdr.records().enumerate() {
+            let rec = rec.with_context(|| format!("{}: row {}", file.display(), i + 2))?;
+            let num = |j: usize| -> f64 { rec.get(j).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN) };
+            t.steps.push(rec.get(0).and_then(|v| v.parse().ok()).with_context(|| format!("{}: row {}: bad step", file.display(), i + 2))?);
+            t.wall_time.push(num(1));
+            for (c, col) in t.values.iter_mut().enumerate() {
+                col.push(num(c + 2));
+            }
+        }
+        Ok(t)
+    }
+    /// The values of one column.
+    pub fn column(&self, name: &str) -> Option<&[f64]> {
+        self.columns.iter().position(|c| c == name).map(|i| self.values[i].as_slice())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checkpoints_are_atomic_and_pruned() {
+        let dir = tempfile::tempdir().unwrap();
+        for step in [10, 20, 30] {
+            save_checkpoint(dir.path(), step, 20, |d| Ok(fs::write(d.join("x"), step.to_string())?)).unwrap();
+        }
+        let latest = latest_checkpoint(dir.path()).unwrap().unwrap();
+        assert_eq!(fs::read_to_string(latest.join("x")).unwrap(), "30");
+        assert!(!dir.path().join("checkpoints/step_000000010").exists(), "non-kept checkpoint pruned");
+        assert!(dir.path().join("checkpoints/step_000000020").exists(), "every-N checkpoint kept");
+        // a writer that fails leaves the previous checkpoint as latest
+        let r = save_checkpoint(dir.path(), 40, 20, |_| anyhow::bail!("disk full"));
+        assert!(r.is_err());
+        assert_eq!(latest_checkpoint(dir.path()).unwrap().unwrap(), latest);
+    }
+
+    #[test]
+    fn metrics_resume_drops_rows_after_the_checkpoint() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut m = Metrics::open(dir.path(), None).unwrap();
+        for s in 1..=5 {
+            m.row(s, 0.0, &[("loss", s as f64)]).unwrap();
+        }
+        drop(m);
+        let mut m = Metrics::open(dir.path(), Some(3)).unwrap();
+        m.row(4, 0.0, &[("loss", 40.0)]).unwrap();
+        drop(m);
+        let t = MetricsTable::read(dir.path()).unwrap();
+        assert_eq!(t.steps, vec![1, 2, 3, 4]);
+        assert_eq!(t.column("loss").unwrap(), &[1.0, 2.0, 3.0, 40.0]);
+    }
+}

@@ -1,0 +1,176 @@
+//! A thin layer over rerun: every run saves `recording.rrd` in its folder, and can also stream
+//! live to a viewer (`--spawn` starts one, `--connect URL` joins a running one).
+//!
+//! Entity paths are hierarchical (`charts/episodic_return`, `world/cartpole/pole`); scalars go
+//! under `losses/*`, `charts/*` and `cost/*` on a `global_step` timeline (STYLE.md rule 7).
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use plotters::style::colors::colormaps::{ColorMap, ViridisRGB};
+use rerun::blueprint::{Blueprint, BlueprintActivation};
+use rerun::sink::{FileSink, GrpcSink, LogSink};
+
+/// Where to stream besides the file.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum Live {
+    /// File only.
+    #[default]
+    Off,
+    /// Start a viewer and stream to it.
+    Spawn,
+    /// Stream to a running viewer at this URL (e.g. `rerun+http://127.0.0.1:9876/proxy`).
+    Connect(String),
+}
+
+/// The rerun viewer executable: the project's own (`.deps/venv/bin/rerun`, installed by
+/// `scripts/setup.sh`), `$EMBODIED_RERUN`, or `rerun` on `PATH`.
+pub fn viewer_executable() -> Option<PathBuf> {
+    if let Ok(p) = std::env::var("EMBODIED_RERUN") {
+        return Some(PathBuf::from(p));
+    }
+    let local = Path::new(env!("CARGO_MANIFEST_DIR")).join(".deps/venv/bin/rerun");
+    if local.is_file() {
+        return Some(local);
+    }
+    std::env::var_os("PATH").and_then(|paths| std::env::split_paths(&paths).map(|d| d.join("rerun")).find(|p| p.is_file()))
+}
+
+/// An open recording.
+pub struct Viz {
+    rec: rerun::RecordingStream,
+    rrd: PathBuf,
+}
+
+impl Viz {
+    /// Opens `rrd` for writing (and a live sink per `live`). `app_id` ties the recording to its
+    /// blueprint: the viewer applies a blueprint to recordings of the same application id.
+    pub fn create(app_id: &'static str, run_name: &str, rrd: &Path, live: &Live) -> Result<Self> {
+        let file = FileSink::new(rrd).with_context(|| format!("cannot create recording {}", rrd.display()))?;
+        let mut sinks: Vec<Box<dyn LogSink>> = vec![Box::new(file)];
+        let url = match live {
+            Live::Off => None,
+            Live::Spawn => {
+                let exe = viewer_executable()
+                    .context("--spawn: no rerun viewer found (run scripts/setup.sh, or pip install rerun-sdk==0.36.3)")?;
+                let opts = rerun::SpawnOptions { executable_path: Some(exe.to_string_lossy().into_owned()), ..Default::default() };
+                let info = rerun::spawn(&opts).map_err(|e| anyhow::anyhow!("--spawn: cannot start the viewer: {e}"))?;
+                Some(format!("rerun+http://127.0.0.1:{}/proxy", info.port))
+            }
+            Live::Connect(u) => Some(u.clone()),
+        };
+        if let Some(u) = url {
+            let uri = u
+                .parse()
+                .map_err(|e| anyhow::anyhow!("--connect {u}: not a rerun URL ({e}); expected e.g. rerun+http://127.0.0.1:9876/proxy"))?;
+            sinks.push(Box::new(GrpcSink::new(uri)));
+        }
+        let rec = rerun::RecordingStreamBuilder::new(app_id)
+            .recording_name(run_name)
+            .set_sinks(sinks)
+            .with_context(|| format!("cannot open the recording stream for {}", rrd.display()))?;
+        Ok(Self { rec, rrd: rrd.to_path_buf() })
+    }
+
+    /// The underlying stream, for archetypes this module has no helper for.
+    pub fn rec(&self) -> &rerun::RecordingStream {
+        &self.rec
+    }
+
+    /// Embeds `bp` as the recording's default layout.
+    pub fn blueprint(&self, bp: &Blueprint) -> Result<()> {
+        bp.send(&self.rec, BlueprintActivation { make_active: true, make_default: true })?;
+        Ok(())
+    }
+
+    /// Sets the current position on a sequence timeline (e.g. `global_step`).
+    pub fn set_step(&self, timeline: &'static str, step: i64) {
+        self.rec.set_time_sequence(timeline, step);
+    }
+
+    /// Logs one scalar at the current time.
+    pub fn scalar(&self, path: &str, value: f64) -> Result<()> {
+        Ok(self.rec.log(path, &rerun::Scalars::single(value))?)
+    }
+
+    /// Logs named scalars under `prefix/`.
+    pub fn scalars(&self, prefix: &str, values: &[(&str, f64)]) -> Result<()> {
+        for (k, v) in values {
+            self.scalar(&format!("{prefix}/{k}"), *v)?;
+        }
+        Ok(())
+    }
+
+    /// Boxes with centres, half sizes and orientations (quaternions `[x, y, z, w]`).
+    pub fn boxes(&self, path: &str, centers: &[[f32; 3]], half_sizes: &[[f32; 3]], quats_xyzw: &[[f32; 4]], rgba: [u8; 4]) -> Result<()> {
+        let b = rerun::Boxes3D::from_centers_and_half_sizes(centers.iter().copied(), half_sizes.iter().copied())
+            .with_quaternions(quats_xyzw.iter().map(|q| rerun::Quaternion::from_xyzw(*q)))
+            .with_colors([rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])])
+            .with_fill_mode(rerun::FillMode::Solid);
+        Ok(self.rec.log(path, &b)?)
+    }
+
+    /// Capsules from segment endpoints and radii.
+    pub fn capsules(&self, path: &str, from: &[[f32; 3]], to: &[[f32; 3]], radii: &[f32], rgba: [u8; 4]) -> Result<()> {
+        let c = rerun::Capsules3D::from_endpoints_and_radii(from.iter().copied(), to.iter().copied(), radii.iter().copied())
+            .with_colors([rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])]);
+        Ok(self.rec.log(path, &c)?)
+    }
+
+    /// Spheres (drawn as points with radii).
+    pub fn spheres(&self, path: &str, centers: &[[f32; 3]], radius: f32, rgba: [u8; 4]) -> Result<()> {
+        let p = rerun::Points3D::new(centers.iter().copied())
+            .with_radii([radius])
+            .with_colors([rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])]);
+        Ok(self.rec.log(path, &p)?)
+    }
+
+    /// One polyline.
+    pub fn line_strip(&self, path: &str, points: &[[f32; 3]], rgba: [u8; 4], static_: bool) -> Result<()> {
+        let l = rerun::LineStrips3D::new([points.to_vec()])
+            .with_colors([rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])]);
+        if static_ {
+            Ok(self.rec.log_static(path, &l)?)
+        } else {
+            Ok(self.rec.log(path, &l)?)
+        }
+    }
+
+    /// A `height x width` grid (row-major, row 0 at the top) as a viridis-coloured image.
+    pub fn heatmap(&self, path: &str, values: &[f32], width: usize, height: usize) -> Result<()> {
+        let rgb = heatmap_rgb(values, width, height);
+        Ok(self.rec.log(path, &rerun::Image::from_rgb24(rgb, [width as u32, height as u32]))?)
+    }
+
+    /// Flushes everything to disk (and the live viewer) and returns the `.rrd` path.
+    pub fn finish(self) -> Result<PathBuf> {
+        self.rec.flush_blocking().map_err(|e| anyhow::anyhow!("cannot flush {}: {e}", self.rrd.display()))?;
+        Ok(self.rrd)
+    }
+}
+
+/// Viridis RGB bytes of a grid, scaled to its own min..max (non-finite cells black).
+pub fn heatmap_rgb(values: &[f32], width: usize, height: usize) -> Vec<u8> {
+    assert_eq!(values.len(), width * height, "heatmap: values must be width*height");
+    let finite = values.iter().copied().filter(|v| v.is_finite());
+    let (lo, hi) = finite.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    let mut out = Vec::with_capacity(values.len() * 3);
+    for v in values {
+        if v.is_finite() {
+            let c = ViridisRGB.get_color_normalized((v - lo) / span, 0.0, 1.0);
+            out.extend_from_slice(&[c.0, c.1, c.2]);
+        } else {
+            out.extend_from_slice(&[0, 0, 0]);
+        }
+    }
+    out
+}
+
+/// Writes `bp` as a standalone blueprint file (`.rbl`) for `app_id`, loadable on any
+/// recording of that application in the viewer.
+pub fn write_blueprint_file(app_id: &'static str, bp: &Blueprint, path: &Path) -> Result<()> {
+    let rec = rerun::RecordingStreamBuilder::new(app_id).save(path).with_context(|| format!("cannot write {}", path.display()))?;
+    bp.send(&rec, BlueprintActivation { make_active: true, make_default: true })?;
+    rec.flush_blocking().map_err(|e| anyhow::anyhow!("cannot flush {}: {e}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,56 @@
+//! Helpers shared by the integration tests: running a binary with a tiny config.
+#![allow(dead_code)]
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The repository root (tests run from it, so `runs/...` paths resolve).
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `--set` overrides that shrink the demo to a couple of seconds.
+pub const TINY_DEMO: &[&str] = &[
+    "rollout.cartpole_steps=50",
+    "rollout.mountaincar_steps=50",
+    "rollout.draw_every=5",
+    "model.steps=300",
+    "model.dataset=2000",
+    "model.batch_size=64",
+    "model.hidden=[32]",
+    "model.eval_every=10",
+    "model.checkpoint_every=50",
+];
+
+/// Runs `bin` (a `CARGO_BIN_EXE_*` path) with `args` from the repository root.
+pub fn run(bin: &str, args: &[&str]) -> Output {
+    Command::new(bin).args(args).current_dir(root()).output().expect("binary starts")
+}
+
+/// The demo binary with the tiny overrides, writing into `out`, plus `extra` arguments.
+pub fn tiny_demo(out: &Path, extra: &[&str]) -> Output {
+    let mut args: Vec<String> = vec!["--out".into(), out.display().to_string()];
+    for s in TINY_DEMO {
+        args.push("--set".into());
+        args.push(s.to_string());
+    }
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    run(env!("CARGO_BIN_EXE_demo"), &args)
+}
+
+/// stdout + stderr as text.
+pub fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+/// metrics.csv without the wall-time column (which legitimately differs between runs).
+pub fn metrics_without_wall_time(run_dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run_dir.join("metrics.csv")).expect("metrics.csv");
+    text.lines()
+        .map(|l| {
+            let mut cols: Vec<&str> = l.split(',').collect();
+            cols.remove(1);
+            cols.join(",")
+        })
+        .collect()
+}
