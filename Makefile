@@ -1,12 +1,15 @@
 # The two commands of the README. Both run scripts/setup.sh first (idempotent: MuJoCo's
 # library and the rerun viewer into .deps/), so a fresh machine needs nothing by hand.
-.PHONY: run test setup bench blueprints
+.PHONY: run demo test setup bench bench-track blueprints
 
 setup:
 	bash scripts/setup.sh
 
-# The main job on its default config.
+# The main job on its default config: iLQG tracks the first seconds of the shared walk clip.
 run: setup
+	cargo run --release --bin track
+
+demo: setup
 	cargo run --release --bin demo
 
 # Every test of the workspace.
@@ -15,6 +18,9 @@ test: setup
 
 bench: setup
 	cargo run --release --bin bench_backends
+
+bench-track: setup
+	cargo run --release --bin bench_track
 
 blueprints: setup
 	cargo run --release --bin embodied -- blueprints

@@ -64,7 +64,9 @@ pub fn exit_on_error(main: impl FnOnce() -> anyhow::Result<i32>) -> ! {
             for cause in e.chain().skip(1) {
                 eprintln!("  caused by: {cause}");
             }
-            let bad_input = e.chain().any(|c| c.is::<crate::config::ConfigError>() || c.is::<envs::EnvError>() || c.is::<envs::SimError>());
+            let bad_input = e.chain().any(|c| {
+                c.is::<crate::config::ConfigError>() || c.is::<envs::EnvError>() || c.is::<envs::SimError>() || c.is::<envs::MotionError>()
+            });
             std::process::exit(if bad_input { EXIT_BAD_INPUT } else { 1 });
         }
     }

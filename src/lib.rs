@@ -10,6 +10,8 @@
 //! - [`progress`]: progress bars and the SIGINT stop flag.
 //! - [`cli`]: arguments shared by the experiment binaries, exit codes.
 //! - [`tensors`]: conversions between env buffers and burn tensors.
+//! - [`planners`]: the MPC planner interface, iLQG and predictive sampling.
+//! - [`tracking`]: IK initialisation and MPJPE/success metrics for motion imitation.
 //! - [`experiments`]: one module per experiment (config, loop, blueprint).
 #![warn(missing_docs)]
 
@@ -17,10 +19,12 @@ pub mod cli;
 pub mod config;
 pub mod device;
 pub mod experiments;
+pub mod planners;
 pub mod plot;
 pub mod progress;
 pub mod run;
 pub mod tensors;
+pub mod tracking;
 pub mod viz;
 
 pub use device::Backend;

@@ -174,3 +174,59 @@ pub fn write_blueprint_file(app_id: &'static str, bp: &Blueprint, path: &Path) -
     rec.flush_blocking().map_err(|e| anyhow::anyhow!("cannot flush {}: {e}", path.display()))?;
     Ok(())
 }
+
+/// Draws every capsule, sphere, box and cylinder geom of `sim` (current positions) under
+/// `path`, in one archetype per shape kind. Planes are skipped (the ground is drawn once).
+pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: [u8; 4]) -> Result<()> {
+    use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
+    let m = sim.model().ffi();
+    let d = sim.data();
+    let (xpos, xmat) = (d.geom_xpos(), d.geom_xmat());
+    let (mut cf, mut ct, mut cr) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut sc, mut sr) = (Vec::new(), Vec::new());
+    let (mut bc, mut bh, mut bq) = (Vec::new(), Vec::new(), Vec::new());
+    for g in 0..m.ngeom as usize {
+        // SAFETY: per-geom arrays have ngeom entries (size: 3·ngeom).
+        let (ty, size) =
+            unsafe { (*m.geom_type.add(g) as u32, [*m.geom_size.add(3 * g), *m.geom_size.add(3 * g + 1), *m.geom_size.add(3 * g + 2)]) };
+        let p = xpos[g];
+        let r = xmat[g];
+        let z = [r[2], r[5], r[8]];
+        let f = |v: [f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+        match ty {
+            // mjGEOM_SPHERE
+            2 => {
+                sc.push(f(p));
+                sr.push(size[0] as f32);
+            }
+            // mjGEOM_CAPSULE, mjGEOM_CYLINDER (drawn as capsules)
+            3 | 5 => {
+                let h = size[1];
+                cf.push(f([p[0] - z[0] * h, p[1] - z[1] * h, p[2] - z[2] * h]));
+                ct.push(f([p[0] + z[0] * h, p[1] + z[1] * h, p[2] + z[2] * h]));
+                cr.push(size[0] as f32);
+            }
+            // mjGEOM_BOX
+            6 => {
+                let rot = Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(&r));
+                let q = UnitQuaternion::from_rotation_matrix(&rot);
+                bc.push(f(p));
+                bh.push(f(size));
+                bq.push([q.i as f32, q.j as f32, q.k as f32, q.w as f32]);
+            }
+            _ => {}
+        }
+    }
+    if !cf.is_empty() {
+        viz.capsules(&format!("{path}/capsules"), &cf, &ct, &cr, rgba)?;
+    }
+    if !sc.is_empty() {
+        let pts =
+            rerun::Points3D::new(sc).with_radii(sr).with_colors([rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])]);
+        viz.rec().log(format!("{path}/spheres"), &pts)?;
+    }
+    if !bc.is_empty() {
+        viz.boxes(&format!("{path}/boxes"), &bc, &bh, &bq, rgba)?;
+    }
+    Ok(())
+}

@@ -172,6 +172,78 @@ impl Sim {
         self.check_warnings()
     }
 
+    /// Restores `[time, qpos, qvel, act]` without recomputing anything (for rollouts that step
+    /// right after).
+    pub fn load_state(&mut self, state: &[f64]) {
+        let (nq, nv, _, _) = self.dims();
+        self.data.set_time(state[0]);
+        self.data.qpos_mut().copy_from_slice(&state[1..1 + nq]);
+        self.data.qvel_mut().copy_from_slice(&state[1 + nq..1 + nq + nv]);
+        self.data.act_mut().copy_from_slice(&state[1 + nq + nv..]);
+    }
+
+    /// Writes `[time, qpos, qvel, act]` into `out` (length `1 + nq + nv + na`).
+    pub fn read_state(&self, out: &mut [f64]) {
+        let (nq, nv, _, _) = self.dims();
+        out[0] = self.time();
+        out[1..1 + nq].copy_from_slice(self.data.qpos());
+        out[1 + nq..1 + nq + nv].copy_from_slice(self.data.qvel());
+        out[1 + nq + nv..].copy_from_slice(self.data.act());
+    }
+
+    /// `mj_step1` with `ctrl`: everything up to the integration, so site positions and
+    /// Jacobian inputs are those of the current state. Finish with [`Sim::step2`].
+    pub fn step1(&mut self, ctrl: &[f64]) {
+        self.data.ctrl_mut().copy_from_slice(ctrl);
+        self.data.step1();
+    }
+
+    /// `mj_step2`: integrates the step begun by [`Sim::step1`].
+    pub fn step2(&mut self) -> Result<(), SimError> {
+        self.data.step2();
+        self.check_warnings()
+    }
+
+    /// Positions and the quantities site Jacobians need (`mj_kinematics` + `mj_comPos`).
+    pub fn kinematics(&mut self) {
+        self.data.kinematics();
+        self.data.com_pos();
+    }
+
+    /// Control range `[lo, hi]` of every actuator (`[-inf, inf]` when not limited).
+    pub fn ctrl_range(&self) -> Vec<[f64; 2]> {
+        let limited = self.model.actuator_ctrllimited();
+        self.model.actuator_ctrlrange().iter().zip(limited).map(|(r, l)| if *l { *r } else { [f64::NEG_INFINITY, f64::INFINITY] }).collect()
+    }
+
+    /// Discrete-time transition Jacobians by finite differences (`mjd_transitionFD`) at the
+    /// current state and `ctrl`: `a` is `(2nv+na) × (2nv+na)` and `b` is `(2nv+na) × nu`,
+    /// both row-major, in MuJoCo's tangent-space state `[dq, dv, da]`.
+    ///
+    /// # Panics
+    /// If `a` or `b` has the wrong length.
+    pub fn transition_fd(&mut self, ctrl: &[f64], eps: f64, centered: bool, a: &mut [f64], b: &mut [f64]) {
+        let (_, nv, nu, na) = self.dims();
+        let nx = 2 * nv + na;
+        assert_eq!(a.len(), nx * nx, "transition_fd: a must be nx*nx");
+        assert_eq!(b.len(), nx * nu, "transition_fd: b must be nx*nu");
+        self.data.ctrl_mut().copy_from_slice(ctrl);
+        // SAFETY: model and data belong together (data was made from this model); the output
+        // buffers have the sizes MuJoCo writes (checked above); C and D are not requested.
+        unsafe {
+            mujoco_rs::mujoco_c::mjd_transitionFD(
+                self.model.ffi(),
+                self.data.ffi_mut(),
+                eps,
+                centered,
+                a.as_mut_ptr(),
+                b.as_mut_ptr(),
+                std::ptr::null_mut(),
+                std::ptr::null_mut(),
+            );
+        }
+    }
+
     fn fatal_warning_counts(&self) -> [i32; 3] {
         let w = &self.data.ffi().warning;
         FATAL_WARNINGS.map(|(i, _)| w[i].number)

@@ -1,0 +1,535 @@
+//! Interactive MPC motion imitation (thesis chapter 5, appendix C): a MuJoCo humanoid with
+//! filtered position actuators tracks a mocap clip with iLQG or predictive sampling under the
+//! smooth-L2 site cost of eq. 5.3; episodes start from inverse kinematics on the first frames.
+//!
+//! Modes: `sync` (k planner iterations per control step: deterministic, for evaluation) and
+//! `async` (a planner thread plans from the latest state while the agent steps at
+//! `1/slowdown` of real time: for interactive use).
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use envs::motion::{clips_in, Motion};
+use envs::tasks::{TrackingTask, TrackingWeights};
+use envs::Sim;
+use mujoco_rs::prelude::MjtObjBase;
+use rerun::blueprint::{Blueprint, Horizontal, Spatial3DView, TimeSeriesView, Vertical};
+use serde::{Deserialize, Serialize};
+
+use crate::cli::RunArgs;
+use crate::config::{self, Checks, Validate};
+use crate::planners::{self, control_tick, PlannerConfig};
+use crate::progress::{bar, install_stop_handler, stop_requested};
+use crate::run::{Metrics, Run};
+use crate::tracking::ik::{self, IkSettings};
+use crate::tracking::{success_curve, ClipSummary, TrackingErrors};
+use crate::viz::{log_geoms, Viz};
+
+/// Experiment name.
+pub const EXPERIMENT: &str = "track";
+/// rerun application id.
+pub const APP_ID: &str = "embodied_track";
+/// Default config.
+pub const DEFAULT_CONFIG: &str = "runs/track/default.toml";
+
+/// MPC loop mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// k planner iterations per control step.
+    Sync,
+    /// Planner thread on the latest state; agent at `1/slowdown` real time.
+    Async,
+}
+
+/// Every setting of a tracking run (`runs/track/default.toml`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackConfig {
+    /// Seed (planner noise).
+    pub seed: u64,
+    /// Clip file (overridden by `--motion`).
+    pub motion: PathBuf,
+    /// Folder of clips, for clip names and `--eval` (overridable with `$EMBODIED_MOTIONS`).
+    pub motions_dir: PathBuf,
+    /// Track only the first this many seconds (0 = the whole clip).
+    pub seconds: f64,
+    /// MJCF of the character.
+    pub model: PathBuf,
+    /// Marker → model site.
+    pub site_map: BTreeMap<String, String>,
+    /// Planning horizon in seconds (thesis: 0.45 s, H = 27 at 60 Hz).
+    pub horizon_s: f64,
+    /// Planner iterations per control step (sync mode).
+    pub iterations_per_step: usize,
+    /// Loop mode.
+    pub mode: Mode,
+    /// Async mode: wall seconds per simulated second.
+    pub slowdown: f64,
+    /// Log a frame to rerun every this many steps.
+    pub draw_every: usize,
+    /// Cost weights (eq. 5.3).
+    pub cost: TrackingWeights,
+    /// IK damping λ for the initial state.
+    pub ik_damping: f64,
+    /// Planner and its settings.
+    pub planner: PlannerConfig,
+}
+
+impl Validate for TrackConfig {
+    fn validate(&self, c: &mut Checks) {
+        c.require(self.seconds >= 0.0 && self.seconds.is_finite(), "seconds", self.seconds, "a finite number >= 0 (0 = whole clip)");
+        c.range("horizon_s", self.horizon_s, 0.02, 10.0);
+        c.range("iterations_per_step", self.iterations_per_step, 1, 100);
+        c.range("slowdown", self.slowdown, 0.01, 1000.0);
+        c.at_least_one("draw_every", self.draw_every);
+        c.require(!self.site_map.is_empty(), "site_map", "{}", "at least one marker = site pair");
+        c.positive("ik_damping", self.ik_damping);
+        c.section("cost", |c| {
+            for (k, v) in [("sites", self.cost.sites), ("ctrl", self.cost.ctrl), ("act_dot", self.cost.act_dot)] {
+                c.require(v >= 0.0 && v.is_finite(), k, v, "a finite weight >= 0");
+            }
+            for (k, v) in
+                [("alpha_sites", self.cost.alpha_sites), ("alpha_ctrl", self.cost.alpha_ctrl), ("alpha_act_dot", self.cost.alpha_act_dot)]
+            {
+                c.positive(k, v);
+            }
+        });
+        c.section("planner", |c| match &self.planner {
+            PlannerConfig::Ilqg(s) => s.validate(c),
+            PlannerConfig::Sampling(s) => s.validate(c),
+        });
+    }
+}
+
+/// The layout: the scene, and per-site errors, cost and planner timing.
+pub fn blueprint() -> Blueprint {
+    Blueprint::new(Horizontal::new([
+        Spatial3DView::new("humanoid").with_origin("world").into(),
+        Vertical::new([
+            TimeSeriesView::new("site errors (m)").with_origin("errors").into(),
+            TimeSeriesView::new("planner cost").with_origin("cost").into(),
+            TimeSeriesView::new("planner time (s)").with_origin("planner").into(),
+        ])
+        .into(),
+    ]))
+}
+
+/// Extra CLI of `track`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrackArgs {
+    /// Clip to track: a path, or a clip name in `motions_dir` (`walk`, `CMU-CMU-137-137_40_poses`).
+    #[arg(long)]
+    pub motion: Option<String>,
+    /// Track only the first S seconds.
+    #[arg(long, value_name = "S")]
+    pub seconds: Option<f64>,
+    /// Another humanoid's MJCF (with `--site-map`).
+    #[arg(long, requires = "site_map")]
+    pub model: Option<PathBuf>,
+    /// TOML file of `marker = "site name"` pairs for `--model`.
+    #[arg(long)]
+    pub site_map: Option<PathBuf>,
+    /// Track every clip of this folder and write a results table.
+    #[arg(long, value_name = "DIR")]
+    pub eval: Option<PathBuf>,
+}
+
+/// Resolves `--motion`: an existing path, or a name matched against the clips of `dir`
+/// (file stem, or the clip's key prefix such as `walk`).
+pub fn resolve_motion(arg: &str, dir: &Path) -> Result<PathBuf> {
+    let p = PathBuf::from(arg);
+    if p.is_file() {
+        return Ok(p);
+    }
+    let clips = clips_in(dir).with_context(|| format!("--motion {arg}: not a file, and the motions folder cannot be listed"))?;
+    for c in &clips {
+        if c.file_stem().is_some_and(|s| s == arg) {
+            return Ok(c.clone());
+        }
+    }
+    for c in &clips {
+        if Motion::load(c).is_ok_and(|m| m.name == arg) {
+            return Ok(c.clone());
+        }
+    }
+    bail!("--motion {arg}: no such file, and no clip of that name in {}", dir.display())
+}
+
+fn motions_dir(cfg: &TrackConfig) -> PathBuf {
+    std::env::var_os("EMBODIED_MOTIONS").map(PathBuf::from).unwrap_or_else(|| cfg.motions_dir.clone())
+}
+
+/// A loaded character + clip, ready to track.
+pub struct Episode {
+    /// The agent's simulator.
+    pub sim: Sim,
+    /// The tracking task.
+    pub task: Arc<TrackingTask>,
+    /// Index of the pelvis among the tracked sites.
+    pub root: usize,
+    /// IK result of the first frame (mean, max error in metres).
+    pub ik_error: (f64, f64),
+    /// Control steps to track.
+    pub steps: usize,
+}
+
+/// Loads the model and clip, builds the task and sets the initial state by IK (section 5.4).
+pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
+    let mut sim = Sim::from_xml(&cfg.model)?;
+    let mut motion = Motion::load(motion_path)?;
+    if cfg.seconds > 0.0 {
+        motion = motion.truncate(cfg.seconds);
+    }
+    if motion.len() < 2 {
+        bail!("motion file {}: needs at least two frames", motion_path.display());
+    }
+    let site_map: Vec<(String, String)> = cfg.site_map.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    let task = TrackingTask::new(&sim, motion.clone(), &site_map, &cfg.cost)?;
+    let root = site_map.iter().position(|(k, _)| k == "pelvis").unwrap_or(0);
+    let sites: Vec<usize> = task.sites().iter().map(|s| s.0).collect();
+    let cols: Vec<usize> = task.sites().iter().map(|s| s.1).collect();
+    let f0: Vec<[f64; 3]> = cols.iter().map(|&c| motion.frames[0][c]).collect();
+    let f1: Vec<[f64; 3]> = cols.iter().map(|&c| motion.frames[1][c]).collect();
+    // start from the model's default pose moved to the first frame's pelvis
+    sim.reset();
+    let mut init = sim.data().qpos().to_vec();
+    if let Ok(root_joint) = sim.id(MjtObjBase::mjOBJ_JOINT, "root") {
+        let adr = unsafe { *sim.model().ffi().jnt_qposadr.add(root_joint) } as usize;
+        let p = f0[root];
+        init[adr..adr + 3].copy_from_slice(&p);
+    }
+    let settings = IkSettings { damping: cfg.ik_damping, ..Default::default() };
+    let (r0, v0) = ik::initial_state(&mut sim, &sites, &f0, &f1, 1.0 / motion.fps, &init, &settings)?;
+    let (_, nv, _, na) = sim.dims();
+    let mut state = vec![0.0];
+    state.extend(&r0.qpos);
+    state.extend(&v0[..nv]);
+    // activations start at the position targets of the initial pose, so the servos hold it
+    state.extend(std::iter::repeat_n(0.0, na));
+    sim.set_state(&state);
+    let hold = hold_controls(&sim);
+    let mut st = sim.state();
+    let (nq, nv2, _, _) = sim.dims();
+    st[1 + nq + nv2..].copy_from_slice(&hold[..na]);
+    sim.set_state(&st);
+    let steps = (motion.duration() / sim.timestep()).floor() as usize;
+    Ok(Episode { sim, task: Arc::new(task), root, ik_error: (r0.mean_error, r0.max_error), steps })
+}
+
+/// Controls whose position targets equal the current joint angles (inverts section C.3's
+/// affine map `force = gain·a + bias0 + bias1·q`, i.e. `a = −(bias0 + bias1·q)/gain`).
+pub fn hold_controls(sim: &Sim) -> Vec<f64> {
+    let m = sim.model().ffi();
+    let (_, _, nu, na) = sim.dims();
+    let q = sim.data().qpos();
+    let range = sim.ctrl_range();
+    let mut u = vec![0.0; nu.max(na)];
+    for i in 0..nu {
+        // SAFETY: actuator arrays: trnid 2·nu, gainprm/biasprm 10·nu; jnt_qposadr njnt.
+        let (joint, gain, b0, b1) = unsafe {
+            (
+                *m.actuator_trnid.add(2 * i) as usize,
+                *m.actuator_gainprm.add(10 * i),
+                *m.actuator_biasprm.add(10 * i),
+                *m.actuator_biasprm.add(10 * i + 1),
+            )
+        };
+        let adr = unsafe { *m.jnt_qposadr.add(joint) } as usize;
+        if gain != 0.0 {
+            u[i] = (-(b0 + b1 * q[adr]) / gain).clamp(range[i][0], range[i][1]);
+        }
+    }
+    u
+}
+
+/// Result of tracking one clip.
+pub struct TrackResult {
+    /// Per-clip summary.
+    pub summary: ClipSummary,
+    /// Per-iteration timing means (derivatives, cost derivatives, backward, rollouts, total).
+    pub timing: planners::IterStats,
+    /// Planner iterations run.
+    pub iterations: usize,
+    /// First-frame IK error (mean, max).
+    pub ik_error: (f64, f64),
+}
+
+/// Tracks one clip; logs to `viz` and `metrics` when given.
+pub fn track_clip(
+    cfg: &TrackConfig,
+    motion_path: &Path,
+    viz: Option<&Viz>,
+    mut metrics: Option<&mut Metrics>,
+    wall_offset: f64,
+) -> Result<TrackResult> {
+    let mut ep = episode(cfg, motion_path)?;
+    let task = ep.task.clone();
+    let horizon = ((cfg.horizon_s / ep.sim.timestep()).round() as usize).max(2);
+    let mut planner = planners::by_name(&cfg.planner)?;
+    planner.allocate(&ep.sim, task.as_ref(), horizon);
+    let hold = hold_controls(&ep.sim);
+    planner.reset(horizon, Some(&hold[..ep.sim.dims().2]));
+    let mut errors = TrackingErrors::new(ep.root);
+    let (_, _, nu, _) = ep.sim.dims();
+    let mut ctrl = vec![0.0; nu];
+    let names: Vec<String> = cfg.site_map.keys().cloned().collect();
+    if let Some(v) = viz {
+        v.rec().log_static(
+            "world/ground",
+            &rerun::Boxes3D::from_centers_and_half_sizes([[0.0f32, 0.0, -0.01]], [[5.0f32, 5.0, 0.01]])
+                .with_colors([rerun::Color::from_rgb(60, 70, 90)]),
+        )?;
+    }
+    let pb = bar(ep.steps as u64, &task.motion().name);
+    let mut timing = planners::IterStats::default();
+    let mut iterations = 0usize;
+    let t_start = Instant::now();
+    let (stop, shared_state, shared_policy) =
+        (Arc::new(AtomicBool::new(false)), Arc::new(Mutex::new(ep.sim.state())), Arc::new(Mutex::new(planner.policy())));
+    let (planner_thread, mut sync_planner) = match cfg.mode {
+        Mode::Sync => (None, Some(planner)),
+        Mode::Async => {
+            let (stop, st, pol, task) = (stop.clone(), shared_state.clone(), shared_policy.clone(), task.clone());
+            let mut p = planner;
+            let handle = std::thread::spawn(move || -> Result<(usize, planners::IterStats)> {
+                let mut acc = planners::IterStats::default();
+                let mut n = 0;
+                while !stop.load(Ordering::Relaxed) {
+                    let s = st.lock().expect("state lock").clone();
+                    p.set_state(&s);
+                    let it = p.optimize_policy(task.as_ref(), horizon)?;
+                    accumulate(&mut acc, &it);
+                    n += 1;
+                    *pol.lock().expect("policy lock") = p.policy();
+                }
+                Ok((n, acc))
+            });
+            (Some(handle), None)
+        }
+    };
+    for step in 0..ep.steps {
+        if stop_requested() {
+            break;
+        }
+        let state = ep.sim.state();
+        let mut last = None;
+        match sync_planner.as_mut() {
+            Some(p) => {
+                for it in control_tick(p.as_mut(), task.as_ref(), &state, &mut ctrl, horizon, cfg.iterations_per_step)? {
+                    accumulate(&mut timing, &it);
+                    iterations += 1;
+                    last = Some(it);
+                }
+            }
+            None => {
+                // pace the agent: simulated time × slowdown must not run ahead of wall time
+                let target = state[0] * cfg.slowdown;
+                let el = t_start.elapsed().as_secs_f64();
+                if target > el {
+                    std::thread::sleep(std::time::Duration::from_secs_f64(target - el));
+                }
+                *shared_state.lock().expect("state lock") = state.clone();
+                shared_policy.lock().expect("policy lock").action(&mut ctrl, Some(&state), state[0]);
+            }
+        }
+        if let Err(e) = ep.sim.step(&ctrl, 1) {
+            pb.finish_and_clear();
+            eprintln!("{}: simulation unstable at step {step}: {e}", task.motion().name);
+            break;
+        }
+        ep.sim.kinematics();
+        let t = ep.sim.time();
+        let m = task.site_positions(&ep.sim);
+        let m_hat = task.reference(t);
+        let errs = errors.push(&m, &m_hat);
+        pb.inc(1);
+        if step % 10 == 0 {
+            pb.set_message(format!("mean err {:.3} m", errors.step_mean.last().copied().unwrap_or(0.0)));
+        }
+        if let Some(mt) = metrics.as_deref_mut() {
+            let mut row: Vec<(&str, f64)> =
+                vec![("errors/mean", *errors.step_mean.last().expect("pushed")), ("errors/max", *errors.step_max.last().expect("pushed"))];
+            if let Some(it) = &last {
+                row.extend([("cost/total", it.cost_after), ("planner/iteration_s", it.total_s)]);
+            }
+            mt.row(step as u64 + 1, wall_offset + t_start.elapsed().as_secs_f64(), &row)?;
+        }
+        if let Some(v) = viz {
+            if step % cfg.draw_every == 0 {
+                v.set_step("sim_step", step as i64);
+                log_geoms(v, &ep.sim, "world/humanoid", [200, 150, 100, 255])?;
+                let refs: Vec<[f32; 3]> = m_hat.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect();
+                v.spheres("world/reference", &refs, 0.03, [40, 220, 40, 255])?;
+                for (name, e) in names.iter().zip(&errs) {
+                    v.scalar(&format!("errors/{name}"), *e)?;
+                }
+                if let Some(it) = &last {
+                    v.scalar("cost/total", it.cost_after)?;
+                    v.scalar("planner/iteration_s", it.total_s)?;
+                }
+            }
+        }
+    }
+    pb.finish_and_clear();
+    let wall = t_start.elapsed().as_secs_f64();
+    stop.store(true, Ordering::Relaxed);
+    if let Some(h) = planner_thread {
+        let (n, acc) = h.join().map_err(|_| anyhow::anyhow!("planner thread panicked"))??;
+        iterations = n;
+        timing = acc;
+    }
+    let n = iterations.max(1) as f64;
+    for v in
+        [&mut timing.derivatives_s, &mut timing.cost_derivatives_s, &mut timing.backward_s, &mut timing.rollouts_s, &mut timing.total_s]
+    {
+        *v /= n;
+    }
+    let simulated = errors.step_mean.len() as f64 * ep.sim.timestep();
+    let rtf = if wall > 0.0 { simulated / wall } else { 0.0 };
+    Ok(TrackResult { summary: errors.summary(&task.motion().name, rtf, cfg.planner_name()), timing, iterations, ik_error: ep.ik_error })
+}
+
+fn accumulate(acc: &mut planners::IterStats, it: &planners::IterStats) {
+    acc.derivatives_s += it.derivatives_s;
+    acc.cost_derivatives_s += it.cost_derivatives_s;
+    acc.backward_s += it.backward_s;
+    acc.rollouts_s += it.rollouts_s;
+    acc.total_s += it.total_s;
+}
+
+impl TrackConfig {
+    /// The planner's registry name.
+    pub fn planner_name(&self) -> &'static str {
+        match self.planner {
+            PlannerConfig::Ilqg(_) => "ilqg",
+            PlannerConfig::Sampling(_) => "sampling",
+        }
+    }
+}
+
+/// Loads the config and applies the track-specific CLI.
+pub fn load_config(args: &RunArgs, targs: &TrackArgs) -> Result<TrackConfig> {
+    let path = args.config_path(DEFAULT_CONFIG);
+    let mut cfg: TrackConfig = config::load(&path, &args.set)?.config;
+    if let Some(s) = targs.seconds {
+        if !(s >= 0.0 && s.is_finite()) {
+            bail!("--seconds {s}: expected a finite number >= 0");
+        }
+        cfg.seconds = s;
+    }
+    if let Some(m) = &targs.model {
+        cfg.model = m.clone();
+    }
+    if let Some(p) = &targs.site_map {
+        let text = std::fs::read_to_string(p).with_context(|| format!("--site-map {}: cannot be read", p.display()))?;
+        cfg.site_map = toml::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("--site-map {}: expected `marker = \"site name\"` lines: {e}", p.display()))?;
+    }
+    if let Some(m) = &targs.motion {
+        cfg.motion = resolve_motion(m, &motions_dir(&cfg))?;
+    }
+    Ok(cfg)
+}
+
+/// `track`: one clip (default) or `--eval DIR`. Returns the exit code.
+pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
+    let cfg = load_config(args, targs)?;
+    install_stop_handler();
+    let clips = match &targs.eval {
+        Some(dir) => {
+            let c = clips_in(dir)?;
+            if c.is_empty() {
+                bail!("--eval {}: no .xml or .csv clips in the folder", dir.display());
+            }
+            c
+        }
+        None => vec![cfg.motion.clone()],
+    };
+    let name = if targs.eval.is_some() {
+        "eval".to_string()
+    } else {
+        cfg.motion.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+    };
+    let run = Run::create(EXPERIMENT, &name, cfg.seed, args.out.as_deref())?;
+    run.write_config(&config::to_toml(&cfg))?;
+    println!("run folder: {}", run.dir.display());
+    let viz = Viz::create(APP_ID, &run.name, &run.path("recording.rrd"), &args.live())?;
+    viz.blueprint(&blueprint())?;
+    let mut metrics = Metrics::open(&run.dir, None)?;
+    let mut results = Vec::new();
+    for clip in &clips {
+        let r = track_clip(&cfg, clip, Some(&viz), if clips.len() == 1 { Some(&mut metrics) } else { None }, run.wall_time())?;
+        let s = &r.summary;
+        println!(
+            "{:<14} frames {:>4}  MPJPE-g {:.4} m  MPJPE-l {:.4} m  success T^max_0.5 {}  T^mean_0.5 {}  real-time factor {:.3}  (IK: mean {:.3} m, max {:.3} m)",
+            s.clip, s.frames, s.mpjpe_g, s.mpjpe_l, s.success_max_0_5, s.success_mean_0_5, s.realtime_factor, r.ik_error.0, r.ik_error.1
+        );
+        results.push(r);
+        if stop_requested() {
+            break;
+        }
+    }
+    metrics.flush()?;
+    let taus: Vec<f64> = (0..=40).map(|i| i as f64 * 0.025).collect();
+    let worst_max: Vec<f64> = results.iter().map(|r| r.summary.worst_max_error).collect();
+    let worst_mean: Vec<f64> = results.iter().map(|r| r.summary.worst_mean_error).collect();
+    let (sr_max, sr_mean) = (success_curve(&worst_max, &taus), success_curve(&worst_mean, &taus));
+    write_tables(&run, &results, &taus, &sr_max, &sr_mean)?;
+    let timing = &results[0].timing;
+    let summary = serde_json::json!({
+        "experiment": EXPERIMENT,
+        "run": run.name,
+        "planner": cfg.planner_name(),
+        "mode": cfg.mode,
+        "clips": results.iter().map(|r| (r.summary.clip.clone(), serde_json::to_value(&r.summary).expect("plain data"))).collect::<serde_json::Map<_, _>>(),
+        "success_vs_tau": {"tau": taus, "max": sr_max, "mean": sr_mean},
+        "planner_time_per_iteration_s": {"derivatives": timing.derivatives_s, "cost_derivatives": timing.cost_derivatives_s, "backward": timing.backward_s, "rollouts": timing.rollouts_s, "total": timing.total_s},
+        "wall_time_s": run.wall_time(),
+        "config": serde_json::to_value(&cfg)?,
+    });
+    run.write_summary(&summary)?;
+    let rrd = viz.finish()?;
+    println!("recording: {}", rrd.display());
+    Ok(if stop_requested() { crate::cli::EXIT_INTERRUPTED } else { 0 })
+}
+
+/// `results.csv`, `success_vs_tau.csv` and their PNGs (figures 5.4 and 5.5).
+fn write_tables(run: &Run, results: &[TrackResult], taus: &[f64], sr_max: &[f64], sr_mean: &[f64]) -> Result<()> {
+    let mut csv = String::from("clip,frames,mpjpe_g,mpjpe_l,success_max_0_5,success_mean_0_5,realtime_factor\n");
+    for r in results {
+        let s = &r.summary;
+        csv.push_str(&format!(
+            "{},{},{:.5},{:.5},{},{},{:.4}\n",
+            s.clip, s.frames, s.mpjpe_g, s.mpjpe_l, s.success_max_0_5, s.success_mean_0_5, s.realtime_factor
+        ));
+    }
+    crate::run::write_atomic(&run.path("results.csv"), csv.as_bytes())?;
+    let mut sr = String::from("tau,success_max,success_mean\n");
+    for i in 0..taus.len() {
+        sr.push_str(&format!("{:.3},{:.4},{:.4}\n", taus[i], sr_max[i], sr_mean[i]));
+    }
+    crate::run::write_atomic(&run.path("success_vs_tau.csv"), sr.as_bytes())?;
+    std::fs::create_dir_all(run.path("plots"))?;
+    let curve =
+        |label: &str, y: &[f64]| crate::plot::Curve { label: label.into(), x: taus.to_vec(), mean: y.to_vec(), std: vec![0.0; y.len()] };
+    crate::plot::draw(
+        &run.path("plots/success_vs_tau.png"),
+        "success rate vs termination threshold",
+        "τ (m)",
+        "success rate",
+        &[curve("T^max", sr_max), curve("T^mean", sr_mean)],
+        false,
+    )?;
+    let mut sorted: Vec<f64> = results.iter().map(|r| r.summary.mpjpe_l).collect();
+    sorted.sort_by(f64::total_cmp);
+    let xs: Vec<f64> = (0..sorted.len()).map(|i| i as f64).collect();
+    let c = crate::plot::Curve { label: "MPJPE-l".into(), x: xs, mean: sorted, std: vec![0.0; results.len()] };
+    if results.len() > 1 {
+        crate::plot::draw(&run.path("plots/per_clip_errors.png"), "per-clip tracking error (sorted)", "clip", "MPJPE-l (m)", &[c], false)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,344 @@
+//! iLQG (iLQR) planner (thesis eq. 5.2; Tassa et al. 2012; MJPC's `ilqg` planner):
+//! 1. nominal rollout from the current state with the previous policy (warm start: the plan
+//!    shifted to the new time);
+//! 2. dynamics derivatives `A_t, B_t` by MuJoCo's `mjd_transitionFD`, all knots in parallel
+//!    (one `MjData` per worker), and the cost model by burn autodiff ([`crate::planners::cost`]);
+//! 3. backward pass with Levenberg-Marquardt regularisation ([`backward_pass`]);
+//! 4. forward pass: line search over α in parallel, `u = ū + αk + K(x ⊖ x̄)`, best kept if it
+//!    lowers the cost; the regularisation schedule of Tassa 2012 (II.F) either way.
+pub mod backward_pass;
+pub mod policy;
+pub mod settings;
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use burn::tensor::Device;
+use envs::tasks::Task;
+use envs::Sim;
+use nalgebra::{DMatrix, DVector};
+
+pub use backward_pass::{backward_pass, Gains};
+pub use policy::{state_difference, IlqgPolicy};
+pub use settings::IlqgSettings;
+
+use super::cost::{knot_cost, residual_gradients, KnotCost};
+use super::rollout::{interpolate, rollout, Trajectory};
+use super::{worker_count, IterStats, Planner, Policy};
+
+/// The iLQG planner.
+pub struct Ilqg {
+    settings: IlqgSettings,
+    device: Device,
+    workers: Vec<Sim>,
+    /// (nq, nv, nu, na, nr)
+    dims: (usize, usize, usize, usize, usize),
+    dt: f64,
+    ctrl_range: Vec<[f64; 2]>,
+    state: Vec<f64>,
+    nominal: Trajectory,
+    /// One candidate trajectory per line-search step.
+    candidates: Vec<Trajectory>,
+    policy: Option<IlqgPolicy>,
+    /// `A_t` // (horizon - 1, nx × nx)
+    a: Vec<DMatrix<f64>>,
+    /// `B_t` // (horizon - 1, nx × nu)
+    b: Vec<DMatrix<f64>>,
+    gains: Gains,
+    mu: f64,
+    delta: f64,
+}
+
+impl Ilqg {
+    /// A planner with these settings; [`Planner::allocate`] before use.
+    pub fn new(settings: IlqgSettings) -> Result<Self> {
+        Ok(Self {
+            settings,
+            device: crate::Backend::Flex.autodiff(),
+            workers: Vec::new(),
+            dims: (0, 0, 0, 0, 0),
+            dt: 0.0,
+            ctrl_range: Vec::new(),
+            state: Vec::new(),
+            nominal: Trajectory::default(),
+            candidates: Vec::new(),
+            policy: None,
+            a: Vec::new(),
+            b: Vec::new(),
+            gains: Gains::default(),
+            mu: 0.0,
+            delta: 1.0,
+        })
+    }
+
+    fn nx(&self) -> usize {
+        2 * self.dims.1 + self.dims.3
+    }
+
+    fn increase_mu(&mut self) {
+        let d0 = self.settings.regularization_factor;
+        self.delta = (self.delta * d0).max(d0);
+        self.mu = (self.mu * self.delta).max(self.settings.regularization_min);
+    }
+
+    fn decrease_mu(&mut self) {
+        let d0 = self.settings.regularization_factor;
+        self.delta = (self.delta / d0).min(1.0 / d0);
+        self.mu = if self.mu * self.delta > self.settings.regularization_min { self.mu * self.delta } else { 0.0 };
+    }
+
+    /// Dynamics derivatives and residual Jacobians of every knot, split across the workers.
+    fn derivatives(&mut self, task: &dyn Task, horizon: usize) -> Vec<(Vec<f64>, Vec<f64>)> {
+        let (nx, nu, nr) = (self.nx(), self.dims.2, self.dims.4);
+        let (eps, centered) = (self.settings.fd_eps, self.settings.fd_centered);
+        let nominal = &self.nominal;
+        let n_workers = self.workers.len();
+        let chunk = horizon.div_ceil(n_workers);
+        let mut out: Vec<Vec<(usize, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)>> = Vec::new();
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = self
+                .workers
+                .iter_mut()
+                .enumerate()
+                .map(|(w, sim)| {
+                    scope.spawn(move || {
+                        let mut res = Vec::new();
+                        for t in (w * chunk)..((w + 1) * chunk).min(horizon) {
+                            let (mut jx, mut ju) = (vec![0.0; nr * nx], vec![0.0; nr * nu]);
+                            sim.load_state(&nominal.states[t]);
+                            sim.kinematics();
+                            task.residual_jacobians(sim, nominal.states[t][0], &mut jx, &mut ju);
+                            let (mut a, mut b) = (Vec::new(), Vec::new());
+                            if t + 1 < horizon {
+                                a = vec![0.0; nx * nx];
+                                b = vec![0.0; nx * nu];
+                                sim.load_state(&nominal.states[t]);
+                                sim.transition_fd(&nominal.actions[t], eps, centered, &mut a, &mut b);
+                            }
+                            res.push((t, a, b, jx, ju));
+                        }
+                        res
+                    })
+                })
+                .collect();
+            out = handles.into_iter().map(|h| h.join().expect("derivative worker panicked")).collect();
+        });
+        let mut jac = vec![(Vec::new(), Vec::new()); horizon];
+        for (t, a, b, jx, ju) in out.into_iter().flatten() {
+            if t + 1 < horizon {
+                self.a[t] = DMatrix::from_row_slice(nx, nx, &a);
+                self.b[t] = DMatrix::from_row_slice(nx, nu, &b);
+            }
+            jac[t] = (jx, ju);
+        }
+        jac
+    }
+
+    /// Rolls out every line-search step in parallel; returns the index of the best candidate.
+    fn line_search(&mut self, task: &dyn Task, horizon: usize) -> Result<usize> {
+        let n = self.settings.linesearch_steps;
+        let alphas: Vec<f64> = (0..n).map(|i| self.settings.linesearch_ratio.powi(i as i32)).collect();
+        let (nominal, gains, state, range) = (&self.nominal, &self.gains, &self.state, &self.ctrl_range);
+        let model = self.workers[0].model().clone();
+        let dims = (self.dims.0, self.dims.1, self.dims.3);
+        let nx = self.nx();
+        let n_workers = self.workers.len();
+        let mut cands: Vec<&mut Trajectory> = self.candidates.iter_mut().take(n).collect();
+        let mut errors = Vec::new();
+        std::thread::scope(|scope| {
+            let mut handles = Vec::new();
+            let mut chunks: Vec<Vec<(usize, &mut Trajectory)>> = (0..n_workers).map(|_| Vec::new()).collect();
+            for (i, c) in cands.drain(..).enumerate() {
+                chunks[i % n_workers].push((i, c));
+            }
+            for (sim, chunk) in self.workers.iter_mut().zip(chunks) {
+                let (alphas, model) = (&alphas, model.clone());
+                handles.push(scope.spawn(move || -> Result<()> {
+                    let mut dx = vec![0.0; nx];
+                    for (i, traj) in chunk {
+                        traj.horizon = horizon;
+                        let alpha = alphas[i];
+                        rollout(sim, task, state, range, traj, |t, x, u| {
+                            u.copy_from_slice(&nominal.actions[t]);
+                            state_difference(&model, dims, x, &nominal.states[t], &mut dx);
+                            let du = &gains.big_k[t] * DVector::from_column_slice(&dx) + &gains.k[t] * alpha;
+                            for (a, d) in u.iter_mut().zip(du.iter()) {
+                                *a += d;
+                            }
+                        })?;
+                    }
+                    Ok(())
+                }));
+            }
+            errors = handles.into_iter().map(|h| h.join().expect("rollout worker panicked")).collect();
+        });
+        for e in errors {
+            e?;
+        }
+        let best = (0..n).min_by(|&i, &j| self.candidates[i].total.total_cmp(&self.candidates[j].total)).expect("n >= 1");
+        Ok(best)
+    }
+
+    fn snapshot(&self, horizon: usize) -> IlqgPolicy {
+        IlqgPolicy {
+            model: self.workers[0].model().clone(),
+            times: self.nominal.states[..horizon].iter().map(|s| s[0]).collect(),
+            states: self.nominal.states[..horizon].to_vec(),
+            actions: self.nominal.actions[..horizon].to_vec(),
+            gains: self.gains.big_k.clone(),
+            ctrl_range: self.ctrl_range.clone(),
+            dims: (self.dims.0, self.dims.1, self.dims.3),
+        }
+    }
+}
+
+impl Planner for Ilqg {
+    fn name(&self) -> &'static str {
+        "ilqg"
+    }
+
+    fn allocate(&mut self, sim: &Sim, task: &dyn Task, max_horizon: usize) {
+        let (nq, nv, nu, na) = sim.dims();
+        let nr = task.residual_dim();
+        self.dims = (nq, nv, nu, na, nr);
+        self.dt = sim.timestep();
+        self.ctrl_range = sim.ctrl_range();
+        self.workers = (0..worker_count(self.settings.workers)).map(|_| sim.fork()).collect();
+        let sd = 1 + nq + nv + na;
+        self.state = vec![0.0; sd];
+        self.nominal = Trajectory::allocate(max_horizon, sd, nu, nr);
+        self.candidates = (0..self.settings.linesearch_steps).map(|_| Trajectory::allocate(max_horizon, sd, nu, nr)).collect();
+        let nx = 2 * nv + na;
+        self.a = vec![DMatrix::zeros(nx, nx); max_horizon];
+        self.b = vec![DMatrix::zeros(nx, nu); max_horizon];
+    }
+
+    fn reset(&mut self, horizon: usize, initial_action: Option<&[f64]>) {
+        for u in self.nominal.actions.iter_mut().take(horizon) {
+            match initial_action {
+                Some(a) => u.copy_from_slice(a),
+                None => u.fill(0.0),
+            }
+        }
+        self.policy = None;
+        self.gains = Gains::default();
+        self.mu = 0.0;
+        self.delta = 1.0;
+    }
+
+    fn set_state(&mut self, state: &[f64]) {
+        self.state.copy_from_slice(state);
+    }
+
+    fn optimize_policy(&mut self, task: &dyn Task, horizon: usize) -> Result<IterStats> {
+        if horizon < 2 || horizon > self.nominal.states.len() {
+            bail!("ilqg: horizon {horizon} outside [2, {}] (allocate a longer one)", self.nominal.states.len());
+        }
+        let t_start = Instant::now();
+        let mut stats = IterStats::default();
+        // 1. nominal rollout: the previous policy (with feedback) shifted to the new time
+        let t0 = Instant::now();
+        let previous = self.policy.clone();
+        let (t_now, dt) = (self.state[0], self.dt);
+        let open_loop: Vec<Vec<f64>> = self.nominal.actions[..horizon].to_vec();
+        let range = self.ctrl_range.clone();
+        self.nominal.horizon = horizon;
+        let state = self.state.clone();
+        rollout(&mut self.workers[0], task, &state, &range, &mut self.nominal, |t, x, u| match &previous {
+            Some(p) => p.action(u, Some(x), t_now + t as f64 * dt),
+            None => u.copy_from_slice(&open_loop[t]),
+        })?;
+        if self.nominal.failed {
+            // an unstable warm start: fall back to holding the first action
+            let hold = open_loop[0].clone();
+            rollout(&mut self.workers[0], task, &state, &range, &mut self.nominal, |_, _, u| u.copy_from_slice(&hold))?;
+        }
+        stats.cost_before = self.nominal.total;
+        stats.rollouts_s += t0.elapsed().as_secs_f64();
+
+        // 2. derivatives
+        let t1 = Instant::now();
+        let jac = self.derivatives(task, horizon);
+        stats.derivatives_s = t1.elapsed().as_secs_f64();
+        let t2 = Instant::now();
+        let grads = residual_gradients(task.terms(), &self.nominal.residuals[..horizon], &self.device);
+        let (nx, nu) = (self.nx(), self.dims.2);
+        let costs: Vec<KnotCost> =
+            (0..horizon).map(|t| knot_cost(task.terms(), &self.nominal.residuals[t], &grads[t], &jac[t].0, &jac[t].1, nx, nu)).collect();
+        stats.cost_derivatives_s = t2.elapsed().as_secs_f64();
+
+        // 3. backward pass, raising μ until Q_uu is positive definite
+        let t3 = Instant::now();
+        let gains = loop {
+            match backward_pass(&self.a[..horizon - 1], &self.b[..horizon - 1], &costs, self.mu) {
+                Some(g) => break Some(g),
+                None => {
+                    self.increase_mu();
+                    if self.mu > self.settings.regularization_max {
+                        break None;
+                    }
+                }
+            }
+        };
+        stats.backward_s = t3.elapsed().as_secs_f64();
+        let Some(gains) = gains else {
+            self.mu = self.settings.regularization_max;
+            stats.cost_after = stats.cost_before;
+            stats.regularization = self.mu;
+            self.policy = Some(self.snapshot(horizon));
+            stats.total_s = t_start.elapsed().as_secs_f64();
+            return Ok(stats);
+        };
+        self.gains = gains;
+
+        // 4. line search
+        let t4 = Instant::now();
+        let best = self.line_search(task, horizon)?;
+        stats.rollouts_s += t4.elapsed().as_secs_f64();
+        if self.candidates[best].total < self.nominal.total {
+            std::mem::swap(&mut self.nominal, &mut self.candidates[best]);
+            stats.step = self.settings.linesearch_ratio.powi(best as i32);
+            self.decrease_mu();
+        } else {
+            stats.step = 0.0;
+            self.gains.k.iter_mut().for_each(|k| k.fill(0.0));
+            self.increase_mu();
+        }
+        stats.cost_after = self.nominal.total;
+        stats.regularization = self.mu;
+        self.policy = Some(self.snapshot(horizon));
+        stats.total_s = t_start.elapsed().as_secs_f64();
+        Ok(stats)
+    }
+
+    fn action_from_policy(&self, action: &mut [f64], state: Option<&[f64]>, time: f64) {
+        match &self.policy {
+            Some(p) => p.action(action, state, time),
+            None => {
+                let mut tmp = vec![0.0; action.len()];
+                interpolate(&self.nominal.actions[..self.nominal.horizon.max(1)], self.state[0], self.dt, time, &mut tmp);
+                action.copy_from_slice(&tmp);
+            }
+        }
+    }
+
+    fn policy(&self) -> Box<dyn Policy> {
+        match &self.policy {
+            Some(p) => Box::new(p.clone()),
+            None => Box::new(IlqgPolicy {
+                model: Arc::clone(self.workers[0].model()),
+                times: vec![self.state[0]],
+                states: vec![self.state.clone()],
+                actions: vec![self.nominal.actions[0].clone()],
+                gains: Vec::new(),
+                ctrl_range: self.ctrl_range.clone(),
+                dims: (self.dims.0, self.dims.1, self.dims.3),
+            }),
+        }
+    }
+
+    fn best_trajectory(&self) -> Option<&Trajectory> {
+        (self.nominal.horizon > 0).then_some(&self.nominal)
+    }
+}

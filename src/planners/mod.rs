@@ -1,0 +1,113 @@
+//! Planners behind one small interface (MuJoCo MPC's `Planner`): the agent sets the state,
+//! asks for planning iterations and reads actions; it knows nothing of the planner's insides.
+//! A new planner is one module plus one line in [`by_name`].
+//!
+//! - [`ilqg`]: iLQG (iLQR) with MuJoCo finite-difference dynamics derivatives (eq. 5.2).
+//! - [`sampling`]: predictive sampling (MJPC's baseline planner).
+//! - [`cost`]: cost derivatives (burn autodiff gradient, Gauss-Newton Hessian).
+//! - [`rollout`]: trajectories and parallel rollouts shared by the planners.
+pub mod cost;
+pub mod ilqg;
+pub mod rollout;
+pub mod sampling;
+
+use anyhow::{bail, Result};
+use envs::tasks::Task;
+use envs::Sim;
+use serde::{Deserialize, Serialize};
+
+pub use rollout::Trajectory;
+
+/// Timings and outcome of one planning iteration (seconds).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct IterStats {
+    /// Nominal cost before the iteration.
+    pub cost_before: f64,
+    /// Nominal cost after the iteration.
+    pub cost_after: f64,
+    /// Dynamics derivatives (mjd_transitionFD over the horizon).
+    pub derivatives_s: f64,
+    /// Cost derivatives (autodiff gradient + Gauss-Newton assembly).
+    pub cost_derivatives_s: f64,
+    /// Backward pass (Riccati recursion, regularisation retries included).
+    pub backward_s: f64,
+    /// Rollouts (nominal + line search or candidates).
+    pub rollouts_s: f64,
+    /// Whole iteration.
+    pub total_s: f64,
+    /// Line-search step accepted (iLQG), or the index of the best candidate (sampling).
+    pub step: f64,
+    /// Regularisation after the iteration (iLQG).
+    pub regularization: f64,
+}
+
+/// A time-varying feedback policy the agent can query without the planner (a snapshot).
+pub trait Policy: Send + Sync {
+    /// Writes the action for `time`; `state` (`[time, qpos, qvel, act]`) enables feedback.
+    fn action(&self, action: &mut [f64], state: Option<&[f64]>, time: f64);
+}
+
+/// The planner interface.
+pub trait Planner: Send {
+    /// Registry name.
+    fn name(&self) -> &'static str;
+    /// Sizes every buffer once for `max_horizon` knots (one worker `Sim` per thread).
+    fn allocate(&mut self, sim: &Sim, task: &dyn Task, max_horizon: usize);
+    /// Zeroes the nominal plan (or fills it with `initial_action`).
+    fn reset(&mut self, horizon: usize, initial_action: Option<&[f64]>);
+    /// The state to plan from: `[time, qpos, qvel, act]`.
+    fn set_state(&mut self, state: &[f64]);
+    /// One planning iteration.
+    fn optimize_policy(&mut self, task: &dyn Task, horizon: usize) -> Result<IterStats>;
+    /// The action of the current plan at `time` (`state` for feedback, `None`: open loop).
+    fn action_from_policy(&self, action: &mut [f64], state: Option<&[f64]>, time: f64);
+    /// A snapshot of the current policy for another thread (asynchronous MPC).
+    fn policy(&self) -> Box<dyn Policy>;
+    /// The nominal trajectory, for logging only.
+    fn best_trajectory(&self) -> Option<&Trajectory>;
+}
+
+/// Which planner, with its settings (run config `[planner]`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(tag = "name", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PlannerConfig {
+    /// iLQG.
+    Ilqg(ilqg::IlqgSettings),
+    /// Predictive sampling.
+    Sampling(sampling::SamplingSettings),
+}
+
+/// Builds a planner by name from its settings.
+pub fn by_name(cfg: &PlannerConfig) -> Result<Box<dyn Planner>> {
+    Ok(match cfg {
+        PlannerConfig::Ilqg(s) => Box::new(ilqg::Ilqg::new(s.clone())?),
+        PlannerConfig::Sampling(s) => Box::new(sampling::Sampling::new(s.clone())?),
+    })
+}
+
+/// Number of worker threads: `requested`, or every core when 0.
+pub fn worker_count(requested: usize) -> usize {
+    if requested > 0 {
+        requested
+    } else {
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    }
+}
+
+/// One synchronous MPC tick: plan `iterations` times from `state`, then read the action.
+pub fn control_tick(
+    p: &mut dyn Planner,
+    task: &dyn Task,
+    state: &[f64],
+    ctrl: &mut [f64],
+    horizon: usize,
+    iterations: usize,
+) -> Result<Vec<IterStats>> {
+    if iterations == 0 {
+        bail!("control_tick: at least one planner iteration per step");
+    }
+    p.set_state(state);
+    let stats = (0..iterations).map(|_| p.optimize_policy(task, horizon)).collect::<Result<Vec<_>>>()?;
+    p.action_from_policy(ctrl, Some(state), state[0]);
+    Ok(stats)
+}

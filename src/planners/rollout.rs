@@ -1,0 +1,99 @@
+//! Trajectories and rollouts shared by the planners.
+use anyhow::Result;
+use envs::tasks::Task;
+use envs::Sim;
+
+/// A planned trajectory of `horizon` knots.
+#[derive(Clone, Debug, Default)]
+pub struct Trajectory {
+    /// Knots.
+    pub horizon: usize,
+    /// States `[time, qpos, qvel, act]` // (horizon, 1 + nq + nv + na)
+    pub states: Vec<Vec<f64>>,
+    /// Actions // (horizon, nu); the last knot repeats the one before (terminal cost only)
+    pub actions: Vec<Vec<f64>>,
+    /// Residuals // (horizon, dim_r)
+    pub residuals: Vec<Vec<f64>>,
+    /// Cost per knot // (horizon)
+    pub costs: Vec<f64>,
+    /// Sum of `costs`.
+    pub total: f64,
+    /// Whether the rollout became unstable (its cost is then +inf).
+    pub failed: bool,
+}
+
+impl Trajectory {
+    /// Buffers for `horizon` knots.
+    pub fn allocate(horizon: usize, state_dim: usize, nu: usize, nr: usize) -> Self {
+        Self {
+            horizon,
+            states: vec![vec![0.0; state_dim]; horizon],
+            actions: vec![vec![0.0; nu]; horizon],
+            residuals: vec![vec![0.0; nr]; horizon],
+            costs: vec![0.0; horizon],
+            total: 0.0,
+            failed: false,
+        }
+    }
+}
+
+/// Simulates `traj.horizon` knots from `start`, taking each action from `policy(k, state,
+/// action)` (which may read the state to apply feedback) and clamping it to `ctrl_range`,
+/// and records states, actions, residuals and costs. The terminal knot repeats the last action.
+pub fn rollout(
+    sim: &mut Sim,
+    task: &dyn Task,
+    start: &[f64],
+    ctrl_range: &[[f64; 2]],
+    traj: &mut Trajectory,
+    mut policy: impl FnMut(usize, &[f64], &mut [f64]),
+) -> Result<()> {
+    sim.load_state(start);
+    traj.failed = false;
+    traj.total = 0.0;
+    let h = traj.horizon;
+    for k in 0..h {
+        sim.read_state(&mut traj.states[k]);
+        if k + 1 < h {
+            let (states, actions) = (&traj.states, &mut traj.actions);
+            policy(k, &states[k], &mut actions[k]);
+            for (u, r) in actions[k].iter_mut().zip(ctrl_range) {
+                *u = u.clamp(r[0], r[1]);
+            }
+        } else if k > 0 {
+            let last = traj.actions[k - 1].clone();
+            traj.actions[k].copy_from_slice(&last);
+        }
+        sim.step1(&traj.actions[k]);
+        let time = traj.states[k][0];
+        task.residual(sim, time, &traj.actions[k], &mut traj.residuals[k]);
+        traj.costs[k] = task.cost(&traj.residuals[k]);
+        traj.total += traj.costs[k];
+        if k + 1 < h && sim.step2().is_err() {
+            traj.failed = true;
+            traj.total = f64::INFINITY;
+            return Ok(());
+        }
+    }
+    if !traj.total.is_finite() {
+        traj.failed = true;
+        traj.total = f64::INFINITY;
+    }
+    Ok(())
+}
+
+/// Linear interpolation of a knot sequence `values` (at `t0 + k·dt`) at time `t`, clamped at
+/// both ends.
+pub fn interpolate(values: &[Vec<f64>], t0: f64, dt: f64, t: f64, out: &mut [f64]) {
+    let n = values.len();
+    if n == 0 {
+        return;
+    }
+    let x = ((t - t0) / dt).clamp(0.0, (n - 1) as f64);
+    let i = (x.floor() as usize).min(n - 1);
+    let j = (i + 1).min(n - 1);
+    let w = x - i as f64;
+    for (o, (a, b)) in out.iter_mut().zip(values[i].iter().zip(&values[j])) {
+        *o = a + w * (b - a);
+    }
+}

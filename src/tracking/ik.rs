@@ -1,0 +1,131 @@
+//! Episode initialisation (thesis section 5.4): `q0` by inverse kinematics on the first
+//! frame's sites (damped least squares on MuJoCo site Jacobians, Buss 2004), `v0` by finite
+//! differences of IK on the first two frames.
+use anyhow::{bail, Result};
+use envs::Sim;
+use mujoco_rs::prelude::*;
+use nalgebra::{DMatrix, DVector};
+
+/// IK settings.
+#[derive(Clone, Debug)]
+pub struct IkSettings {
+    /// Damping λ of `Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e`.
+    pub damping: f64,
+    /// Iterations at most.
+    pub max_iters: usize,
+    /// Stop when the mean site error falls below this (metres).
+    pub tol: f64,
+}
+
+impl Default for IkSettings {
+    fn default() -> Self {
+        Self { damping: 0.03, max_iters: 200, tol: 1e-4 }
+    }
+}
+
+/// The outcome of one IK solve.
+#[derive(Clone, Debug)]
+pub struct IkResult {
+    /// Joint configuration (`nq`).
+    pub qpos: Vec<f64>,
+    /// Mean site error after the solve (metres).
+    pub mean_error: f64,
+    /// Largest site error after the solve (metres).
+    pub max_error: f64,
+    /// Iterations used.
+    pub iters: usize,
+}
+
+fn site_errors(sim: &Sim, sites: &[usize], targets: &[[f64; 3]]) -> (Vec<f64>, f64, f64) {
+    let xpos = sim.data().site_xpos();
+    let mut e = Vec::with_capacity(3 * sites.len());
+    let (mut sum, mut max) = (0.0, 0.0f64);
+    for (s, t) in sites.iter().zip(targets) {
+        let d = [t[0] - xpos[*s][0], t[1] - xpos[*s][1], t[2] - xpos[*s][2]];
+        let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        sum += n;
+        max = max.max(n);
+        e.extend_from_slice(&d);
+    }
+    (e, sum / sites.len() as f64, max)
+}
+
+/// Solves for `qpos` placing `sites` at `targets`, starting from `init` (`nq`), keeping hinge
+/// and slide joints inside their ranges. Leaves `sim` at the solution (velocities zeroed).
+pub fn solve(sim: &mut Sim, sites: &[usize], targets: &[[f64; 3]], init: &[f64], s: &IkSettings) -> Result<IkResult> {
+    let (nq, nv, _, _) = sim.dims();
+    if init.len() != nq || sites.len() != targets.len() || sites.is_empty() {
+        bail!("ik: init has {} values for nq = {nq}, {} sites for {} targets", init.len(), sites.len(), targets.len());
+    }
+    let m = sim.model().clone();
+    sim.data_mut().qpos_mut().copy_from_slice(init);
+    sim.data_mut().qvel_mut().fill(0.0);
+    let mut iters = 0;
+    let lambda2 = s.damping * s.damping;
+    loop {
+        sim.data_mut().kinematics();
+        sim.data_mut().com_pos();
+        let (e, mean, max) = site_errors(sim, sites, targets);
+        if mean < s.tol || iters >= s.max_iters {
+            return Ok(IkResult { qpos: sim.data().qpos().to_vec(), mean_error: mean, max_error: max, iters });
+        }
+        let mut jac = DMatrix::<f64>::zeros(3 * sites.len(), nv);
+        for (k, &site) in sites.iter().enumerate() {
+            let (jp, _) = sim.data().jac_site(true, false, site);
+            for i in 0..3 {
+                for j in 0..nv {
+                    jac[(3 * k + i, j)] = jp[i * nv + j];
+                }
+            }
+        }
+        let e = DVector::from_vec(e);
+        let jjt = &jac * jac.transpose() + DMatrix::<f64>::identity(3 * sites.len(), 3 * sites.len()) * lambda2;
+        let Some(y) = jjt.cholesky().map(|c| c.solve(&e)) else { bail!("ik: J Jᵀ + λ² I is not positive definite") };
+        let dq = jac.transpose() * y;
+        let mut qpos = sim.data().qpos().to_vec();
+        m.integrate_pos(&mut qpos, dq.as_slice(), 1.0);
+        clamp_to_ranges(sim, &mut qpos);
+        sim.data_mut().qpos_mut().copy_from_slice(&qpos);
+        iters += 1;
+    }
+}
+
+/// Clamps limited hinge/slide joints into their ranges.
+pub fn clamp_to_ranges(sim: &Sim, qpos: &mut [f64]) {
+    let m = sim.model().ffi();
+    for j in 0..m.njnt as usize {
+        // SAFETY: per-joint arrays have njnt entries (range: 2·njnt).
+        let (ty, limited, adr, lo, hi) = unsafe {
+            (
+                *m.jnt_type.add(j),
+                *m.jnt_limited.add(j),
+                *m.jnt_qposadr.add(j) as usize,
+                *m.jnt_range.add(2 * j),
+                *m.jnt_range.add(2 * j + 1),
+            )
+        };
+        let hinge_or_slide = ty as u32 == MjtJoint::mjJNT_HINGE as u32 || ty as u32 == MjtJoint::mjJNT_SLIDE as u32;
+        if hinge_or_slide && limited {
+            qpos[adr] = qpos[adr].clamp(lo, hi);
+        }
+    }
+}
+
+/// `(q0, v0)` for a clip: IK on frame 0 (from `init`), IK on frame 1 warm-started at `q0`,
+/// `v0 = (q1 ⊖ q0)/dt`.
+pub fn initial_state(
+    sim: &mut Sim,
+    sites: &[usize],
+    frame0: &[[f64; 3]],
+    frame1: &[[f64; 3]],
+    dt: f64,
+    init: &[f64],
+    s: &IkSettings,
+) -> Result<(IkResult, Vec<f64>)> {
+    let r0 = solve(sim, sites, frame0, init, s)?;
+    let r1 = solve(sim, sites, frame1, &r0.qpos, s)?;
+    let (_, nv, _, _) = sim.dims();
+    let mut v0 = vec![0.0; nv];
+    sim.model().differentiate_pos_into(dt, &r0.qpos, &r1.qpos, &mut v0);
+    Ok((r0, v0))
+}

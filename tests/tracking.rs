@@ -1,0 +1,91 @@
+//! Motion imitation end to end: the shared CMU clips load, IK reproduces the first frame, and
+//! a short MPC run tracks the walk. The clips are found through `$EMBODIED_MOTIONS` (default
+//! `../shared/motions/cmu`); tests that need them skip with a message when they are absent.
+mod common;
+use std::path::PathBuf;
+
+use common::{run, text};
+use embodied::experiments::track::{self, TrackConfig};
+use envs::motion::{clips_in, Motion};
+
+fn motions() -> Option<PathBuf> {
+    let dir = std::env::var_os("EMBODIED_MOTIONS").map(PathBuf::from).unwrap_or_else(|| common::root().join("../shared/motions/cmu"));
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!("SKIPPED: no motion clips at {} (set EMBODIED_MOTIONS to the CMU keyframe folder)", dir.display());
+        None
+    }
+}
+
+fn config() -> TrackConfig {
+    embodied::config::load(&common::root().join(track::DEFAULT_CONFIG), &[]).unwrap().config
+}
+
+#[test]
+fn every_shared_clip_loads_with_its_frame_count() {
+    let Some(dir) = motions() else { return };
+    let expected =
+        [("jump", 121), ("spin_kick", 115), ("cartwheel1", 78), ("crouch_flip", 145), ("monkey_flip", 260), ("run", 39), ("walk", 510)];
+    let clips = clips_in(&dir).unwrap();
+    assert_eq!(clips.len(), 7);
+    for c in clips {
+        let m = Motion::load(&c).unwrap();
+        let (_, n) = expected.iter().find(|(name, _)| *name == m.name).unwrap_or_else(|| panic!("unexpected clip {}", m.name));
+        assert_eq!(m.len(), *n, "{}", m.name);
+        assert_eq!(m.qpos0.as_ref().map(Vec::len), Some(28));
+        assert_eq!(m.qvel0.as_ref().map(Vec::len), Some(27));
+    }
+}
+
+#[test]
+fn ik_reproduces_the_first_frame_of_walk() {
+    let Some(dir) = motions() else { return };
+    let mut cfg = config();
+    cfg.model = common::root().join(&cfg.model);
+    let ep = track::episode(&cfg, &dir.join("CMU-CMU-137-137_40_poses.xml")).unwrap();
+    let (mean, max) = ep.ik_error;
+    eprintln!("walk frame 0 IK: mean {mean:.4} m, max {max:.4} m");
+    assert!(mean < 0.02, "mean site error {mean} m >= 2 cm");
+    assert!(max < 0.08, "max site error {max} m");
+}
+
+#[test]
+fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
+    let Some(dir) = motions() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let walk = dir.join("CMU-CMU-137-137_40_poses.xml");
+    let out = tmp.path().join("ilqg");
+    let o = run(env!("CARGO_BIN_EXE_track"), &["--motion", walk.to_str().unwrap(), "--seconds", "0.4", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let walk_s = &s["clips"]["walk"];
+    assert_eq!(walk_s["planner"], "ilqg");
+    assert!(walk_s["mpjpe_g"].as_f64().unwrap() < 0.08, "{walk_s}");
+    assert_eq!(walk_s["success_max_0_5"], true);
+    for f in ["metrics.csv", "recording.rrd", "results.csv", "success_vs_tau.csv", "plots/success_vs_tau.png"] {
+        assert!(out.join(f).exists(), "missing {f}");
+    }
+    let out = tmp.path().join("sampling");
+    let o = run(
+        env!("CARGO_BIN_EXE_track"),
+        &["runs/track/sampling.toml", "--motion", "walk", "--seconds", "0.2", "--out", out.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["clips"]["walk"]["planner"], "sampling");
+}
+
+#[test]
+fn bad_motion_inputs_are_clear_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = tmp.path().join("bad.xml");
+    std::fs::write(&bad, "<mujoco><keyframe><key name=\"x_1\" mpos=\"1 2 3\"/><key name=\"x_2\" mpos=\"1 2 3\"/></keyframe></mujoco>")
+        .unwrap();
+    let o = run(env!("CARGO_BIN_EXE_track"), &["--motion", bad.to_str().unwrap(), "--out", tmp.path().join("o").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("bad.xml") && text(&o).contains("expected 48"), "{}", text(&o));
+    let o = run(env!("CARGO_BIN_EXE_track"), &["--motion", "no_such_clip", "--out", tmp.path().join("p").to_str().unwrap()]);
+    assert!(!o.status.success() && text(&o).contains("no_such_clip"), "{}", text(&o));
+    assert!(!text(&o).contains("panicked"));
+}
