@@ -89,3 +89,82 @@ fn bad_motion_inputs_are_clear_errors() {
     assert!(!o.status.success() && text(&o).contains("no_such_clip"), "{}", text(&o));
     assert!(!text(&o).contains("panicked"));
 }
+
+#[test]
+fn async_mode_and_a_custom_site_map_run() {
+    let Some(dir) = motions() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let walk = dir.join("CMU-CMU-137-137_40_poses.xml");
+    // the same humanoid given as "another model" with a 5-marker site map
+    let map = tmp.path().join("map.toml");
+    std::fs::write(&map, "pelvis = \"tracking[pelvis]\"\nhead = \"tracking[head]\"\nlhand = \"tracking[lhand]\"\nrhand = \"tracking[rhand]\"\nltoe = \"tracking[ltoe]\"\n").unwrap();
+    let model = common::root().join("envs/assets/simple_humanoid.xml");
+    let out = tmp.path().join("async");
+    let o = run(
+        env!("CARGO_BIN_EXE_track"),
+        &[
+            "--motion",
+            walk.to_str().unwrap(),
+            "--seconds",
+            "0.3",
+            "--model",
+            model.to_str().unwrap(),
+            "--site-map",
+            map.to_str().unwrap(),
+            "--set",
+            "mode=\"async\"",
+            "--set",
+            "slowdown=3.0",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["mode"], "async");
+    assert_eq!(s["config"]["site_map"].as_object().unwrap().len(), 5);
+    let w = &s["clips"]["walk"];
+    assert!(w["frames"].as_u64().unwrap() >= 17, "{w}");
+    assert!(w["mpjpe_g"].as_f64().unwrap() < 0.15, "{w}");
+    // a site map naming a site the model lacks is a clear error
+    std::fs::write(&map, "pelvis = \"no_such_site\"\n").unwrap();
+    let o = run(
+        env!("CARGO_BIN_EXE_track"),
+        &[
+            "--motion",
+            walk.to_str().unwrap(),
+            "--model",
+            model.to_str().unwrap(),
+            "--site-map",
+            map.to_str().unwrap(),
+            "--out",
+            tmp.path().join("x").to_str().unwrap(),
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("no site named 'no_such_site'"), "{}", text(&o));
+}
+
+#[test]
+fn sync_mode_is_deterministic() {
+    let Some(dir) = motions() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let walk = dir.join("CMU-CMU-137-137_40_poses.xml");
+    let errors = |name: &str| -> Vec<String> {
+        let out = tmp.path().join(name);
+        let o = run(env!("CARGO_BIN_EXE_track"), &["--motion", walk.to_str().unwrap(), "--seconds", "0.2", "--out", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", text(&o));
+        // step, errors/mean, errors/max, cost/total (not the wall-time or timing columns)
+        std::fs::read_to_string(out.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let c: Vec<&str> = l.split(',').collect();
+                format!("{},{},{},{}", c[0], c[2], c[3], c[4])
+            })
+            .collect()
+    };
+    let (a, b) = (errors("a"), errors("b"));
+    assert!(a.len() > 10);
+    assert_eq!(a, b);
+}

@@ -39,7 +39,7 @@ fn main() {
         let nx = 2 * nv + na;
         let ctrl = track::hold_controls(&ep.sim)[..nu].to_vec();
         let state = ep.sim.state();
-        for threads in [1usize, 2] {
+        let floor = |threads: usize| -> f64 {
             let t = Instant::now();
             for _ in 0..args.reps {
                 std::thread::scope(|s| {
@@ -55,26 +55,12 @@ fn main() {
                     }
                 });
             }
-            line(&format!("transition_fd_horizon_{threads}t_s"), t.elapsed().as_secs_f64() / args.reps as f64, "s");
-        }
-        let floor2 = {
-            let t = Instant::now();
-            for _ in 0..args.reps {
-                std::thread::scope(|s| {
-                    for w in 0..2 {
-                        let (mut sim, ctrl, state) = (ep.sim.fork(), &ctrl, &state);
-                        s.spawn(move || {
-                            let (mut a, mut b) = (vec![0.0; nx * nx], vec![0.0; nx * nu]);
-                            for _ in (w..horizon - 1).step_by(2) {
-                                sim.load_state(state);
-                                sim.transition_fd(ctrl, 1e-6, false, &mut a, &mut b);
-                            }
-                        });
-                    }
-                });
-            }
             t.elapsed().as_secs_f64() / args.reps as f64
         };
+        let floor1 = floor(1);
+        line("transition_fd_horizon_1t_s", floor1, "s");
+        let floor2 = floor(2);
+        line("transition_fd_horizon_2t_s", floor2, "s");
         let r = track::track_clip(&cfg, &cfg.motion, None, None, 0.0)?;
         line("realtime_factor", r.summary.realtime_factor, "x");
         line("mpjpe_g", r.summary.mpjpe_g, "m");

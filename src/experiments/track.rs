@@ -437,6 +437,9 @@ pub fn load_config(args: &RunArgs, targs: &TrackArgs) -> Result<TrackConfig> {
 
 /// `track`: one clip (default) or `--eval DIR`. Returns the exit code.
 pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
+    if args.resume {
+        bail!("--resume: tracking runs keep no checkpoints (MPC has no training state); rerun the clip instead");
+    }
     let cfg = load_config(args, targs)?;
     install_stop_handler();
     let clips = match &targs.eval {

@@ -29,23 +29,23 @@ pub fn backward_pass(a: &[DMatrix<f64>], b: &[DMatrix<f64>], costs: &[KnotCost],
     let mut gains = Gains { k: vec![DVector::zeros(nu); h - 1], big_k: vec![DMatrix::zeros(0, 0); h - 1], dv: [0.0; 2] };
     for t in (0..h - 1).rev() {
         let (at, bt, c) = (&a[t], &b[t], &costs[t]);
-        let at_t = at.transpose();
-        let bt_t = bt.transpose();
+        // tr_mul (Aᵀ·M) avoids materialising transposes; V_xx·A and V_xx·B are shared
         let vxx_a = &vxx * at;
-        let qx = &c.lx + &at_t * &vx;
-        let qu = &c.lu + &bt_t * &vx;
-        let qxx = &c.lxx + &at_t * &vxx_a;
-        let qux = &c.lux + &bt_t * &vxx_a;
-        let quu = &c.luu + &bt_t * &vxx * bt;
+        let vxx_b = &vxx * bt;
+        let qx = &c.lx + at.tr_mul(&vx);
+        let qu = &c.lu + bt.tr_mul(&vx);
+        let qxx = &c.lxx + at.tr_mul(&vxx_a);
+        let qux = &c.lux + bt.tr_mul(&vxx_a);
+        let quu = &c.luu + bt.tr_mul(&vxx_b);
         let quu_reg = &quu + DMatrix::<f64>::identity(nu, nu) * mu;
         let chol = quu_reg.cholesky()?;
         let k = -chol.solve(&qu);
         let big_k = -chol.solve(&qux);
         gains.dv[0] += k.dot(&qu);
         gains.dv[1] += 0.5 * k.dot(&(&quu * &k));
-        let kt = big_k.transpose();
-        vx = &qx + &kt * &quu * &k + &kt * &qu + qux.transpose() * &k;
-        vxx = &qxx + &kt * &quu * &big_k + &kt * &qux + qux.transpose() * &big_k;
+        // V_x = Q_x + Kᵀ(Q_uu k + Q_u) + Q_uxᵀ k;  V_xx = Q_xx + Kᵀ(Q_uu K + Q_ux) + Q_uxᵀ K
+        vx = &qx + big_k.tr_mul(&(&quu * &k + &qu)) + qux.tr_mul(&k);
+        vxx = &qxx + big_k.tr_mul(&(&quu * &big_k + &qux)) + qux.tr_mul(&big_k);
         vxx = (&vxx + vxx.transpose()) * 0.5;
         gains.k[t] = k;
         gains.big_k[t] = big_k;
