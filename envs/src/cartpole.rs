@@ -9,7 +9,7 @@ use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::{assets, check_action, BoxSpace, Env, EnvError, Sim, Space, Step};
+use crate::{assets, check_step, BoxSpace, Env, EnvError, Sim, Space, Step};
 
 /// Which reward the cart-pole pays.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -174,13 +174,7 @@ impl Env for Cartpole {
         Ok(self.observation())
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        if !self.started {
-            return Err(EnvError::NeedsReset("before the first reset"));
-        }
-        if self.done {
-            return Err(EnvError::NeedsReset("after the episode ended"));
-        }
-        check_action(&self.act_space, action)?;
+        check_step(self.started, self.done, &self.act_space, action)?;
         let u = action[0] as f64;
         self.sim.step(&[u], self.cfg.frame_skip)?;
         self.steps += 1;

@@ -89,6 +89,18 @@ pub trait Env {
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError>;
 }
 
+/// The checks every env's `step` starts with: an episode is running (`started` and not
+/// `done`) and `action` lies in `space`.
+pub fn check_step(started: bool, done: bool, space: &Space, action: &[f32]) -> Result<(), EnvError> {
+    if !started {
+        return Err(EnvError::NeedsReset("before the first reset"));
+    }
+    if done {
+        return Err(EnvError::NeedsReset("after the episode ended"));
+    }
+    check_action(space, action)
+}
+
 /// Checks `action` against `space`, the error every env's `step` returns for a bad action.
 pub fn check_action(space: &Space, action: &[f32]) -> Result<(), EnvError> {
     if space.contains(action) {

@@ -2,7 +2,7 @@
 //! (gym/envs/classic_control/continuous_mountain_car.py, TimeLimit 999).
 use rand::{rngs::StdRng, Rng, SeedableRng};
 
-use crate::{check_action, BoxSpace, Env, EnvError, Space, Step};
+use crate::{check_step, BoxSpace, Env, EnvError, Space, Step};
 
 /// Gym's constants.
 pub const MIN_POSITION: f32 = -1.2;
@@ -105,13 +105,7 @@ impl Env for MountainCarContinuous {
         Ok(self.state.to_vec())
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        if !self.started {
-            return Err(EnvError::NeedsReset("before the first reset"));
-        }
-        if self.done {
-            return Err(EnvError::NeedsReset("after the episode ended"));
-        }
-        check_action(&self.act_space, action)?;
+        check_step(self.started, self.done, &self.act_space, action)?;
         let (next, reward, terminated) = Self::transition(self.state, action[0]);
         self.state = next;
         self.steps += 1;

@@ -37,7 +37,7 @@ fn main() {
         let horizon = ((cfg.horizon_s / ep.sim.timestep()).round() as usize).max(2);
         let (_, nv, nu, na) = ep.sim.dims();
         let nx = 2 * nv + na;
-        let ctrl = track::hold_controls(&ep.sim)[..nu].to_vec();
+        let ctrl = track::hold_controls(&ep.sim);
         let state = ep.sim.state();
         let floor = |threads: usize| -> f64 {
             let t = Instant::now();

@@ -51,7 +51,7 @@ pub enum Mode {
 pub struct TrackConfig {
     /// Seed (planner noise).
     pub seed: u64,
-    /// Clip file (overridden by `--motion`).
+    /// Clip: a file, or a clip name looked up in `motions_dir` (overridden by `--motion`).
     pub motion: PathBuf,
     /// Folder of clips, for clip names and `--eval` (overridable with `$EMBODIED_MOTIONS`).
     pub motions_dir: PathBuf,
@@ -145,7 +145,9 @@ pub fn resolve_motion(arg: &str, dir: &Path) -> Result<PathBuf> {
     if p.is_file() {
         return Ok(p);
     }
-    let clips = clips_in(dir).with_context(|| format!("--motion {arg}: not a file, and the motions folder cannot be listed"))?;
+    let clips = clips_in(dir).with_context(|| {
+        format!("motion `{arg}`: not a file, and the motions folder cannot be listed (set motions_dir or $EMBODIED_MOTIONS)")
+    })?;
     for c in &clips {
         if c.file_stem().is_some_and(|s| s == arg) {
             return Ok(c.clone());
@@ -156,7 +158,7 @@ pub fn resolve_motion(arg: &str, dir: &Path) -> Result<PathBuf> {
             return Ok(c.clone());
         }
     }
-    bail!("--motion {arg}: no such file, and no clip of that name in {}", dir.display())
+    bail!("motion `{arg}`: no such file, and no clip of that name in {}", dir.display())
 }
 
 fn motions_dir(cfg: &TrackConfig) -> PathBuf {
@@ -213,8 +215,14 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
     sim.set_state(&state);
     let hold = hold_controls(&sim);
     let mut st = sim.state();
-    let (nq, nv2, _, _) = sim.dims();
-    st[1 + nq + nv2..].copy_from_slice(&hold[..na]);
+    let (nq, _, nu, _) = sim.dims();
+    for (i, u) in hold.iter().enumerate().take(nu) {
+        // SAFETY: actuator_actadr has nu entries; -1 marks an actuator without activation.
+        let adr = unsafe { *sim.model().ffi().actuator_actadr.add(i) };
+        if adr >= 0 {
+            st[1 + nq + nv + adr as usize] = *u;
+        }
+    }
     sim.set_state(&st);
     let steps = (motion.duration() / sim.timestep()).floor() as usize;
     Ok(Episode { sim, task: Arc::new(task), root, ik_error: (r0.mean_error, r0.max_error), steps })
@@ -224,20 +232,25 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
 /// affine map `force = gain·a + bias0 + bias1·q`, i.e. `a = −(bias0 + bias1·q)/gain`).
 pub fn hold_controls(sim: &Sim) -> Vec<f64> {
     let m = sim.model().ffi();
-    let (_, _, nu, na) = sim.dims();
+    let (_, _, nu, _) = sim.dims();
     let q = sim.data().qpos();
     let range = sim.ctrl_range();
-    let mut u = vec![0.0; nu.max(na)];
+    let mut u = vec![0.0; nu];
     for i in 0..nu {
-        // SAFETY: actuator arrays: trnid 2·nu, gainprm/biasprm 10·nu; jnt_qposadr njnt.
-        let (joint, gain, b0, b1) = unsafe {
+        // SAFETY: actuator arrays: trntype nu, trnid 2·nu, gainprm/biasprm 10·nu; jnt_qposadr njnt.
+        let (trntype, joint, gain, b0, b1) = unsafe {
             (
+                *m.actuator_trntype.add(i) as u32,
                 *m.actuator_trnid.add(2 * i) as usize,
                 *m.actuator_gainprm.add(10 * i),
                 *m.actuator_biasprm.add(10 * i),
                 *m.actuator_biasprm.add(10 * i + 1),
             )
         };
+        // only joint transmissions (mjTRN_JOINT) have a joint angle to hold
+        if trntype != 0 {
+            continue;
+        }
         let adr = unsafe { *m.jnt_qposadr.add(joint) } as usize;
         if gain != 0.0 {
             u[i] = (-(b0 + b1 * q[adr]) / gain).clamp(range[i][0], range[i][1]);
@@ -272,7 +285,7 @@ pub fn track_clip(
     let mut planner = planners::by_name(&cfg.planner)?;
     planner.allocate(&ep.sim, task.as_ref(), horizon);
     let hold = hold_controls(&ep.sim);
-    planner.reset(horizon, Some(&hold[..ep.sim.dims().2]));
+    planner.reset(horizon, Some(&hold));
     let mut errors = TrackingErrors::new(ep.root);
     let (_, _, nu, _) = ep.sim.dims();
     let mut ctrl = vec![0.0; nu];
@@ -429,9 +442,8 @@ pub fn load_config(args: &RunArgs, targs: &TrackArgs) -> Result<TrackConfig> {
         cfg.site_map = toml::from_str(&text)
             .map_err(|e| anyhow::anyhow!("--site-map {}: expected `marker = \"site name\"` lines: {e}", p.display()))?;
     }
-    if let Some(m) = &targs.motion {
-        cfg.motion = resolve_motion(m, &motions_dir(&cfg))?;
-    }
+    let motion = targs.motion.clone().unwrap_or_else(|| cfg.motion.display().to_string());
+    cfg.motion = resolve_motion(&motion, &motions_dir(&cfg))?;
     Ok(cfg)
 }
 

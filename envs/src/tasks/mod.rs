@@ -59,26 +59,20 @@ pub trait Task: Sync {
     fn residual_jacobians(&self, sim: &Sim, time: f64, jx: &mut [f64], ju: &mut [f64]);
     /// `Σ_i weight_i · norm_i(r_i)`.
     fn cost(&self, r: &[f64]) -> f64 {
-        let mut off = 0;
-        self.terms()
-            .iter()
-            .map(|t| {
-                off += t.dim;
-                t.weight * t.norm.eval(&r[off - t.dim..off])
-            })
-            .sum()
+        weighted_terms(self.terms(), r).sum()
     }
     /// Per-term weighted costs, for logging under `cost/<name>`.
     fn term_costs(&self, r: &[f64]) -> Vec<f64> {
-        let mut off = 0;
-        self.terms()
-            .iter()
-            .map(|t| {
-                off += t.dim;
-                t.weight * t.norm.eval(&r[off - t.dim..off])
-            })
-            .collect()
+        weighted_terms(self.terms(), r).collect()
     }
+}
+
+/// `weight_i · norm_i(r_i)` of each term, in order.
+fn weighted_terms<'a>(terms: &'a [Term], r: &'a [f64]) -> impl Iterator<Item = f64> + 'a {
+    terms.iter().scan(0, move |off, t| {
+        *off += t.dim;
+        Some(t.weight * t.norm.eval(&r[*off - t.dim..*off]))
+    })
 }
 
 #[cfg(test)]

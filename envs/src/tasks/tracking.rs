@@ -169,3 +169,84 @@ impl Task for TrackingTask {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::motion::CMU_SITES;
+
+    /// The analytic residual Jacobians (site Jacobians, the ȧ filter terms) match central
+    /// finite differences of the residual in MuJoCo's tangent space.
+    #[test]
+    fn residual_jacobians_match_finite_differences() {
+        let mut sim = Sim::from_xml(crate::assets::path("simple_humanoid.xml")).unwrap();
+        let (nq, nv, nu, na) = sim.dims();
+        let frames = vec![CMU_SITES.iter().map(|_| [0.1, -0.2, 0.9]).collect::<Vec<_>>(); 2];
+        let motion = Motion {
+            name: "m".into(),
+            fps: 30.0,
+            sites: CMU_SITES.iter().map(|s| s.to_string()).collect(),
+            frames,
+            qpos0: None,
+            qvel0: None,
+        };
+        let map: Vec<(String, String)> = CMU_SITES.iter().map(|s| (s.to_string(), format!("tracking[{s}]"))).collect();
+        let w = TrackingWeights { sites: 1.0, alpha_sites: 0.1, ctrl: 0.1, alpha_ctrl: 0.3, act_dot: 0.01, alpha_act_dot: 1.0 };
+        let task = TrackingTask::new(&sim, motion, &map, &w).unwrap();
+        let nr = task.residual_dim();
+        assert_eq!(nr, 48 + nu + na);
+        sim.reset();
+        let mut state = sim.state();
+        for (i, v) in state[1 + 7..1 + nq].iter_mut().enumerate() {
+            *v = 0.1 * ((i as f64) * 0.7).sin();
+        }
+        for (i, v) in state[1 + nq + nv..].iter_mut().enumerate() {
+            *v = 0.2 * ((i as f64) * 1.3).cos();
+        }
+        sim.set_state(&state);
+        let ctrl: Vec<f64> = (0..nu).map(|i| 0.3 * ((i as f64) * 0.4).sin()).collect();
+        let nx = 2 * nv + na;
+        let (mut jx, mut ju) = (vec![0.0; nr * nx], vec![0.0; nr * nu]);
+        sim.kinematics();
+        task.residual_jacobians(&sim, 0.0, &mut jx, &mut ju);
+        let residual_at = |sim: &mut Sim, s: &[f64], u: &[f64]| {
+            sim.load_state(s);
+            sim.kinematics();
+            let mut r = vec![0.0; nr];
+            task.residual(sim, 0.0, u, &mut r);
+            r
+        };
+        let eps = 1e-6;
+        let model = sim.model().clone();
+        for c in 0..nx {
+            let (mut sp, mut sm) = (state.clone(), state.clone());
+            if c < nv {
+                let mut dq = vec![0.0; nv];
+                dq[c] = 1.0;
+                model.integrate_pos(&mut sp[1..1 + nq], &dq, eps);
+                model.integrate_pos(&mut sm[1..1 + nq], &dq, -eps);
+            } else if c < 2 * nv {
+                sp[1 + nq + c - nv] += eps;
+                sm[1 + nq + c - nv] -= eps;
+            } else {
+                sp[1 + nq + nv + c - 2 * nv] += eps;
+                sm[1 + nq + nv + c - 2 * nv] -= eps;
+            }
+            let (rp, rm) = (residual_at(&mut sim, &sp, &ctrl), residual_at(&mut sim, &sm, &ctrl));
+            for i in 0..nr {
+                let fd = (rp[i] - rm[i]) / (2.0 * eps);
+                assert!((fd - jx[i * nx + c]).abs() < 1e-5 * (1.0 + fd.abs()), "d r[{i}] / d x[{c}]: fd {fd} vs {}", jx[i * nx + c]);
+            }
+        }
+        for c in 0..nu {
+            let (mut up, mut um) = (ctrl.clone(), ctrl.clone());
+            up[c] += eps;
+            um[c] -= eps;
+            let (rp, rm) = (residual_at(&mut sim, &state, &up), residual_at(&mut sim, &state, &um));
+            for i in 0..nr {
+                let fd = (rp[i] - rm[i]) / (2.0 * eps);
+                assert!((fd - ju[i * nu + c]).abs() < 1e-5 * (1.0 + fd.abs()), "d r[{i}] / d u[{c}]: fd {fd} vs {}", ju[i * nu + c]);
+            }
+        }
+    }
+}

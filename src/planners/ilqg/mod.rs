@@ -95,6 +95,9 @@ impl Ilqg {
         let nominal = &self.nominal;
         let n_workers = self.workers.len();
         let chunk = horizon.div_ceil(n_workers);
+        let step = self.settings.derivative_skip + 1;
+        // knots whose A, B are computed; the others are interpolated below
+        let exact = |t: usize| t % step == 0 || t + 2 == horizon;
         let mut out: Vec<Vec<(usize, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)>> = Vec::new();
         std::thread::scope(|scope| {
             let handles: Vec<_> = self
@@ -110,7 +113,7 @@ impl Ilqg {
                             sim.kinematics();
                             task.residual_jacobians(sim, nominal.states[t][0], &mut jx, &mut ju);
                             let (mut a, mut b) = (Vec::new(), Vec::new());
-                            if t + 1 < horizon {
+                            if t + 1 < horizon && exact(t) {
                                 a = vec![0.0; nx * nx];
                                 b = vec![0.0; nx * nu];
                                 sim.load_state(&nominal.states[t]);
@@ -126,11 +129,22 @@ impl Ilqg {
         });
         let mut jac = vec![(Vec::new(), Vec::new()); horizon];
         for (t, a, b, jx, ju) in out.into_iter().flatten() {
-            if t + 1 < horizon {
+            if !a.is_empty() {
                 self.a[t] = DMatrix::from_row_slice(nx, nx, &a);
                 self.b[t] = DMatrix::from_row_slice(nx, nu, &b);
             }
             jac[t] = (jx, ju);
+        }
+        if step > 1 {
+            for t in 0..horizon - 1 {
+                if exact(t) {
+                    continue;
+                }
+                let (lo, hi) = ((t / step) * step, (((t / step) + 1) * step).min(horizon - 2));
+                let w = (t - lo) as f64 / (hi - lo) as f64;
+                self.a[t] = &self.a[lo] * (1.0 - w) + &self.a[hi] * w;
+                self.b[t] = &self.b[lo] * (1.0 - w) + &self.b[hi] * w;
+            }
         }
         jac
     }

@@ -21,6 +21,9 @@ pub struct IlqgSettings {
     pub fd_eps: f64,
     /// Centred (true) or forward (false) differences for the dynamics derivatives.
     pub fd_centered: bool,
+    /// Dynamics derivatives only at every `(derivative_skip + 1)`-th knot (and the last),
+    /// linearly interpolated in between (MJPC's derivative skip); 0 = every knot.
+    pub derivative_skip: usize,
     /// Worker threads for derivatives and rollouts (0 = every core).
     pub workers: usize,
 }
@@ -35,6 +38,7 @@ impl Default for IlqgSettings {
             regularization_factor: 1.6,
             fd_eps: 1e-6,
             fd_centered: false,
+            derivative_skip: 0,
             workers: 0,
         }
     }
@@ -59,6 +63,7 @@ impl IlqgSettings {
         );
         c.require(self.regularization_factor > 1.0, "regularization_factor", self.regularization_factor, "a number > 1");
         c.range("fd_eps", self.fd_eps, 1e-12, 1e-1);
+        c.range("derivative_skip", self.derivative_skip, 0, 64);
         c.range("workers", self.workers, 0, 256);
     }
 }
