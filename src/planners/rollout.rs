@@ -97,3 +97,13 @@ pub fn interpolate(values: &[Vec<f64>], t0: f64, dt: f64, t: f64, out: &mut [f64
         *o = a + w * (b - a);
     }
 }
+
+/// Sets every row of a plan to `initial` (or to zero): what a planner's `reset` does.
+pub fn fill_plan<'a>(rows: impl IntoIterator<Item = &'a mut Vec<f64>>, initial: Option<&[f64]>) {
+    for r in rows {
+        match initial {
+            Some(a) => r.copy_from_slice(a),
+            None => r.fill(0.0),
+        }
+    }
+}

@@ -10,7 +10,7 @@ use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::rollout::{interpolate, rollout, Trajectory};
+use super::rollout::{fill_plan, interpolate, rollout, Trajectory};
 use super::{worker_count, IterStats, Planner, Policy};
 use crate::config::Checks;
 
@@ -127,12 +127,7 @@ impl Planner for Sampling {
     }
 
     fn reset(&mut self, _horizon: usize, initial_action: Option<&[f64]>) {
-        for v in &mut self.nominal.values {
-            match initial_action {
-                Some(a) => v.copy_from_slice(a),
-                None => v.fill(0.0),
-            }
-        }
+        fill_plan(&mut self.nominal.values, initial_action);
         self.best.horizon = 0;
     }
 

@@ -24,7 +24,7 @@ pub use policy::{state_difference, IlqgPolicy};
 pub use settings::IlqgSettings;
 
 use super::cost::{knot_cost, residual_gradients, KnotCost};
-use super::rollout::{interpolate, rollout, Trajectory};
+use super::rollout::{fill_plan, interpolate, rollout, Trajectory};
 use super::{worker_count, IterStats, Planner, Policy};
 
 /// The iLQG planner.
@@ -229,12 +229,7 @@ impl Planner for Ilqg {
     }
 
     fn reset(&mut self, horizon: usize, initial_action: Option<&[f64]>) {
-        for u in self.nominal.actions.iter_mut().take(horizon) {
-            match initial_action {
-                Some(a) => u.copy_from_slice(a),
-                None => u.fill(0.0),
-            }
-        }
+        fill_plan(self.nominal.actions.iter_mut().take(horizon), initial_action);
         self.policy = None;
         self.gains = Gains::default();
         self.mu = 0.0;
