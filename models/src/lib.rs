@@ -8,11 +8,20 @@
 //!
 //! # Crate map
 //! - [`mlp`]: [`Mlp`], a fully connected stack with a configurable activation.
+//! - [`ensemble`]: [`EnsembleMlp`], L MLPs as one batched module (leading member dimension).
+//! - [`distributions`]: [`TanhGaussian`], the squashed Gaussian of SAC-style actors.
+//! - [`policy`]: [`GaussianActor`], the tanh-Gaussian actor network.
 #![warn(missing_docs)]
 
+pub mod distributions;
+pub mod ensemble;
 pub mod mlp;
+pub mod policy;
 
+pub use distributions::TanhGaussian;
+pub use ensemble::{EnsembleLinear, EnsembleMlp, EnsembleMlpConfig};
 pub use mlp::{Mlp, MlpConfig};
+pub use policy::{GaussianActor, GaussianActorConfig};
 
 /// The device unit tests run on.
 #[cfg(test)]

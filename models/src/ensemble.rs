@@ -1,0 +1,158 @@
+//! A batched ensemble of MLPs: one set of weights with a leading member dimension and batched
+//! matmuls, so L critics cost a few large tensor ops instead of L small ones (the RP-BBAC
+//! ensemble of thesis algorithm 1).
+use burn::module::Param;
+use burn::nn::activation::{Activation, ActivationConfig};
+use burn::nn::Initializer;
+use burn::prelude::*;
+
+/// Configuration of an [`EnsembleMlp`].
+#[derive(Config, Debug)]
+pub struct EnsembleMlpConfig {
+    /// Ensemble members `L`.
+    pub members: usize,
+    /// Input features.
+    pub d_in: usize,
+    /// Output features.
+    pub d_out: usize,
+    /// Hidden widths (table A.6: `[256, 256]`).
+    #[config(default = "vec![256, 256]")]
+    pub hidden: Vec<usize>,
+    /// Activation between layers.
+    #[config(default = "ActivationConfig::Relu")]
+    pub activation: ActivationConfig,
+}
+
+/// `L` linear layers stored as one `[L, d_in, d_out]` weight and one `[L, 1, d_out]` bias.
+#[derive(Module, Debug)]
+pub struct EnsembleLinear {
+    /// Weights // [members, d_in, d_out]
+    pub weight: Param<Tensor<3>>,
+    /// Biases // [members, 1, d_out]
+    pub bias: Param<Tensor<3>>,
+}
+
+impl EnsembleLinear {
+    /// Each member initialised like burn's `LinearConfig` default (Kaiming uniform, gain 1/√3).
+    pub fn new(members: usize, d_in: usize, d_out: usize, device: &Device) -> Self {
+        let init = Initializer::KaimingUniform { gain: 1.0 / 3.0f64.sqrt(), fan_out_only: false };
+        Self {
+            weight: init.init_with([members, d_in, d_out], Some(d_in), Some(d_out), device),
+            bias: init.init_with([members, 1, d_out], Some(d_in), Some(d_out), device),
+        }
+    }
+
+    /// # Shapes
+    /// - `x`: `[members, batch, d_in]` -> `[members, batch, d_out]`
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [l, d_in, _] = self.weight.dims();
+        assert_eq!((x.dims()[0], x.dims()[2]), (l, d_in), "EnsembleLinear: input {:?}, weight {:?}", x.dims(), self.weight.dims());
+        x.matmul(self.weight.val()) + self.bias.val()
+    }
+}
+
+/// The ensemble.
+#[derive(Module, Debug)]
+pub struct EnsembleMlp {
+    layers: Vec<EnsembleLinear>,
+    activation: Activation,
+}
+
+impl EnsembleMlpConfig {
+    /// Builds the ensemble on `device`.
+    pub fn init(&self, device: &Device) -> EnsembleMlp {
+        let mut widths = vec![self.d_in];
+        widths.extend(&self.hidden);
+        widths.push(self.d_out);
+        let layers = widths.windows(2).map(|w| EnsembleLinear::new(self.members, w[0], w[1], device)).collect();
+        EnsembleMlp { layers, activation: self.activation.init(device) }
+    }
+}
+
+impl EnsembleMlp {
+    /// Every member on its own input.
+    ///
+    /// # Shapes
+    /// - `x`: `[members, batch, d_in]` -> `[members, batch, d_out]`
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let last = self.layers.len() - 1;
+        let mut h = x;
+        for (i, layer) in self.layers.iter().enumerate() {
+            h = layer.forward(h);
+            if i < last {
+                h = self.activation.forward(h);
+            }
+        }
+        h
+    }
+
+    /// Every member on the same input.
+    ///
+    /// # Shapes
+    /// - `x`: `[batch, d_in]` -> `[members, batch, d_out]`
+    pub fn forward_shared(&self, x: Tensor<2>) -> Tensor<3> {
+        let [b, d] = x.dims();
+        self.forward(x.reshape([1, b, d]).repeat_dim(0, self.members()))
+    }
+
+    /// Ensemble size.
+    pub fn members(&self) -> usize {
+        self.layers[0].weight.dims()[0]
+    }
+
+    /// The layers (for tests and analysis).
+    pub fn layers(&self) -> &[EnsembleLinear] {
+        &self.layers
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_device;
+    use burn::nn::Linear;
+
+    /// The batched ensemble equals L separate MLPs (burn `Linear` + ReLU) on the same weights.
+    #[test]
+    fn batched_ensemble_equals_separate_mlps() {
+        let d = test_device();
+        d.seed(5);
+        let (l, b) = (4, 7);
+        let ens = EnsembleMlpConfig::new(l, 3, 2).with_hidden(vec![8, 6]).init(&d);
+        let x = Tensor::<3>::random([l, b, 3], burn::tensor::Distribution::Normal(0.0, 1.0), &d);
+        let y = ens.forward(x.clone());
+        assert_eq!(y.dims(), [l, b, 2]);
+        for m in 0..l {
+            let mut h: Tensor<2> = x.clone().slice([m..m + 1, 0..b, 0..3]).reshape([b, 3]);
+            let n = ens.layers().len();
+            for (i, layer) in ens.layers().iter().enumerate() {
+                let [_, din, dout] = layer.weight.dims();
+                let w = layer.weight.val().slice([m..m + 1, 0..din, 0..dout]).reshape([din, dout]);
+                let bias = layer.bias.val().slice([m..m + 1, 0..1, 0..dout]).reshape([dout]);
+                let lin = Linear { weight: Param::from_tensor(w), bias: Some(Param::from_tensor(bias)) };
+                h = lin.forward(h);
+                if i + 1 < n {
+                    h = burn::tensor::activation::relu(h);
+                }
+            }
+            let ym = y.clone().slice([m..m + 1, 0..b, 0..2]).reshape([b, 2]);
+            let diff = (ym - h).abs().max().into_scalar::<f32>();
+            assert!(diff < 1e-5, "member {m}: max difference {diff}");
+        }
+        // members differ (independent initialisation)
+        let y0 = y.clone().slice([0..1, 0..b, 0..2]);
+        let y1 = y.slice([1..2, 0..b, 0..2]);
+        assert!((y0 - y1).abs().max().into_scalar::<f32>() > 1e-3);
+    }
+
+    #[test]
+    fn shared_input_broadcasts_to_every_member() {
+        let d = test_device();
+        let ens = EnsembleMlpConfig::new(3, 2, 1).with_hidden(vec![4]).init(&d);
+        let x = Tensor::<2>::from_floats([[0.1, 0.2], [0.3, -0.4]], &d);
+        let a = ens.forward_shared(x.clone());
+        let b = ens.forward(x.reshape([1, 2, 2]).repeat_dim(0, 3));
+        assert_eq!(a.dims(), [3, 2, 1]);
+        assert!((a - b).abs().max().into_scalar::<f32>() < 1e-7);
+    }
+}

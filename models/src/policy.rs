@@ -1,0 +1,115 @@
+//! The SAC-style actor (CleanRL's `Actor`): an MLP trunk whose output splits into the mean and
+//! the log-std of a [`TanhGaussian`]; the log-std is squashed into `[log_std_min, log_std_max]`
+//! with `min + ½(max − min)(tanh(x) + 1)`, and actions are rescaled to the action box.
+use burn::nn::activation::ActivationConfig;
+use burn::prelude::*;
+
+use crate::{Mlp, MlpConfig, TanhGaussian};
+
+/// Configuration of a [`GaussianActor`].
+#[derive(Config, Debug)]
+pub struct GaussianActorConfig {
+    /// Observation features.
+    pub obs_dim: usize,
+    /// Action dimensions.
+    pub act_dim: usize,
+    /// Hidden widths (table A.6: `[256, 256]`).
+    #[config(default = "vec![256, 256]")]
+    pub hidden: Vec<usize>,
+    /// Lower bound of the log-std (CleanRL: −5).
+    #[config(default = -5.0)]
+    pub log_std_min: f32,
+    /// Upper bound of the log-std (CleanRL: 2).
+    #[config(default = 2.0)]
+    pub log_std_max: f32,
+}
+
+/// A tanh-Gaussian policy network.
+#[derive(Module, Debug)]
+pub struct GaussianActor {
+    trunk: Mlp,
+    act_dim: usize,
+    log_std_min: f32,
+    log_std_max: f32,
+}
+
+impl GaussianActorConfig {
+    /// Builds the actor on `device`.
+    pub fn init(&self, device: &Device) -> GaussianActor {
+        let trunk = MlpConfig::new(self.obs_dim, 2 * self.act_dim)
+            .with_hidden(self.hidden.clone())
+            .with_activation(ActivationConfig::Relu)
+            .init(device);
+        GaussianActor { trunk, act_dim: self.act_dim, log_std_min: self.log_std_min, log_std_max: self.log_std_max }
+    }
+}
+
+impl GaussianActor {
+    /// The action distribution (in `[-1, 1]^act_dim`; scale to the env's box outside).
+    ///
+    /// # Shapes
+    /// - `obs`: `[batch, obs_dim]` -> distribution over `[batch, act_dim]`
+    pub fn forward(&self, obs: Tensor<2>) -> TanhGaussian {
+        let out = self.trunk.forward(obs);
+        let [b, _] = out.dims();
+        let mean = out.clone().slice([0..b, 0..self.act_dim]);
+        let raw = out.slice([0..b, self.act_dim..2 * self.act_dim]).tanh();
+        let log_std = raw.add_scalar(1.0).mul_scalar(0.5 * (self.log_std_max - self.log_std_min)).add_scalar(self.log_std_min);
+        TanhGaussian { mean, log_std }
+    }
+
+    /// A reparameterised action and its log-probability from unit-normal noise `eps`.
+    ///
+    /// # Shapes
+    /// - `obs`: `[batch, obs_dim]`, `eps`: `[batch, act_dim]` -> (`[batch, act_dim]`, `[batch, 1]`)
+    pub fn sample(&self, obs: Tensor<2>, eps: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        self.forward(obs).rsample(eps)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_device;
+
+    #[test]
+    fn log_std_stays_in_bounds_and_actions_in_the_box() {
+        let d = test_device();
+        d.seed(2);
+        let actor = GaussianActorConfig::new(4, 2).with_hidden(vec![16]).init(&d);
+        let obs = Tensor::<2>::random([64, 4], burn::tensor::Distribution::Normal(0.0, 100.0), &d);
+        let dist = actor.forward(obs.clone());
+        let ls: Vec<f32> = dist.log_std.clone().into_data().try_to_vec::<f32>().unwrap();
+        assert!(ls.iter().all(|v| (-5.0..=2.0).contains(v)), "log-std outside [-5, 2]");
+        let (a, lp) = actor.sample(obs, Tensor::<2>::random([64, 2], burn::tensor::Distribution::Normal(0.0, 1.0), &d));
+        assert_eq!((a.dims(), lp.dims()), ([64, 2], [64, 1]));
+        let a: Vec<f32> = a.into_data().try_to_vec::<f32>().unwrap();
+        assert!(a.iter().all(|v| v.abs() <= 1.0));
+    }
+
+    /// Gradients reach the actor through the reparameterised sample (the SAC actor loss path).
+    #[test]
+    fn reparameterised_sample_carries_gradients() {
+        let d = test_device().autodiff();
+        let actor = GaussianActorConfig::new(3, 1).with_hidden(vec![8]).init(&d);
+        let obs = Tensor::<2>::from_floats([[0.1, -0.2, 0.3]], &d);
+        let (a, lp) = actor.sample(obs, Tensor::<2>::from_floats([[0.7]], &d));
+        let grads = (a.sum() + lp.sum()).backward();
+        let mut total = 0.0f32;
+        actor.trunk.clone().map(&mut GradSum { grads: &grads, total: &mut total });
+        assert!(total > 0.0, "no gradient reached the actor");
+    }
+
+    struct GradSum<'a> {
+        grads: &'a burn::tensor::Gradients,
+        total: &'a mut f32,
+    }
+    impl burn::module::ModuleMapper for GradSum<'_> {
+        fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
+            if let Some(g) = param.val().grad(self.grads) {
+                *self.total += g.abs().sum().into_scalar::<f32>();
+            }
+            param
+        }
+    }
+}
