@@ -63,7 +63,7 @@ fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
     assert_eq!(walk_s["planner"], "ilqg");
     assert!(walk_s["mpjpe_g"].as_f64().unwrap() < 0.08, "{walk_s}");
     assert_eq!(walk_s["success_max_0_5"], true);
-    for f in ["metrics.csv", "recording.rrd", "results.csv", "success_vs_tau.csv", "plots/success_vs_tau.png"] {
+    for f in ["metrics.csv", "recording.rrd", "results.csv", "per_clip_errors.csv", "success_vs_tau.csv", "plots/success_vs_tau.png"] {
         assert!(out.join(f).exists(), "missing {f}");
     }
     let out = tmp.path().join("sampling");

@@ -539,8 +539,15 @@ fn write_tables(run: &Run, results: &[TrackResult], taus: &[f64], sr_max: &[f64]
         &[curve("T^max", sr_max), curve("T^mean", sr_mean)],
         false,
     )?;
-    let mut sorted: Vec<f64> = results.iter().map(|r| r.summary.mpjpe_l).collect();
-    sorted.sort_by(f64::total_cmp);
+    // figure 5.4: clips in ascending order of their local error
+    let mut by_error: Vec<&ClipSummary> = results.iter().map(|r| &r.summary).collect();
+    by_error.sort_by(|a, b| a.mpjpe_l.total_cmp(&b.mpjpe_l));
+    let mut per_clip = String::from("rank,clip,mpjpe_l,mpjpe_g\n");
+    for (i, c) in by_error.iter().enumerate() {
+        per_clip.push_str(&format!("{},{},{:.5},{:.5}\n", i + 1, c.clip, c.mpjpe_l, c.mpjpe_g));
+    }
+    crate::run::write_atomic(&run.path("per_clip_errors.csv"), per_clip.as_bytes())?;
+    let sorted: Vec<f64> = by_error.iter().map(|c| c.mpjpe_l).collect();
     let xs: Vec<f64> = (0..sorted.len()).map(|i| i as f64).collect();
     let c = crate::plot::Curve { label: "MPJPE-l".into(), x: xs, mean: sorted, std: vec![0.0; results.len()] };
     if results.len() > 1 {
