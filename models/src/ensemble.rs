@@ -6,6 +6,8 @@ use burn::nn::activation::{Activation, ActivationConfig};
 use burn::nn::Initializer;
 use burn::prelude::*;
 
+use crate::mlp::{chain, layer_shapes};
+
 /// Configuration of an [`EnsembleMlp`].
 #[derive(Config, Debug)]
 pub struct EnsembleMlpConfig {
@@ -61,10 +63,10 @@ pub struct EnsembleMlp {
 impl EnsembleMlpConfig {
     /// Builds the ensemble on `device`.
     pub fn init(&self, device: &Device) -> EnsembleMlp {
-        let mut widths = vec![self.d_in];
-        widths.extend(&self.hidden);
-        widths.push(self.d_out);
-        let layers = widths.windows(2).map(|w| EnsembleLinear::new(self.members, w[0], w[1], device)).collect();
+        let layers = layer_shapes(self.d_in, &self.hidden, self.d_out)
+            .into_iter()
+            .map(|(i, o)| EnsembleLinear::new(self.members, i, o, device))
+            .collect();
         EnsembleMlp { layers, activation: self.activation.init(device) }
     }
 }
@@ -75,15 +77,7 @@ impl EnsembleMlp {
     /// # Shapes
     /// - `x`: `[members, batch, d_in]` -> `[members, batch, d_out]`
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let last = self.layers.len() - 1;
-        let mut h = x;
-        for (i, layer) in self.layers.iter().enumerate() {
-            h = layer.forward(h);
-            if i < last {
-                h = self.activation.forward(h);
-            }
-        }
-        h
+        chain(&self.layers, &self.activation, x, |l, h| l.forward(h))
     }
 
     /// Every member on the same input.

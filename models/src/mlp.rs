@@ -28,10 +28,8 @@ pub struct Mlp {
 impl MlpConfig {
     /// Builds the network on `device` (burn's default Kaiming-uniform weights).
     pub fn init(&self, device: &Device) -> Mlp {
-        let mut widths = vec![self.d_in];
-        widths.extend(&self.hidden);
-        widths.push(self.d_out);
-        let layers = widths.windows(2).map(|w| LinearConfig::new(w[0], w[1]).init(device)).collect();
+        let layers =
+            layer_shapes(self.d_in, &self.hidden, self.d_out).into_iter().map(|(i, o)| LinearConfig::new(i, o).init(device)).collect();
         Mlp { layers, activation: self.activation.init(device) }
     }
 }
@@ -40,21 +38,37 @@ impl Mlp {
     /// # Shapes
     /// - `x`: `[batch, d_in]` -> `[batch, d_out]`
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        let last = self.layers.len() - 1;
-        let mut h = x;
-        for (i, layer) in self.layers.iter().enumerate() {
-            h = layer.forward(h);
-            if i < last {
-                h = self.activation.forward(h);
-            }
-        }
-        h
+        chain(&self.layers, &self.activation, x, |l, h| l.forward(h))
     }
 
     /// Number of linear layers.
     pub fn depth(&self) -> usize {
         self.layers.len()
     }
+}
+
+/// `(in, out)` of every layer of a stack `d_in -> hidden... -> d_out`.
+pub(crate) fn layer_shapes(d_in: usize, hidden: &[usize], d_out: usize) -> Vec<(usize, usize)> {
+    let widths: Vec<usize> = std::iter::once(d_in).chain(hidden.iter().copied()).chain(std::iter::once(d_out)).collect();
+    widths.windows(2).map(|w| (w[0], w[1])).collect()
+}
+
+/// Applies `layers` in order (`apply` runs one) with `activation` between them, none after the last.
+pub(crate) fn chain<L, const D: usize>(
+    layers: &[L],
+    activation: &Activation,
+    x: Tensor<D>,
+    apply: impl Fn(&L, Tensor<D>) -> Tensor<D>,
+) -> Tensor<D> {
+    let last = layers.len() - 1;
+    layers.iter().enumerate().fold(x, |h, (i, layer)| {
+        let h = apply(layer, h);
+        if i < last {
+            activation.forward(h)
+        } else {
+            h
+        }
+    })
 }
 
 #[cfg(test)]

@@ -107,3 +107,34 @@ pub fn fill_plan<'a>(rows: impl IntoIterator<Item = &'a mut Vec<f64>>, initial: 
         }
     }
 }
+
+/// Runs `f(sim, item)` for every item, the items dealt round-robin to the worker sims, one
+/// scoped thread per worker (how every planner parallelises derivatives and rollouts).
+pub fn on_workers<T: Send>(
+    workers: &mut [Sim],
+    items: impl IntoIterator<Item = T>,
+    f: impl Fn(&mut Sim, T) -> Result<()> + Sync,
+) -> Result<()> {
+    let n = workers.len().max(1);
+    let mut chunks: Vec<Vec<T>> = (0..n).map(|_| Vec::new()).collect();
+    for (i, item) in items.into_iter().enumerate() {
+        chunks[i % n].push(item);
+    }
+    let f = &f;
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = workers
+            .iter_mut()
+            .zip(chunks)
+            .map(|(sim, chunk)| scope.spawn(move || chunk.into_iter().try_for_each(|it| f(sim, it))))
+            .collect();
+        handles.into_iter().try_for_each(|h| h.join().expect("planner worker panicked"))
+    })
+}
+
+/// The error a planner returns for a horizon it was not allocated for.
+pub fn check_horizon(planner: &str, horizon: usize, allocated: usize) -> Result<()> {
+    if horizon < 2 || horizon > allocated {
+        anyhow::bail!("{planner}: horizon {horizon} outside [2, {allocated}] (allocate a longer one)");
+    }
+    Ok(())
+}

@@ -3,14 +3,14 @@
 //! nominal and `num_samples − 1` Gaussian perturbations of it in parallel and keeps the best.
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use envs::tasks::Task;
 use envs::Sim;
 use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::rollout::{fill_plan, interpolate, rollout, Trajectory};
+use super::rollout::{check_horizon, fill_plan, interpolate, on_workers, rollout, Trajectory};
 use super::{worker_count, IterStats, Planner, Policy};
 use crate::config::Checks;
 
@@ -136,9 +136,7 @@ impl Planner for Sampling {
     }
 
     fn optimize_policy(&mut self, task: &dyn Task, horizon: usize) -> Result<IterStats> {
-        if horizon < 2 || horizon > self.best.states.len() {
-            bail!("sampling: horizon {horizon} outside [2, {}]", self.best.states.len());
-        }
+        check_horizon("sampling", horizon, self.best.states.len())?;
         let t_start = Instant::now();
         // warm start: the nominal spline re-sampled at the new knot times
         let times = self.knot_times(horizon);
@@ -165,34 +163,11 @@ impl Planner for Sampling {
             }
         }
         let (state, dt) = (self.state.clone(), self.dt);
-        let n_workers = self.workers.len();
-        let mut chunks: Vec<Vec<&mut (SplinePolicy, Trajectory)>> = (0..n_workers).map(|_| Vec::new()).collect();
-        for (i, c) in self.candidates.iter_mut().enumerate() {
-            chunks[i % n_workers].push(c);
-        }
-        let mut results = Vec::new();
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = self
-                .workers
-                .iter_mut()
-                .zip(chunks)
-                .map(|(sim, chunk)| {
-                    let state = &state;
-                    scope.spawn(move || -> Result<()> {
-                        for (pol, traj) in chunk {
-                            traj.horizon = horizon;
-                            let range = pol.ctrl_range.clone();
-                            rollout(sim, task, state, &range, traj, |t, _, u| pol.action(u, None, state[0] + t as f64 * dt))?;
-                        }
-                        Ok(())
-                    })
-                })
-                .collect();
-            results = handles.into_iter().map(|h| h.join().expect("sampling worker panicked")).collect();
-        });
-        for r in results {
-            r?;
-        }
+        on_workers(&mut self.workers, self.candidates.iter_mut(), |sim, (pol, traj)| {
+            traj.horizon = horizon;
+            let range = pol.ctrl_range.clone();
+            rollout(sim, task, &state, &range, traj, |t, _, u| pol.action(u, None, state[0] + t as f64 * dt))
+        })?;
         let best = (0..self.candidates.len())
             .min_by(|&i, &j| self.candidates[i].1.total.total_cmp(&self.candidates[j].1.total))
             .expect(">= 1 sample");

@@ -13,7 +13,7 @@ pub mod settings;
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use burn::tensor::Device;
 use envs::tasks::Task;
 use envs::Sim;
@@ -24,7 +24,7 @@ pub use policy::{state_difference, IlqgPolicy};
 pub use settings::IlqgSettings;
 
 use super::cost::{knot_cost, residual_gradients, KnotCost};
-use super::rollout::{fill_plan, interpolate, rollout, Trajectory};
+use super::rollout::{check_horizon, fill_plan, interpolate, on_workers, rollout, Trajectory};
 use super::{worker_count, IterStats, Planner, Policy};
 
 /// The iLQG planner.
@@ -89,51 +89,37 @@ impl Ilqg {
     }
 
     /// Dynamics derivatives and residual Jacobians of every knot, split across the workers.
-    fn derivatives(&mut self, task: &dyn Task, horizon: usize) -> Vec<(Vec<f64>, Vec<f64>)> {
+    fn derivatives(&mut self, task: &dyn Task, horizon: usize) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
         let (nx, nu, nr) = (self.nx(), self.dims.2, self.dims.4);
         let (eps, centered) = (self.settings.fd_eps, self.settings.fd_centered);
         let nominal = &self.nominal;
-        let n_workers = self.workers.len();
-        let chunk = horizon.div_ceil(n_workers);
         let step = self.settings.derivative_skip + 1;
         // knots whose A, B are computed; the others are interpolated below
         let exact = |t: usize| t % step == 0 || t + 2 == horizon;
-        let mut out: Vec<Vec<(usize, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)>> = Vec::new();
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = self
-                .workers
-                .iter_mut()
-                .enumerate()
-                .map(|(w, sim)| {
-                    scope.spawn(move || {
-                        let mut res = Vec::new();
-                        for t in (w * chunk)..((w + 1) * chunk).min(horizon) {
-                            let (mut jx, mut ju) = (vec![0.0; nr * nx], vec![0.0; nr * nu]);
-                            sim.load_state(&nominal.states[t]);
-                            sim.kinematics();
-                            task.residual_jacobians(sim, nominal.states[t][0], &mut jx, &mut ju);
-                            let (mut a, mut b) = (Vec::new(), Vec::new());
-                            if t + 1 < horizon && exact(t) {
-                                a = vec![0.0; nx * nx];
-                                b = vec![0.0; nx * nu];
-                                sim.load_state(&nominal.states[t]);
-                                sim.transition_fd(&nominal.actions[t], eps, centered, &mut a, &mut b);
-                            }
-                            res.push((t, a, b, jx, ju));
-                        }
-                        res
-                    })
-                })
-                .collect();
-            out = handles.into_iter().map(|h| h.join().expect("derivative worker panicked")).collect();
-        });
-        let mut jac = vec![(Vec::new(), Vec::new()); horizon];
-        for (t, a, b, jx, ju) in out.into_iter().flatten() {
+        // per knot: (A, B, residual Jacobian wrt x, wrt u); A and B stay empty where interpolated
+        let mut out: Vec<[Vec<f64>; 4]> = vec![Default::default(); horizon];
+        on_workers(&mut self.workers, out.iter_mut().enumerate(), |sim, (t, slot)| {
+            let (mut jx, mut ju) = (vec![0.0; nr * nx], vec![0.0; nr * nu]);
+            sim.load_state(&nominal.states[t]);
+            sim.kinematics();
+            task.residual_jacobians(sim, nominal.states[t][0], &mut jx, &mut ju);
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            if t + 1 < horizon && exact(t) {
+                a = vec![0.0; nx * nx];
+                b = vec![0.0; nx * nu];
+                sim.load_state(&nominal.states[t]);
+                sim.transition_fd(&nominal.actions[t], eps, centered, &mut a, &mut b);
+            }
+            *slot = [a, b, jx, ju];
+            Ok(())
+        })?;
+        let mut jac = Vec::with_capacity(horizon);
+        for (t, [a, b, jx, ju]) in out.into_iter().enumerate() {
             if !a.is_empty() {
                 self.a[t] = DMatrix::from_row_slice(nx, nx, &a);
                 self.b[t] = DMatrix::from_row_slice(nx, nu, &b);
             }
-            jac[t] = (jx, ju);
+            jac.push((jx, ju));
         }
         if step > 1 {
             for t in 0..horizon - 1 {
@@ -146,7 +132,7 @@ impl Ilqg {
                 self.b[t] = &self.b[lo] * (1.0 - w) + &self.b[hi] * w;
             }
         }
-        jac
+        Ok(jac)
     }
 
     /// Rolls out every line-search step in parallel; returns the index of the best candidate.
@@ -157,39 +143,18 @@ impl Ilqg {
         let model = self.workers[0].model().clone();
         let dims = (self.dims.0, self.dims.1, self.dims.3);
         let nx = self.nx();
-        let n_workers = self.workers.len();
-        let mut cands: Vec<&mut Trajectory> = self.candidates.iter_mut().take(n).collect();
-        let mut errors = Vec::new();
-        std::thread::scope(|scope| {
-            let mut handles = Vec::new();
-            let mut chunks: Vec<Vec<(usize, &mut Trajectory)>> = (0..n_workers).map(|_| Vec::new()).collect();
-            for (i, c) in cands.drain(..).enumerate() {
-                chunks[i % n_workers].push((i, c));
-            }
-            for (sim, chunk) in self.workers.iter_mut().zip(chunks) {
-                let (alphas, model) = (&alphas, model.clone());
-                handles.push(scope.spawn(move || -> Result<()> {
-                    let mut dx = vec![0.0; nx];
-                    for (i, traj) in chunk {
-                        traj.horizon = horizon;
-                        let alpha = alphas[i];
-                        rollout(sim, task, state, range, traj, |t, x, u| {
-                            u.copy_from_slice(&nominal.actions[t]);
-                            state_difference(&model, dims, x, &nominal.states[t], &mut dx);
-                            let du = &gains.big_k[t] * DVector::from_column_slice(&dx) + &gains.k[t] * alpha;
-                            for (a, d) in u.iter_mut().zip(du.iter()) {
-                                *a += d;
-                            }
-                        })?;
-                    }
-                    Ok(())
-                }));
-            }
-            errors = handles.into_iter().map(|h| h.join().expect("rollout worker panicked")).collect();
-        });
-        for e in errors {
-            e?;
-        }
+        on_workers(&mut self.workers, self.candidates.iter_mut().take(n).enumerate(), |sim, (i, traj)| {
+            let mut dx = vec![0.0; nx];
+            traj.horizon = horizon;
+            rollout(sim, task, state, range, traj, |t, x, u| {
+                u.copy_from_slice(&nominal.actions[t]);
+                state_difference(&model, dims, x, &nominal.states[t], &mut dx);
+                let du = &gains.big_k[t] * DVector::from_column_slice(&dx) + &gains.k[t] * alphas[i];
+                for (a, d) in u.iter_mut().zip(du.iter()) {
+                    *a += d;
+                }
+            })
+        })?;
         let best = (0..n).min_by(|&i, &j| self.candidates[i].total.total_cmp(&self.candidates[j].total)).expect("n >= 1");
         Ok(best)
     }
@@ -241,9 +206,7 @@ impl Planner for Ilqg {
     }
 
     fn optimize_policy(&mut self, task: &dyn Task, horizon: usize) -> Result<IterStats> {
-        if horizon < 2 || horizon > self.nominal.states.len() {
-            bail!("ilqg: horizon {horizon} outside [2, {}] (allocate a longer one)", self.nominal.states.len());
-        }
+        check_horizon("ilqg", horizon, self.nominal.states.len())?;
         let t_start = Instant::now();
         let mut stats = IterStats::default();
         // 1. nominal rollout: the previous policy (with feedback) shifted to the new time
@@ -268,7 +231,7 @@ impl Planner for Ilqg {
 
         // 2. derivatives
         let t1 = Instant::now();
-        let jac = self.derivatives(task, horizon);
+        let jac = self.derivatives(task, horizon)?;
         stats.derivatives_s = t1.elapsed().as_secs_f64();
         let t2 = Instant::now();
         let grads = residual_gradients(task.terms(), &self.nominal.residuals[..horizon], &self.device);
