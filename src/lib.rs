@@ -2,6 +2,7 @@
 //! control, on burn 0.22 (CPU: flex and ndarray), MuJoCo (mujoco-rs) and rerun.
 //!
 //! # Crate map
+//! - [`bbac`]: RP-BBAC, BAC, SAC, SAC* and SAC+ICM learners (thesis §3.5, algorithms 1–3).
 //! - [`config`]: TOML run configs with `--set` overrides and range checks.
 //! - [`device`]: the burn backend as a run-time choice.
 //! - [`run`]: run folders, `metrics.csv`, atomic checkpoints, `summary.json`.
@@ -15,6 +16,7 @@
 //! - [`experiments`]: one module per experiment (config, loop, blueprint).
 #![warn(missing_docs)]
 
+pub mod bbac;
 pub mod cli;
 pub mod config;
 pub mod device;

@@ -190,6 +190,53 @@ pub fn plot_runs(run_dirs: &[PathBuf], out: Option<&Path>) -> Result<Vec<PathBuf
     Ok(written)
 }
 
+/// Figures 3.7–3.9 as one PNG: a row per diagnostics step (at most 6, evenly spaced), a
+/// column per critic's `E_a[Q]` map and a last column for the replay visitation; each map is
+/// `grid × grid` row-major (row 0 at the top) and coloured on its own range.
+pub fn map_panels(path: &Path, snapshots: &[crate::experiments::bbac::MapSnapshot], grid: usize, axes: [&str; 2]) -> Result<()> {
+    if snapshots.is_empty() {
+        bail!("map_panels: no snapshot");
+    }
+    let rows: Vec<&crate::experiments::bbac::MapSnapshot> = if snapshots.len() <= 6 {
+        snapshots.iter().collect()
+    } else {
+        (0..6).map(|i| &snapshots[i * (snapshots.len() - 1) / 5]).collect()
+    };
+    let cols = rows[0].q.len() + 1;
+    let (cell, label_h) = (4u32.max(160 / grid as u32), 22u32);
+    let side = cell * grid as u32;
+    let text = font_ready();
+    let root = BitMapBackend::new(path, (cols as u32 * (side + 8) + 8, rows.len() as u32 * (side + label_h + 8) + 24)).into_drawing_area();
+    root.fill(&WHITE)?;
+    if text {
+        root.draw(&Text::new(
+            format!("E_a[Q(s, a)] per critic and replay visitation ({} ↑, {} →)", axes[1], axes[0]),
+            (8, 4),
+            ("sans-serif", 14).into_font(),
+        ))?;
+    }
+    for (r, snap) in rows.iter().enumerate() {
+        let y0 = 24 + r as i32 * (side + label_h + 8) as i32;
+        for c in 0..cols {
+            let (title, values) =
+                if c + 1 < cols { (format!("critic {c} @ {}", snap.step), &snap.q[c]) } else { (format!("visits @ {}", snap.step), &snap.visitation) };
+            let x0 = 8 + c as i32 * (side + 8) as i32;
+            if text {
+                root.draw(&Text::new(title, (x0, y0), ("sans-serif", 12).into_font()))?;
+            }
+            let rgb = crate::viz::heatmap_rgb(values, grid, grid);
+            for i in 0..grid * grid {
+                let (gy, gx) = ((i / grid) as i32, (i % grid) as i32);
+                let (px, py) = (x0 + gx * cell as i32, y0 + label_h as i32 + gy * cell as i32);
+                let color = RGBColor(rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]);
+                root.draw(&Rectangle::new([(px, py), (px + cell as i32, py + cell as i32)], color.filled()))?;
+            }
+        }
+    }
+    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

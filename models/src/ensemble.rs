@@ -94,6 +94,18 @@ impl EnsembleMlp {
         self.layers[0].weight.dims()[0]
     }
 
+    /// The same ensemble with its output layer (weights and bias) multiplied by `s`: every
+    /// member's function scaled by `s` (the amplitude of a randomised prior function).
+    pub fn scale_output(mut self, s: f64) -> Self {
+        let last = self.layers.last_mut().expect("at least one layer");
+        // detached after the product: a parameter must be a graph leaf
+        let w = last.weight.val().detach().mul_scalar(s).detach();
+        let b = last.bias.val().detach().mul_scalar(s).detach();
+        last.weight = Param::from_tensor(w);
+        last.bias = Param::from_tensor(b);
+        self
+    }
+
     /// The layers (for tests and analysis).
     pub fn layers(&self) -> &[EnsembleLinear] {
         &self.layers

@@ -10,7 +10,8 @@
 //! - [`mlp`]: [`Mlp`], a fully connected stack with a configurable activation.
 //! - [`ensemble`]: [`EnsembleMlp`], L MLPs as one batched module (leading member dimension).
 //! - [`distributions`]: [`TanhGaussian`], the squashed Gaussian of SAC-style actors.
-//! - [`policy`]: [`GaussianActor`], the tanh-Gaussian actor network.
+//! - [`policy`]: [`GaussianActor`], the tanh-Gaussian actor network, and
+//!   [`EnsembleGaussianActor`], L of them batched.
 #![warn(missing_docs)]
 
 pub mod distributions;
@@ -21,7 +22,7 @@ pub mod policy;
 pub use distributions::TanhGaussian;
 pub use ensemble::{EnsembleLinear, EnsembleMlp, EnsembleMlpConfig};
 pub use mlp::{Mlp, MlpConfig};
-pub use policy::{GaussianActor, GaussianActorConfig};
+pub use policy::{EnsembleGaussianActor, GaussianActor, GaussianActorConfig};
 
 /// The device unit tests run on.
 #[cfg(test)]

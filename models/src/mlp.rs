@@ -41,6 +41,11 @@ impl Mlp {
         chain(&self.layers, &self.activation, x, |l, h| l.forward(h))
     }
 
+    /// An MLP from given layers (tests, weight surgery).
+    pub fn from_layers(layers: Vec<Linear>, activation: ActivationConfig, device: &Device) -> Self {
+        Mlp { layers, activation: activation.init(device) }
+    }
+
     /// Number of linear layers.
     pub fn depth(&self) -> usize {
         self.layers.len()

@@ -4,7 +4,7 @@
 use burn::nn::activation::ActivationConfig;
 use burn::prelude::*;
 
-use crate::{Mlp, MlpConfig, TanhGaussian};
+use crate::{EnsembleMlp, EnsembleMlpConfig, Mlp, MlpConfig, TanhGaussian};
 
 /// Configuration of a [`GaussianActor`].
 #[derive(Config, Debug)]
@@ -50,12 +50,7 @@ impl GaussianActor {
     /// # Shapes
     /// - `obs`: `[batch, obs_dim]` -> distribution over `[batch, act_dim]`
     pub fn forward(&self, obs: Tensor<2>) -> TanhGaussian {
-        let out = self.trunk.forward(obs);
-        let [b, _] = out.dims();
-        let mean = out.clone().slice([0..b, 0..self.act_dim]);
-        let raw = out.slice([0..b, self.act_dim..2 * self.act_dim]).tanh();
-        let log_std = raw.add_scalar(1.0).mul_scalar(0.5 * (self.log_std_max - self.log_std_min)).add_scalar(self.log_std_min);
-        TanhGaussian { mean, log_std }
+        head(self.trunk.forward(obs), self.act_dim, self.log_std_min, self.log_std_max)
     }
 
     /// A reparameterised action and its log-probability from unit-normal noise `eps`.
@@ -64,6 +59,69 @@ impl GaussianActor {
     /// - `obs`: `[batch, obs_dim]`, `eps`: `[batch, act_dim]` -> (`[batch, act_dim]`, `[batch, 1]`)
     pub fn sample(&self, obs: Tensor<2>, eps: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         self.forward(obs).rsample(eps)
+    }
+}
+
+/// Splits a trunk output `[rows, 2·act_dim]` into the mean and the squashed log-std.
+fn head(out: Tensor<2>, act_dim: usize, log_std_min: f32, log_std_max: f32) -> TanhGaussian {
+    let [b, _] = out.dims();
+    let mean = out.clone().slice([0..b, 0..act_dim]);
+    let raw = out.slice([0..b, act_dim..2 * act_dim]).tanh();
+    let log_std = raw.add_scalar(1.0).mul_scalar(0.5 * (log_std_max - log_std_min)).add_scalar(log_std_min);
+    TanhGaussian { mean, log_std }
+}
+
+/// `L` tanh-Gaussian actors as one batched module (the RP-BBAC exploration actors θ_l of
+/// thesis algorithm 1): an [`EnsembleMlp`] trunk, the same head as [`GaussianActor`].
+#[derive(Module, Debug)]
+pub struct EnsembleGaussianActor {
+    trunk: EnsembleMlp,
+    act_dim: usize,
+    log_std_min: f32,
+    log_std_max: f32,
+}
+
+impl GaussianActorConfig {
+    /// `members` independent actors of this configuration, batched.
+    pub fn init_ensemble(&self, members: usize, device: &Device) -> EnsembleGaussianActor {
+        let trunk = EnsembleMlpConfig::new(members, self.obs_dim, 2 * self.act_dim)
+            .with_hidden(self.hidden.clone())
+            .with_activation(ActivationConfig::Relu)
+            .init(device);
+        EnsembleGaussianActor { trunk, act_dim: self.act_dim, log_std_min: self.log_std_min, log_std_max: self.log_std_max }
+    }
+}
+
+impl EnsembleGaussianActor {
+    /// Every member's action distribution on the same observations, flattened member-major:
+    /// row `l·batch + i` is member `l` at observation `i`.
+    ///
+    /// # Shapes
+    /// - `obs`: `[batch, obs_dim]` -> distribution over `[members·batch, act_dim]`
+    pub fn forward_shared(&self, obs: Tensor<2>) -> TanhGaussian {
+        let out = self.trunk.forward_shared(obs);
+        let [l, b, d] = out.dims();
+        head(out.reshape([l * b, d]), self.act_dim, self.log_std_min, self.log_std_max)
+    }
+
+    /// Every member on its own observations.
+    ///
+    /// # Shapes
+    /// - `obs`: `[members, batch, obs_dim]` -> distribution over `[members·batch, act_dim]`
+    pub fn forward(&self, obs: Tensor<3>) -> TanhGaussian {
+        let out = self.trunk.forward(obs);
+        let [l, b, d] = out.dims();
+        head(out.reshape([l * b, d]), self.act_dim, self.log_std_min, self.log_std_max)
+    }
+
+    /// Ensemble size.
+    pub fn members(&self) -> usize {
+        self.trunk.members()
+    }
+
+    /// The trunk (for tests and analysis).
+    pub fn trunk(&self) -> &EnsembleMlp {
+        &self.trunk
     }
 }
 
@@ -98,6 +156,43 @@ mod tests {
         let mut total = 0.0f32;
         actor.trunk.clone().map(&mut GradSum { grads: &grads, total: &mut total });
         assert!(total > 0.0, "no gradient reached the actor");
+    }
+
+    /// Member `m` of the batched actors equals a `GaussianActor` built on its slice of weights.
+    #[test]
+    fn ensemble_actor_member_equals_a_single_actor_on_its_weights() {
+        let d = test_device();
+        d.seed(9);
+        let (l, b, o, a) = (3, 5, 4, 2);
+        let cfg = GaussianActorConfig::new(o, a).with_hidden(vec![8]);
+        let ens = cfg.init_ensemble(l, &d);
+        let obs = Tensor::<2>::random([b, o], burn::tensor::Distribution::Normal(0.0, 1.0), &d);
+        let all = ens.forward_shared(obs.clone());
+        for m in 0..l {
+            let layers: Vec<burn::nn::Linear> = ens
+                .trunk()
+                .layers()
+                .iter()
+                .map(|layer| {
+                    let [_, din, dout] = layer.weight.dims();
+                    burn::nn::Linear {
+                        weight: burn::module::Param::from_tensor(layer.weight.val().slice([m..m + 1, 0..din, 0..dout]).reshape([din, dout])),
+                        bias: Some(burn::module::Param::from_tensor(layer.bias.val().slice([m..m + 1, 0..1, 0..dout]).reshape([dout]))),
+                    }
+                })
+                .collect();
+            let single = GaussianActor {
+                trunk: Mlp::from_layers(layers, ActivationConfig::Relu, &d),
+                act_dim: a,
+                log_std_min: -5.0,
+                log_std_max: 2.0,
+            };
+            let one = single.forward(obs.clone());
+            let rows = m * b..(m + 1) * b;
+            let dm = (all.mean.clone().slice([rows.clone(), 0..a]) - one.mean).abs().max().into_scalar::<f32>();
+            let ds = (all.log_std.clone().slice([rows, 0..a]) - one.log_std).abs().max().into_scalar::<f32>();
+            assert!(dm < 1e-5 && ds < 1e-5, "member {m}: mean diff {dm}, log-std diff {ds}");
+        }
     }
 
     struct GradSum<'a> {

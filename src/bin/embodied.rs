@@ -1,4 +1,4 @@
-//! `embodied plot <run-dir>...` and `embodied blueprints`: tools over run folders.
+//! `embodied plot <run-dir>...`, `embodied bbac-table <run-dir>...` and `embodied blueprints`: tools over run folders.
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
@@ -22,6 +22,16 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The bbac final table (solved seeds, final return per algorithm) over run folders, and
+    /// their learning curves in one PNG (figure 3.5).
+    BbacTable {
+        /// Run folders, one per algorithm.
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// PNG path (default: <first run>/comparison.png).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Writes every experiment's default layout to rerun_blueprints/<experiment>.rbl.
     Blueprints {
         /// Output folder.
@@ -39,6 +49,7 @@ fn main() {
                     println!("{}", p.display());
                 }
             }
+            Cmd::BbacTable { runs, out } => println!("{}", embodied::experiments::bbac::compare(&runs, out.as_deref())?),
             Cmd::Blueprints { out } => {
                 std::fs::create_dir_all(&out)?;
                 for (name, app, bp) in embodied::experiments::blueprints() {

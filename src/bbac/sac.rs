@@ -1,0 +1,189 @@
+//! Soft Actor-Critic (Haarnoja et al. 2018) and its variants from thesis A.3:
+//! - `sac`: two soft Q's as an ensemble of 2, the double-min in target and actor loss,
+//!   `y = r + γ(1 − d)(min_i Q̂ω_i(s', a') − α log π(a'|s'))`, a' ~ π(·|s');
+//!   actor `mean[α log π(a|s) − min_i Q_i(s, a)]`; automatic temperature with target −|A|;
+//! - `sac_star`: one soft Q, updates (6) and (13) of Haarnoja et al. (2018b), no min;
+//! - `sac_icm`: `sac` trained on `r + r_int` from an [`Icm`].
+//!
+//! As in [`super::rpbbac`], all losses share one backward pass; the actor reads a `no_grad`
+//! critic from before this step's update.
+use std::path::Path;
+
+use anyhow::Result;
+use burn::module::Module;
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use models::{EnsembleMlp, EnsembleMlpConfig, GaussianActor, GaussianActorConfig};
+use rand::rngs::StdRng;
+
+use super::icm::Icm;
+use super::params::{force_init, polyak};
+use super::{
+    adam, critic_input, load_module, load_optim, normal, per_member, save_module, save_optim, AgentConfig, Algo, Batch, Learner,
+    Temperature, UpdateStats,
+};
+use crate::tensors::{matrix, scalar, to_vec};
+
+/// SAC, SAC* or SAC+ICM.
+pub struct Sac {
+    cfg: AgentConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    device: Device,
+    plain: Device,
+    critic: EnsembleMlp,
+    target: EnsembleMlp,
+    actor: GaussianActor,
+    temperature: Temperature,
+    icm: Option<Icm>,
+    opt_critic: ModuleOptimizer,
+    opt_actor: ModuleOptimizer,
+    opt_temperature: ModuleOptimizer,
+    opt_icm: ModuleOptimizer,
+}
+
+impl Sac {
+    /// Initialises the networks of `algo` (one of `sac`, `sac_star`, `sac_icm`) on `device`.
+    pub fn new(cfg: &AgentConfig, obs_dim: usize, act_dim: usize, algo: Algo, device: &Device) -> Self {
+        let n_q = if algo == Algo::SacStar { 1 } else { 2 };
+        let critic = EnsembleMlpConfig::new(n_q, obs_dim + act_dim, 1).with_hidden(cfg.hidden.clone()).init(device);
+        let actor = GaussianActorConfig::new(obs_dim, act_dim).with_hidden(cfg.hidden.clone()).init(device);
+        let icm = (algo == Algo::SacIcm).then(|| Icm::new(&cfg.icm, obs_dim, act_dim, device));
+        force_init(&critic);
+        force_init(&actor);
+        force_init(&icm);
+        Self {
+            target: critic.valid(),
+            critic,
+            actor,
+            temperature: Temperature::new(cfg.init_alpha, device),
+            icm,
+            opt_critic: adam(cfg),
+            opt_actor: adam(cfg),
+            opt_temperature: adam(cfg),
+            opt_icm: adam(cfg),
+            cfg: cfg.clone(),
+            obs_dim,
+            act_dim,
+            device: device.clone(),
+            plain: device.clone().without_autodiff(),
+        }
+    }
+
+    /// `min` over the Q members (the identity for one Q): `[n, B, 1]` -> `[B, 1]`.
+    fn min_q(q: Tensor<3>) -> Tensor<2> {
+        let [_, b, _] = q.dims();
+        q.min_dim(0).reshape([b, 1])
+    }
+}
+
+impl Learner for Sac {
+    fn begin_episode(&mut self, _rng: &mut StdRng) -> Option<usize> {
+        None
+    }
+
+    fn explore(&self, obs: &[f32], rng: &mut StdRng) -> Vec<f32> {
+        let dist = self.actor.valid().forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain));
+        to_vec(dist.rsample(normal(rng, 1, self.act_dim, &self.plain)).0)
+    }
+
+    fn act_greedy(&self, obs: &[f32]) -> Vec<f32> {
+        to_vec(self.actor.valid().forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain)).mode())
+    }
+
+    fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats {
+        let b = batch.obs.dims()[0];
+        let alpha = self.temperature.alpha();
+        let next = batch.next_obs.clone().inner();
+        let (a2, logp2) = self.actor.valid().forward(next.clone()).rsample(normal(rng, b, self.act_dim, &self.plain));
+        let soft_next = Self::min_q(self.target.forward_shared(critic_input(next, a2))) - logp2.mul_scalar(alpha);
+        let mut rew = batch.rew.clone().inner();
+        let mut icm_loss = None;
+        let mut intrinsic = f64::NAN;
+        if let Some(icm) = &self.icm {
+            let (loss, r_int) = icm.loss(batch.obs.clone(), batch.act.clone(), batch.next_obs.clone());
+            intrinsic = scalar(r_int.clone().mean());
+            rew = rew + r_int;
+            icm_loss = Some(loss);
+        }
+        let y = rew + batch.not_done.clone().inner() * soft_next.mul_scalar(self.cfg.gamma);
+        let q = self.critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
+        let n_q = q.dims()[0];
+        let critic_loss = (q.clone() - y.reshape([1, b, 1])).square().mean_dim(1).sum().reshape([1]).mul_scalar(0.5);
+
+        let (a, logp) = self.actor.forward(batch.obs.clone()).rsample(normal(rng, b, self.act_dim, &self.device));
+        let q_pi = Self::min_q(self.critic.clone().no_grad().forward_shared(critic_input(batch.obs.clone(), a)));
+        let actor_loss = (logp.clone().mul_scalar(alpha) - q_pi).mean();
+        let temperature_loss = self.temperature.loss(logp, self.cfg.target_entropy.unwrap_or(-(self.act_dim as f64)));
+
+        let stats = UpdateStats {
+            critic_loss: scalar(critic_loss.clone().inner()) / n_q as f64,
+            actor_loss: scalar(actor_loss.clone().inner()),
+            alpha,
+            q_mean: scalar(q.inner().mean()),
+            intrinsic,
+        };
+        let mut total = critic_loss + actor_loss + temperature_loss;
+        if let Some(l) = icm_loss {
+            total = total + l;
+        }
+        let mut grads = total.backward();
+        let lr = self.cfg.lr;
+        let g = GradientsParams::from_module(&mut grads, &self.critic);
+        self.critic = self.opt_critic.step(lr, self.critic.clone(), g);
+        let g = GradientsParams::from_module(&mut grads, &self.actor);
+        self.actor = self.opt_actor.step(lr, self.actor.clone(), g);
+        let g = GradientsParams::from_module(&mut grads, &self.temperature);
+        self.temperature = self.opt_temperature.step(lr, self.temperature.clone(), g);
+        if let Some(icm) = self.icm.take() {
+            let g = GradientsParams::from_module(&mut grads, &icm);
+            self.icm = Some(self.opt_icm.step(lr, icm, g));
+        }
+        self.target = polyak(self.target.clone(), &self.critic, self.cfg.tau);
+        stats
+    }
+
+    fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> Vec<Vec<f32>> {
+        let tiled: Vec<f32> = (0..n).flat_map(|i| (0..samples).flat_map(move |_| states[i * self.obs_dim..(i + 1) * self.obs_dim].iter().copied())).collect();
+        let obs = matrix(tiled, n * samples, self.obs_dim, &self.plain);
+        let (a, _) = self.actor.valid().forward(obs.clone()).rsample(normal(rng, n * samples, self.act_dim, &self.plain));
+        let q = self.critic.valid().forward_shared(critic_input(obs, a));
+        let l = q.dims()[0];
+        per_member(q.reshape([l, n, samples]).mean_dim(2))
+    }
+
+    fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> Vec<Vec<f32>> {
+        let x = critic_input(matrix(states.to_vec(), n, self.obs_dim, &self.plain), matrix(actions.to_vec(), n, self.act_dim, &self.plain));
+        per_member(self.critic.valid().forward_shared(x))
+    }
+
+    fn save(&self, dir: &Path) -> Result<()> {
+        save_module(&self.critic, dir, "critic")?;
+        save_module(&self.target, dir, "target")?;
+        save_module(&self.actor, dir, "actor")?;
+        save_module(&self.temperature, dir, "temperature")?;
+        save_optim(&self.opt_critic, dir, "opt_critic")?;
+        save_optim(&self.opt_actor, dir, "opt_actor")?;
+        save_optim(&self.opt_temperature, dir, "opt_temperature")?;
+        if let Some(icm) = &self.icm {
+            save_module(icm, dir, "icm")?;
+            save_optim(&self.opt_icm, dir, "opt_icm")?;
+        }
+        Ok(())
+    }
+
+    fn load(&mut self, dir: &Path) -> Result<()> {
+        self.critic = load_module(self.critic.clone(), dir, "critic")?;
+        self.target = load_module(self.target.clone(), dir, "target")?;
+        self.actor = load_module(self.actor.clone(), dir, "actor")?;
+        self.temperature = load_module(self.temperature.clone(), dir, "temperature")?;
+        self.opt_critic = load_optim(self.opt_critic.clone(), dir, "opt_critic")?;
+        self.opt_actor = load_optim(self.opt_actor.clone(), dir, "opt_actor")?;
+        self.opt_temperature = load_optim(self.opt_temperature.clone(), dir, "opt_temperature")?;
+        if let Some(icm) = self.icm.take() {
+            self.icm = Some(load_module(icm, dir, "icm")?);
+            self.opt_icm = load_optim(self.opt_icm.clone(), dir, "opt_icm")?;
+        }
+        Ok(())
+    }
+}

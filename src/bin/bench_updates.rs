@@ -1,0 +1,94 @@
+//! Update-throughput benchmark (not a test): gradient updates per second of SAC and RP-BBAC
+//! (L = 8) at table A.6 sizes (2×256 ReLU, batch 256) with obs 8 and act 2, and one Adam step
+//! of a 10-256-256-1 MLP at batch 256. Prints one JSON object per line:
+//! `{"name": "sac_update", "value": U, "unit": "updates/s", "backend": "flex", ...}`.
+use std::time::Instant;
+
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use clap::Parser;
+use embodied::bbac::{self, Algo, ReplayBuffer};
+use embodied::Backend;
+use models::MlpConfig;
+use rand::{rngs::StdRng, Rng, SeedableRng};
+
+#[derive(Parser)]
+#[command(about = "SAC / RP-BBAC update throughput (JSON lines)")]
+struct Args {
+    /// Seconds to time each measurement (after a short warm-up).
+    #[arg(long, default_value_t = 5.0)]
+    secs: f64,
+    /// burn backend.
+    #[arg(long, value_enum, default_value_t = Backend::Flex)]
+    device: Backend,
+    /// Measurements to run (default: all).
+    #[arg(long)]
+    only: Vec<String>,
+    /// Hidden widths of actors and critics (table A.6: 256,256).
+    #[arg(long, value_delimiter = ',', default_values_t = [256usize, 256])]
+    hidden: Vec<usize>,
+}
+
+fn rate(secs: f64, mut f: impl FnMut()) -> (f64, u64) {
+    for _ in 0..3 {
+        f();
+    }
+    let t = Instant::now();
+    let mut n = 0u64;
+    while t.elapsed().as_secs_f64() < secs {
+        f();
+        n += 1;
+    }
+    (n as f64 / t.elapsed().as_secs_f64(), n)
+}
+
+fn emit(name: &str, value: f64, n: u64, args: &Args, extra: serde_json::Value) {
+    let mut j = serde_json::json!({"name": name, "value": value, "unit": "updates/s", "backend": args.device.name(), "iterations": n});
+    if let (Some(o), Some(e)) = (j.as_object_mut(), extra.as_object()) {
+        o.extend(e.clone());
+    }
+    println!("{j}");
+}
+
+fn main() {
+    let args = Args::parse();
+    let want = |n: &str| args.only.is_empty() || args.only.iter().any(|o| o == n);
+    let device = args.device.autodiff();
+    device.seed(0);
+    let (obs, act, batch) = (8, 2, 256);
+    let cfg = bbac::AgentConfig { hidden: args.hidden.clone(), ..bbac::AgentConfig::table_a6() };
+    let mut rng = StdRng::seed_from_u64(0);
+    let mut replay = ReplayBuffer::new(10_000, obs, act);
+    for _ in 0..10_000 {
+        let s: Vec<f32> = (0..obs).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let a: Vec<f32> = (0..act).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let s2: Vec<f32> = (0..obs).map(|_| rng.random_range(-1.0..1.0)).collect();
+        replay.push(&s, &a, rng.random_range(-1.0..1.0), &s2, rng.random_bool(0.01));
+    }
+    for (name, algo) in [("sac_update", Algo::Sac), ("rpbbac_l8_update", Algo::Rpbbac)] {
+        if !want(name) {
+            continue;
+        }
+        let mut learner = bbac::build(algo, &cfg, obs, act, &device);
+        let (u, n) = rate(args.secs, || {
+            let b = replay.sample(batch, &mut rng, &device);
+            let s = learner.update(&b, &mut rng);
+            assert!(s.critic_loss.is_finite());
+        });
+        emit(name, u, n, &args, serde_json::json!({"batch": batch, "hidden": args.hidden, "obs": obs, "act": act, "ensemble": if algo == Algo::Rpbbac { 8 } else { 2 }}));
+    }
+    if want("mlp_step") {
+        let mut slot = Some(MlpConfig::new(10, 1).with_hidden(vec![256, 256]).init(&device));
+        let mut optim = AdamConfig::new().init();
+        let x = Tensor::<2>::random([batch, 10], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
+        let y = Tensor::<2>::random([batch, 1], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
+        let (u, n) = rate(args.secs, || {
+            let m = slot.take().expect("model");
+            let loss = (m.forward(x.clone()) - y.clone()).square().mean();
+            let grads = GradientsParams::from_grads(loss.backward(), &m);
+            slot = Some(optim.step(3e-4, m, grads));
+            let _ = loss.into_scalar::<f32>();
+        });
+        emit("mlp_step", u, n, &args, serde_json::json!({"batch": batch}));
+    }
+}
