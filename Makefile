@@ -1,6 +1,6 @@
 # The two commands of the README. Both run scripts/setup.sh first (idempotent: MuJoCo's
 # library and the rerun viewer into .deps/), so a fresh machine needs nothing by hand.
-.PHONY: run demo test setup bench bench-track blueprints
+.PHONY: run demo test setup bench bench-track bench-updates blueprints
 
 setup:
 	bash scripts/setup.sh
@@ -18,6 +18,9 @@ test: setup
 
 bench: setup
 	cargo run --release --bin bench_backends
+
+bench-updates: setup
+	cargo run --release --bin bench_updates
 
 bench-track: setup
 	cargo run --release --bin bench_track

@@ -89,6 +89,15 @@ impl Checks {
             self.errors.push((key.into(), v.to_string(), "an integer >= 1".into()));
         }
     }
+    /// Requires a non-empty list of layer widths, each in `[1, 8192]`.
+    pub fn widths(&mut self, key: &str, v: &[usize]) {
+        self.require(
+            !v.is_empty() && v.iter().all(|&h| (1..=8192).contains(&h)),
+            key,
+            format!("{v:?}"),
+            "a non-empty list of widths in [1, 8192]",
+        );
+    }
     /// Requires `cond`, else reports `expected`.
     pub fn require(&mut self, cond: bool, key: &str, value: impl Display, expected: &str) {
         if !cond {

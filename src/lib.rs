@@ -3,6 +3,7 @@
 //!
 //! # Crate map
 //! - [`bbac`]: RP-BBAC, BAC, SAC, SAC* and SAC+ICM learners (thesis §3.5, algorithms 1–3).
+//! - [`bench`]: timing helpers of the benchmark binaries.
 //! - [`config`]: TOML run configs with `--set` overrides and range checks.
 //! - [`device`]: the burn backend as a run-time choice.
 //! - [`run`]: run folders, `metrics.csv`, atomic checkpoints, `summary.json`.
@@ -17,6 +18,7 @@
 #![warn(missing_docs)]
 
 pub mod bbac;
+pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod device;

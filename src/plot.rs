@@ -197,13 +197,10 @@ pub fn map_panels(path: &Path, snapshots: &[crate::experiments::bbac::MapSnapsho
     if snapshots.is_empty() {
         bail!("map_panels: no snapshot");
     }
-    let rows: Vec<&crate::experiments::bbac::MapSnapshot> = if snapshots.len() <= 6 {
-        snapshots.iter().collect()
-    } else {
-        (0..6).map(|i| &snapshots[i * (snapshots.len() - 1) / 5]).collect()
-    };
+    let rows: Vec<&crate::experiments::bbac::MapSnapshot> =
+        if snapshots.len() <= 6 { snapshots.iter().collect() } else { (0..6).map(|i| &snapshots[i * (snapshots.len() - 1) / 5]).collect() };
     let cols = rows[0].q.len() + 1;
-    let (cell, label_h) = (4u32.max(160 / grid as u32), 22u32);
+    let (cell, label_h) = (4u32.max(200 / grid as u32), 22u32);
     let side = cell * grid as u32;
     let text = font_ready();
     let root = BitMapBackend::new(path, (cols as u32 * (side + 8) + 8, rows.len() as u32 * (side + label_h + 8) + 24)).into_drawing_area();
@@ -218,11 +215,17 @@ pub fn map_panels(path: &Path, snapshots: &[crate::experiments::bbac::MapSnapsho
     for (r, snap) in rows.iter().enumerate() {
         let y0 = 24 + r as i32 * (side + label_h + 8) as i32;
         for c in 0..cols {
-            let (title, values) =
-                if c + 1 < cols { (format!("critic {c} @ {}", snap.step), &snap.q[c]) } else { (format!("visits @ {}", snap.step), &snap.visitation) };
+            let (title, values) = if c + 1 < cols {
+                (format!("critic {c} @ {}", snap.step), &snap.q[c])
+            } else {
+                (format!("visits @ {}", snap.step), &snap.visitation)
+            };
             let x0 = 8 + c as i32 * (side + 8) as i32;
+            let (lo, hi) =
+                values.iter().filter(|v| v.is_finite()).fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+            let title = format!("{title} [{lo:.3}, {hi:.3}]");
             if text {
-                root.draw(&Text::new(title, (x0, y0), ("sans-serif", 12).into_font()))?;
+                root.draw(&Text::new(title, (x0, y0), ("sans-serif", 11).into_font()))?;
             }
             let rgb = crate::viz::heatmap_rgb(values, grid, grid);
             for i in 0..grid * grid {

@@ -135,7 +135,14 @@ fn bbac_binary_summary_pictures_and_exact_resume() {
     }
     assert_eq!(s["n_seeds"], 2);
     assert_eq!(s["env_steps"], 300);
-    for f in ["learning_curve.png", "value_maps_seed0.png", "value_maps_seed1.png", "recording.rrd", "seed0/metrics.csv", "seed1/checkpoints/latest"] {
+    for f in [
+        "learning_curve.png",
+        "value_maps_seed0.png",
+        "value_maps_seed1.png",
+        "recording.rrd",
+        "seed0/metrics.csv",
+        "seed1/checkpoints/latest",
+    ] {
         assert!(full.join(f).exists(), "missing {f}");
     }
     let part = dir.path().join("part");

@@ -176,7 +176,9 @@ mod tests {
                 .map(|layer| {
                     let [_, din, dout] = layer.weight.dims();
                     burn::nn::Linear {
-                        weight: burn::module::Param::from_tensor(layer.weight.val().slice([m..m + 1, 0..din, 0..dout]).reshape([din, dout])),
+                        weight: burn::module::Param::from_tensor(
+                            layer.weight.val().slice([m..m + 1, 0..din, 0..dout]).reshape([din, dout]),
+                        ),
                         bias: Some(burn::module::Param::from_tensor(layer.bias.val().slice([m..m + 1, 0..1, 0..dout]).reshape([dout]))),
                     }
                 })

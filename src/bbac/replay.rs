@@ -59,7 +59,8 @@ impl ReplayBuffer {
     /// Adds a transition, overwriting the oldest when full.
     pub fn push(&mut self, obs: &[f32], act: &[f32], rew: f64, next_obs: &[f32], terminated: bool) {
         let w = self.width();
-        let row: Vec<f32> = obs.iter().chain(act).copied().chain([rew as f32, terminated as u8 as f32]).chain(next_obs.iter().copied()).collect();
+        let row: Vec<f32> =
+            obs.iter().chain(act).copied().chain([rew as f32, terminated as u8 as f32]).chain(next_obs.iter().copied()).collect();
         debug_assert_eq!(row.len(), w);
         if self.len < self.capacity {
             self.rows.extend_from_slice(&row);
@@ -159,8 +160,12 @@ mod tests {
         assert!(ReplayBuffer::load(&dir.path().join("r.bin"), 3, 1).is_err());
         let d = Device::flex();
         let batch = c.sample(64, &mut StdRng::seed_from_u64(0), &d);
-        let (o, r, nd, n) =
-            (crate::tensors::to_vec(batch.obs), crate::tensors::to_vec(batch.rew), crate::tensors::to_vec(batch.not_done), crate::tensors::to_vec(batch.next_obs));
+        let (o, r, nd, n) = (
+            crate::tensors::to_vec(batch.obs),
+            crate::tensors::to_vec(batch.rew),
+            crate::tensors::to_vec(batch.not_done),
+            crate::tensors::to_vec(batch.next_obs),
+        );
         for i in 0..64 {
             assert_eq!(r[i], o[2 * i], "reward column belongs to the same transition");
             assert_eq!(n[2 * i], o[2 * i] + 1.0);

@@ -70,7 +70,8 @@ impl Rpbbac {
     pub fn new(cfg: &AgentConfig, obs_dim: usize, act_dim: usize, with_target: bool, device: &Device) -> Self {
         let plain = device.clone().without_autodiff();
         let l = cfg.ensemble;
-        let critic = EnsembleMlpConfig::new(l, obs_dim + act_dim, 1).with_hidden(cfg.hidden.clone()).init(device).scale_output(cfg.prior_scale);
+        let critic =
+            EnsembleMlpConfig::new(l, obs_dim + act_dim, 1).with_hidden(cfg.hidden.clone()).init(device).scale_output(cfg.prior_scale);
         let anchor_module = critic.valid();
         let actor_cfg = GaussianActorConfig::new(obs_dim, act_dim).with_hidden(cfg.hidden.clone());
         let (actors, behaviour) = (actor_cfg.init_ensemble(l, device), actor_cfg.init(device));
@@ -205,7 +206,8 @@ impl Learner for Rpbbac {
 
     fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> Vec<Vec<f32>> {
         let l = self.cfg.ensemble;
-        let tiled: Vec<f32> = (0..n).flat_map(|i| (0..samples).flat_map(move |_| states[i * self.obs_dim..(i + 1) * self.obs_dim].iter().copied())).collect();
+        let tiled: Vec<f32> =
+            (0..n).flat_map(|i| (0..samples).flat_map(move |_| states[i * self.obs_dim..(i + 1) * self.obs_dim].iter().copied())).collect();
         let obs = matrix(tiled, n * samples, self.obs_dim, &self.plain);
         let (a, _) = self.actors.valid().forward_shared(obs.clone()).rsample(normal(rng, l * n * samples, self.act_dim, &self.plain));
         let q = self.critic.valid().forward(Self::member_input(obs, a, l)).reshape([l, n, samples]).mean_dim(2);

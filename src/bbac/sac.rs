@@ -144,7 +144,8 @@ impl Learner for Sac {
     }
 
     fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> Vec<Vec<f32>> {
-        let tiled: Vec<f32> = (0..n).flat_map(|i| (0..samples).flat_map(move |_| states[i * self.obs_dim..(i + 1) * self.obs_dim].iter().copied())).collect();
+        let tiled: Vec<f32> =
+            (0..n).flat_map(|i| (0..samples).flat_map(move |_| states[i * self.obs_dim..(i + 1) * self.obs_dim].iter().copied())).collect();
         let obs = matrix(tiled, n * samples, self.obs_dim, &self.plain);
         let (a, _) = self.actor.valid().forward(obs.clone()).rsample(normal(rng, n * samples, self.act_dim, &self.plain));
         let q = self.critic.valid().forward_shared(critic_input(obs, a));

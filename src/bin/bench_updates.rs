@@ -2,14 +2,10 @@
 //! (L = 8) at table A.6 sizes (2×256 ReLU, batch 256) with obs 8 and act 2, and one Adam step
 //! of a 10-256-256-1 MLP at batch 256. Prints one JSON object per line:
 //! `{"name": "sac_update", "value": U, "unit": "updates/s", "backend": "flex", ...}`.
-use std::time::Instant;
-
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::prelude::*;
 use clap::Parser;
 use embodied::bbac::{self, Algo, ReplayBuffer};
+use embodied::bench::{mlp_step_rate, rate};
 use embodied::Backend;
-use models::MlpConfig;
 use rand::{rngs::StdRng, Rng, SeedableRng};
 
 #[derive(Parser)]
@@ -27,19 +23,6 @@ struct Args {
     /// Hidden widths of actors and critics (table A.6: 256,256).
     #[arg(long, value_delimiter = ',', default_values_t = [256usize, 256])]
     hidden: Vec<usize>,
-}
-
-fn rate(secs: f64, mut f: impl FnMut()) -> (f64, u64) {
-    for _ in 0..3 {
-        f();
-    }
-    let t = Instant::now();
-    let mut n = 0u64;
-    while t.elapsed().as_secs_f64() < secs {
-        f();
-        n += 1;
-    }
-    (n as f64 / t.elapsed().as_secs_f64(), n)
 }
 
 fn emit(name: &str, value: f64, n: u64, args: &Args, extra: serde_json::Value) {
@@ -75,20 +58,16 @@ fn main() {
             let s = learner.update(&b, &mut rng);
             assert!(s.critic_loss.is_finite());
         });
-        emit(name, u, n, &args, serde_json::json!({"batch": batch, "hidden": args.hidden, "obs": obs, "act": act, "ensemble": if algo == Algo::Rpbbac { 8 } else { 2 }}));
+        emit(
+            name,
+            u,
+            n,
+            &args,
+            serde_json::json!({"batch": batch, "hidden": args.hidden, "obs": obs, "act": act, "ensemble": if algo == Algo::Rpbbac { 8 } else { 2 }}),
+        );
     }
     if want("mlp_step") {
-        let mut slot = Some(MlpConfig::new(10, 1).with_hidden(vec![256, 256]).init(&device));
-        let mut optim = AdamConfig::new().init();
-        let x = Tensor::<2>::random([batch, 10], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
-        let y = Tensor::<2>::random([batch, 1], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
-        let (u, n) = rate(args.secs, || {
-            let m = slot.take().expect("model");
-            let loss = (m.forward(x.clone()) - y.clone()).square().mean();
-            let grads = GradientsParams::from_grads(loss.backward(), &m);
-            slot = Some(optim.step(3e-4, m, grads));
-            let _ = loss.into_scalar::<f32>();
-        });
+        let (u, n, _) = mlp_step_rate(&device, batch, args.secs);
         emit("mlp_step", u, n, &args, serde_json::json!({"batch": batch}));
     }
 }

@@ -129,12 +129,7 @@ impl Validate for BbacConfig {
         });
         c.section("agent", |c| {
             let a = &self.agent;
-            c.require(
-                !a.hidden.is_empty() && a.hidden.iter().all(|&h| (1..=8192).contains(&h)),
-                "hidden",
-                format!("{:?}", a.hidden),
-                "a non-empty list of widths in [1, 8192]",
-            );
+            c.widths("hidden", &a.hidden);
             c.range("lr", a.lr, 1e-8, 1.0);
             c.range("adam_eps", a.adam_eps, 1e-12, 1.0);
             c.range("gamma", a.gamma, 0.0, 1.0);
@@ -149,7 +144,7 @@ impl Validate for BbacConfig {
             }
             c.section("icm", |c| {
                 c.range("feature_dim", a.icm.feature_dim, 1, 4096);
-                c.require(!a.icm.hidden.is_empty(), "hidden", format!("{:?}", a.icm.hidden), "a non-empty list of widths");
+                c.widths("hidden", &a.icm.hidden);
                 c.range("eta", a.icm.eta, 0.0, 1e6);
                 c.range("beta", a.icm.beta, 0.0, 1.0);
             });
@@ -171,8 +166,9 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
 /// Learning curves on top; below, seed 0's `members` value maps side by side and the replay
 /// visitation (figures 3.7–3.9), all on the `env_step` timeline.
 pub fn blueprint_for(members: usize) -> rerun::blueprint::Blueprint {
-    let mut maps: Vec<rerun::blueprint::ContainerLike> =
-        (0..members).map(|m| Spatial2DView::new(&format!("E_a[Q] critic {m}")).with_origin(format!("maps/seed0/q/member{m}")).into()).collect();
+    let mut maps: Vec<rerun::blueprint::ContainerLike> = (0..members)
+        .map(|m| Spatial2DView::new(&format!("E_a[Q] critic {m}")).with_origin(format!("maps/seed0/q/member{m}")).into())
+        .collect();
     maps.push(Spatial2DView::new("replay visitation").with_origin("maps/seed0/visitation").into());
     rerun::blueprint::Blueprint::new(Vertical::new([
         Horizontal::new([
@@ -374,7 +370,8 @@ fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<(SeedRepo
     let mut replay = ReplayBuffer::new(t.replay_size, obs_dim, act_dim);
     let mut report = SeedReport { seed, final_return: f64::NAN, ..Default::default() };
     let mut maps: Vec<MapSnapshot> = Vec::new();
-    let mut last = bbac::UpdateStats { critic_loss: f64::NAN, actor_loss: f64::NAN, alpha: f64::NAN, q_mean: f64::NAN, intrinsic: f64::NAN };
+    let mut last =
+        bbac::UpdateStats { critic_loss: f64::NAN, actor_loss: f64::NAN, alpha: f64::NAN, q_mean: f64::NAN, intrinsic: f64::NAN };
     let (mut last_ep_return, mut last_disagreement) = (f64::NAN, f64::NAN);
     let mut start = 0u64;
     if ctx.resume {
@@ -407,8 +404,11 @@ fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<(SeedRepo
     let mut checkpoint_due = false;
     for step in start + 1..=t.total_steps {
         let mut rng = step_rng(seed, step);
-        let action: Vec<f32> =
-            if step <= t.learning_starts { (0..act_dim).map(|_| rng.random_range(-1.0f32..1.0)).collect() } else { learner.explore(&obs, &mut rng) };
+        let action: Vec<f32> = if step <= t.learning_starts {
+            (0..act_dim).map(|_| rng.random_range(-1.0f32..1.0)).collect()
+        } else {
+            learner.explore(&obs, &mut rng)
+        };
         let s = env.step(&action)?;
         ep_return += s.reward;
         ep_states.extend_from_slice(&obs);
@@ -578,7 +578,8 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     install_stop_handler();
     let run = if args.resume {
         let run = Run::open_for_resume(EXPERIMENT, args.out.as_deref())?;
-        let text = std::fs::read_to_string(run.path("config.toml")).with_context(|| format!("cannot read {}", run.path("config.toml").display()))?;
+        let text = std::fs::read_to_string(run.path("config.toml"))
+            .with_context(|| format!("cannot read {}", run.path("config.toml").display()))?;
         cfg = config::from_str(&text, &run.path("config.toml"), &[])?.config;
         run
     } else {
@@ -694,7 +695,15 @@ pub fn learning_curves(runs: &[(String, Vec<PathBuf>)], out: &Path, cfg: &BbacCo
 }
 
 fn summary_row(s: &Summary) -> String {
-    format!("| {} | {}/{} | {:.1} ± {:.1} | {} |", s.algo.name(), s.solved_seeds, s.n_seeds, s.final_return_mean, s.final_return_std, s.env_steps)
+    format!(
+        "| {} | {}/{} | {:.1} ± {:.1} | {} |",
+        s.algo.name(),
+        s.solved_seeds,
+        s.n_seeds,
+        s.final_return_mean,
+        s.final_return_std,
+        s.env_steps
+    )
 }
 
 fn table(rows: &[String]) -> String {
@@ -721,7 +730,8 @@ pub fn compare(run_dirs: &[PathBuf], out: Option<&Path>) -> Result<String> {
             .with_context(|| format!("{}: not a bbac summary", p.display()))?;
         rows.push(summary_row(&s));
         let cp = d.join("config.toml");
-        let cfg: BbacConfig = config::from_str(&std::fs::read_to_string(&cp).with_context(|| format!("cannot read {}", cp.display()))?, &cp, &[])?.config;
+        let cfg: BbacConfig =
+            config::from_str(&std::fs::read_to_string(&cp).with_context(|| format!("cannot read {}", cp.display()))?, &cp, &[])?.config;
         curves.push((s.algo.name().to_string(), cfg.seeds.iter().map(|k| d.join(format!("seed{k}"))).collect::<Vec<_>>()));
         cfg0.get_or_insert(cfg);
     }

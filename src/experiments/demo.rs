@@ -104,12 +104,7 @@ impl Validate for DemoConfig {
         });
         c.section("model", |c| {
             let m = &self.model;
-            c.require(
-                !m.hidden.is_empty() && m.hidden.iter().all(|&h| (1..=8192).contains(&h)),
-                "hidden",
-                format!("{:?}", m.hidden),
-                "a non-empty list of widths in [1, 8192]",
-            );
+            c.widths("hidden", &m.hidden);
             c.range("lr", m.lr, 1e-8, 1.0);
             c.range("adam_eps", m.adam_eps, 1e-12, 1.0);
             c.range("batch_size", m.batch_size, 1, 1 << 16);
