@@ -6,6 +6,7 @@
 //! - [`checker`]: [`check_env`], an SB3-style conformance check run over every env in tests.
 //! - [`sim`]: [`Sim`], MuJoCo model loading and stepping with typed errors and warnings.
 //! - [`mountain_car`]: `MountainCarContinuous-v0`, gym's exact dynamics, pure Rust.
+//! - [`policy_eval`]: policy-evaluation benchmarks with ground-truth values (thesis A.2).
 //! - [`cartpole`]: the MuJoCo cart-pole (dm_control dimensions), swing-up with an optional
 //!   sparse reward (thesis eq. A.30).
 //! - [`motion`]: reference motions (MJPC keyframe XML, CSV) for tracking.
@@ -27,6 +28,7 @@ pub mod cartpole;
 pub mod checker;
 pub mod motion;
 pub mod mountain_car;
+pub mod policy_eval;
 pub mod sim;
 pub mod spaces;
 pub mod tasks;
