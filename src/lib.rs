@@ -2,6 +2,7 @@
 //! control, on burn 0.22 (CPU: flex and ndarray), MuJoCo (mujoco-rs) and rerun.
 //!
 //! # Crate map
+//! - [`bbo`]: Bayesian Bellman Operators for policy evaluation (thesis §3.4.1, §3.6.1).
 //! - [`config`]: TOML run configs with `--set` overrides and range checks.
 //! - [`device`]: the burn backend as a run-time choice.
 //! - [`run`]: run folders, `metrics.csv`, atomic checkpoints, `summary.json`.
@@ -15,6 +16,7 @@
 //! - [`experiments`]: one module per experiment (config, loop, blueprint).
 #![warn(missing_docs)]
 
+pub mod bbo;
 pub mod cli;
 pub mod config;
 pub mod device;

@@ -1,0 +1,69 @@
+//! Direct BBO (§3.6.1): the Bellman operator is the value function itself, `B̂ = Q̂_ω`, so the
+//! slow update (eq. 3.28) disappears and eq. 3.27 acts on ω directly, with targets
+//! bootstrapped from the same parameters:
+//!
+//! ```text
+//! ω ← ω + α [ (r + γ V̂_ω(s') − V̂_ω(s)) ∇_ω V̂_ω(s) ] − α (σ²/σ0²)(ω − φ0)
+//! ```
+//!
+//! This is the update model-free Bayesian methods take when they bootstrap their samples.
+//! Without the prior (`prior_weight = 0`) it is semi-gradient TD(0), which is how this file
+//! also provides the TD(0) baseline.
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+
+use super::triangle::{transitions_mean, Features};
+use super::value_net::{Theta, ValueNet};
+use super::Batch;
+
+/// Hyperparameters (table A.5 rows "Direct BBO w/ prior" and "TD(0)"; table A.1 for TD(0)).
+#[derive(Clone, Debug)]
+pub struct DirectBboSettings {
+    /// Discount γ.
+    pub gamma: f64,
+    /// α.
+    pub lr: f64,
+    /// `σ²/σ0²`; 0 gives TD(0).
+    pub prior_weight: f64,
+}
+
+/// The learner: V̂_ω, φ0 and the optimiser.
+pub struct DirectBbo {
+    omega: ValueNet,
+    phi0: Theta,
+    optim: ModuleOptimizer,
+    s: DirectBboSettings,
+}
+
+impl DirectBbo {
+    /// ω = φ0 = `init`.
+    pub fn new(init: ValueNet, s: DirectBboSettings) -> Self {
+        Self { phi0: init.theta().detach(), omega: init, optim: AdamConfig::new().with_epsilon(1e-8).init(), s }
+    }
+
+    /// The value estimate.
+    pub fn value(&self) -> &ValueNet {
+        &self.omega
+    }
+
+    /// One Adam step on `mean (sg[r + γV̂_ω(s')] − V̂_ω(s))² + prior` (the semi-gradient:
+    /// the target is held fixed). Returns the loss.
+    pub fn update(&mut self, sample: &mut dyn FnMut() -> Batch) -> f64 {
+        let b = sample();
+        let y = (b.reward.clone() + b.not_done.clone() * self.omega.forward(b.next_obs.clone()).mul_scalar(self.s.gamma)).detach();
+        let mut loss = (y - self.omega.forward(b.obs.clone())).square().mean();
+        if self.s.prior_weight > 0.0 {
+            loss = loss + self.omega.theta().prior_loss(&self.phi0).mul_scalar(self.s.prior_weight);
+        }
+        let value = loss.clone().detach().into_scalar::<f32>() as f64;
+        let grads = GradientsParams::from_grads(loss.backward(), &self.omega);
+        self.omega = self.optim.step(self.s.lr, self.omega.clone(), grads);
+        value
+    }
+}
+
+/// The update on the triangle's scalar model (full batch, normalised features).
+pub fn triangle_step(omega: &mut f64, phi0: f64, s: &DirectBboSettings) {
+    let f = Features::at(*omega);
+    let g = transitions_mean(|i, j| (s.gamma * f.v[j] - f.v[i]) * f.phi[i]);
+    *omega += s.lr * (g - s.prior_weight * (*omega - phi0));
+}

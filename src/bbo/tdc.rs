@@ -1,0 +1,115 @@
+//! Nonlinear TDC of Bhatnagar et al. (2009): linear TDC (Sutton et al. 2009) on the local
+//! linearisation of V̂, i.e. with the features `φ = ∇_θV̂_θ(s)`, `φ' = ∇_θV̂_θ(s')`, plus a
+//! correction for the curvature of V̂:
+//!
+//! ```text
+//! δ = r + γ V̂_θ(s') − V̂_θ(s)
+//! h = (δ − φᵀw) ∇²V̂_θ(s) w
+//! θ ← θ + α [ δ φ − γ φ' (φᵀw) − h ]          (slow timescale)
+//! w ← w + β (δ − φᵀw) φ                       (fast timescale)
+//! ```
+//!
+//! (Bhatnagar et al. also project θ onto a compact set; like the thesis' implementation we do
+//! not.) `φᵀw` is the network's Jacobian-vector product and `∇²V̂ w` its gradient (the
+//! R-operator of [`super::value_net::jvp`]), so the whole θ direction is the gradient of one
+//! scalar with stop-gradients, one backward pass:
+//! `∇_θ mean[ sg(δ) V̂(s) − γ sg(φᵀw) V̂(s') − sg(δ − φᵀw) (φᵀw)(θ) ]`.
+//! Both θ and w go through Adam (A.2.2), w stored as a second network of the same shape.
+//! A.2.2: TDC uses tanh (a ReLU network has `∇²V̂ = 0` almost everywhere in the first layer).
+use burn::optim::{AdamConfig, ModuleOptimizer};
+
+use super::triangle::{transitions_mean, Features};
+use super::value_net::{jvp, ValueNet};
+use super::Batch;
+
+/// Hyperparameters (table A.5 row "TDC"; table A.1 for the triangle).
+#[derive(Clone, Debug)]
+pub struct TdcSettings {
+    /// Discount γ.
+    pub gamma: f64,
+    /// β: the fast timescale (w).
+    pub fast_lr: f64,
+    /// α: the slow timescale (θ).
+    pub slow_lr: f64,
+}
+
+/// Which of the two gradient-TD updates of θ (they share w's update and the correction h).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GradientTd {
+    /// `θ ← θ + α[δφ − γφ'(φᵀw) − h]`.
+    Tdc,
+    /// `θ ← θ + α[(φ − γφ')(φᵀw) − h]` (see [`super::gtd2`]).
+    Gtd2,
+}
+
+/// The learner: V̂_θ, the auxiliary weights w and their optimisers.
+pub struct Tdc {
+    theta: ValueNet,
+    w: ValueNet,
+    theta_optim: ModuleOptimizer,
+    w_optim: ModuleOptimizer,
+    kind: GradientTd,
+    s: TdcSettings,
+}
+
+impl Tdc {
+    /// θ = `init`, w = 0.
+    pub fn new(init: ValueNet, kind: GradientTd, s: TdcSettings) -> Self {
+        let zero = init.theta().detach().scale(0.0);
+        let w = init.clone().lerp_towards(&zero, 1.0);
+        let adam = || AdamConfig::new().with_epsilon(1e-8).init();
+        Self { theta: init, w, theta_optim: adam(), w_optim: adam(), kind, s }
+    }
+
+    /// The value estimate V̂_θ.
+    pub fn value(&self) -> &ValueNet {
+        &self.theta
+    }
+
+    /// One step on a minibatch (means over it). Returns `mean δ²`.
+    pub fn update(&mut self, sample: &mut dyn FnMut() -> Batch) -> f64 {
+        let b = sample();
+        let tanh = self.theta.is_tanh();
+        let th = self.theta.theta();
+        let w = self.w.theta().detach();
+        let v = self.theta.forward(b.obs.clone());
+        let v_next = self.theta.forward(b.next_obs.clone());
+        let gamma_nd = b.not_done.clone().mul_scalar(self.s.gamma);
+        let delta = (b.reward.clone() + gamma_nd.clone() * v_next.clone() - v.clone()).detach();
+        let u = jvp(&th, &w, tanh, b.obs.clone()); // φᵀw, differentiable in θ
+        let u_sg = u.clone().detach();
+        let corr = (delta.clone() - u_sg.clone()).detach(); // δ − φᵀw
+        let first = match self.kind {
+            GradientTd::Tdc => delta.clone() * v.clone(),
+            GradientTd::Gtd2 => u_sg.clone() * v.clone(),
+        };
+        // ascent objective of θ: its gradient is the θ direction of the doc comment
+        let objective = (first - gamma_nd * u_sg * v_next - corr.clone() * u).mean();
+        let dir_theta = self.theta.grads(objective.backward());
+        // w direction: mean (δ − φᵀw) φ, the gradient of mean sg(δ − φᵀw) V̂(s)
+        let dir_w = self.theta.grads((corr * self.theta.forward(b.obs.clone())).mean().backward());
+        let msd = delta.square().mean().into_scalar::<f32>() as f64;
+        self.theta = self.theta.clone().step_along(&mut self.theta_optim, self.s.slow_lr, dir_theta.scale(-1.0));
+        self.w = self.w.clone().step_along(&mut self.w_optim, self.s.fast_lr, dir_w.scale(-1.0));
+        msd
+    }
+}
+
+/// Both gradient-TD updates on the triangle's scalar model with its closed-form `d²V̂/dω²`
+/// (full batch, features normalised by `‖dV̂/dω‖`): updates `(θ, w)` in place.
+pub fn triangle_step(theta: &mut f64, w: &mut f64, kind: GradientTd, s: &TdcSettings) {
+    let f = Features::at(*theta);
+    let g = s.gamma;
+    let dtheta = transitions_mean(|i, j| {
+        let delta = g * f.v[j] - f.v[i];
+        let u = f.phi[i] * *w;
+        let h = (delta - u) * f.hess[i] * *w;
+        match kind {
+            GradientTd::Tdc => delta * f.phi[i] - g * f.phi[j] * u - h,
+            GradientTd::Gtd2 => (f.phi[i] - g * f.phi[j]) * u - h,
+        }
+    });
+    let dw = transitions_mean(|i, j| (g * f.v[j] - f.v[i] - f.phi[i] * *w) * f.phi[i]);
+    *theta += s.slow_lr * dtheta;
+    *w += s.fast_lr * dw;
+}
