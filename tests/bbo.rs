@@ -1,8 +1,16 @@
-//! BBO policy evaluation (thesis §3.6.1, A.2): divergence of TD(0) and convergence of the
-//! gradient methods on the Tsitsiklis triangle, exact LQ values against Monte Carlo, and the
-//! BBO critic loss's gradient against finite differences.
+//! BBO policy evaluation (thesis §3.6.1, A.2): TD(0)'s divergence and the gradient-TD
+//! methods' convergence on the Tsitsiklis triangle, exact LQ values against Monte Carlo,
+//! the BBO critic loss's gradient against finite differences, and smoke runs of `bbo_eval`.
+mod common;
+use std::path::Path;
+
+use burn::prelude::*;
+use embodied::bbo::gradient_bbo::{GradientBbo, GradientBboSettings};
 use embodied::bbo::train::{train_triangle, TrainSettings};
-use embodied::bbo::{Algorithm, MethodConfig};
+use embodied::bbo::value_net::ValueNetConfig;
+use embodied::bbo::{Algorithm, Batch, MethodConfig};
+use envs::policy_eval::{self, lq_pendulum::LqPendulumConfig, tsitsiklis, LqPendulum};
+use rand::{rngs::StdRng, SeedableRng};
 
 fn method(algorithm: Algorithm, f: impl FnOnce(&mut MethodConfig)) -> MethodConfig {
     let mut m = MethodConfig {
@@ -20,35 +28,207 @@ fn method(algorithm: Algorithm, f: impl FnOnce(&mut MethodConfig)) -> MethodConf
     m
 }
 
-fn triangle_settings(steps: u64) -> TrainSettings {
-    TrainSettings { steps, eval_every: 10, batch_size: 6, gamma: 0.9, hidden: 0, divergence_factor: 1e12 }
+/// Table A.1's learning rates on the triangle, 20k full-batch steps: TD(0)'s error grows past
+/// 10× its start (and is flagged diverged), TDC and GTD2 shrink it by more than 50× and
+/// stay there.
+#[test]
+fn triangle_td0_diverges_and_tdc_gtd2_converge() {
+    let t = TrainSettings { steps: 20_000, eval_every: 10, batch_size: 6, gamma: tsitsiklis::GAMMA, hidden: 1, divergence_factor: 10.0 };
+    let td0 = method(Algorithm::Td0, |m| m.lr = Some(2e-3));
+    let r = train_triangle(&td0, &t, 0.0, None, &mut |_, _| {});
+    let start = r.curve[0].1;
+    let step = r.diverged_at_step.expect("TD(0) diverges on the triangle");
+    assert!(r.curve.last().unwrap().1 > 10.0 * start || !r.curve.last().unwrap().1.is_finite());
+    assert!(step < t.steps, "diverged within the budget");
+    for (algorithm, fast) in [(Algorithm::Tdc, 1.0), (Algorithm::Gtd2, 0.8)] {
+        let m = method(algorithm, |m| {
+            m.fast_lr = Some(fast);
+            m.slow_lr = Some(0.1);
+        });
+        let r = train_triangle(&m, &t, 0.0, None, &mut |_, _| {});
+        assert!(r.diverged_at_step.is_none(), "{algorithm:?} diverged");
+        let last = r.curve.last().unwrap().1;
+        let max = r.curve.iter().map(|c| c.1).fold(0.0, f64::max);
+        assert!(last < start / 50.0, "{algorithm:?}: final RMSE {last} vs start {start}");
+        assert!(max <= start * 1.0001, "{algorithm:?}: RMSE rose to {max} (start {start})");
+    }
 }
 
-/// Table A.1's learning rates: TD(0) diverges (error past 10× its start), gradient BBO, TDC
-/// and GTD2 converge to below 1e-2 MSE.
+/// Why TD(0) diverges there: its expected update `E[δ ∂V̂/∂ω]` is `e^{2εω}` times a
+/// positive constant for every ω (the spiral only grows along TD's direction), so no finite
+/// TD fixed point exists. Catches a transposed kernel or sign error in the spiral.
 #[test]
-fn triangle_td0_diverges_and_gradient_methods_converge() {
-    let t = triangle_settings(std::env::var("TRI_N").ok().and_then(|v| v.parse().ok()).unwrap_or(20_000));
-    let td0 = method(Algorithm::Td0, |m| m.lr = Some(2e-3));
-    let bbo = method(Algorithm::GradientBbo, |m| {
-        m.lower_lr = Some(0.8);
-        m.upper_lr = Some(0.1);
-        m.prior_weight = Some(0.0);
-        m.lower_steps = Some(1);
-    });
-    let tdc = method(Algorithm::Tdc, |m| {
-        m.fast_lr = Some(1.0);
-        m.slow_lr = Some(0.1);
-    });
-    let gtd2 = method(Algorithm::Gtd2, |m| {
-        m.fast_lr = Some(0.8);
-        m.slow_lr = Some(0.1);
-    });
-    for m in [&td0, &bbo, &tdc, &gtd2] {
-        let r = train_triangle(m, &t, 0.0, None, &mut |_, _| {});
-        let start = r.curve[0].1;
-        let last = r.curve.last().unwrap();
-        let max = r.curve.iter().map(|c| c.1).fold(0.0, f64::max);
-        eprintln!("{}: start rmse {start:.3}, final {:?}, max {max:.3e}, diverged {:?}", m.name, last, r.diverged_at_step);
+fn triangle_expected_td_direction_has_one_sign() {
+    let g = |w: f64| {
+        let s = tsitsiklis::spiral(w);
+        let d: f64 =
+            tsitsiklis::TRANSITIONS.iter().map(|&(i, j)| (tsitsiklis::GAMMA * s.v[j] - s.v[i]) * s.dv[i]).sum::<f64>() / 6.0;
+        d / (2.0 * tsitsiklis::EPSILON * w).exp()
+    };
+    let g0 = g(0.0);
+    assert!(g0 > 0.0);
+    for k in 0..200 {
+        let w = -50.0 + 0.5 * k as f64;
+        assert!((g(w) - g0).abs() < 1e-6 * g0, "ω={w}: {} vs {g0}", g(w));
     }
+}
+
+/// The exact (Lyapunov) values of the LQ pendulum's optimal policy equal Monte Carlo returns
+/// within 2% on a few stationary states (a 5-link pendulum keeps the test fast).
+#[test]
+fn lq_pendulum_lyapunov_values_match_monte_carlo() {
+    let cfg = LqPendulumConfig { links: 5, noise: 0.3, ..Default::default() };
+    let sys = LqPendulum::new(cfg, 0.98).expect("Riccati and Lyapunov solve");
+    let mut rng = StdRng::seed_from_u64(4);
+    let set = sys.eval_set(3, 500, 50, &mut rng);
+    let d = sys.dim();
+    let states: Vec<nalgebra::DVector<f64>> =
+        (0..3).map(|i| nalgebra::DVector::from_iterator(d, set.obs[i * d..(i + 1) * d].iter().map(|x| *x as f64))).collect();
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let mc = policy_eval::monte_carlo_values(
+        &states,
+        2000,
+        400,
+        0.98,
+        7,
+        threads,
+        |s, rng| {
+            let (n, r) = sys.step(s, rng);
+            (n, r, false)
+        },
+        &|| {},
+    );
+    for i in 0..3 {
+        let exact = set.values[i];
+        let rel = (mc[i] - exact).abs() / exact.abs();
+        eprintln!("state {i}: Lyapunov {exact:.4}, Monte Carlo {:.4}, relative error {:.4}", mc[i], rel);
+        assert!(rel < 0.02, "state {i}: Lyapunov {exact} vs Monte Carlo {}", mc[i]);
+    }
+}
+
+/// ∇ψ of gradient BBO's critic loss (negative log posterior, eq. 3.27) by burn autodiff equals
+/// central finite differences along random directions, with the prior active.
+#[test]
+fn bbo_critic_loss_gradient_matches_finite_differences() {
+    let device = Device::flex().autodiff();
+    device.seed(11);
+    let net = ValueNetConfig::new(2).with_hidden(8).init(&device);
+    let s = GradientBboSettings { gamma: 0.98, lower_lr: 1e-2, upper_lr: 0.5, prior_weight: 0.3, lower_steps: 3 };
+    let mut bbo = GradientBbo::new(net, s);
+    let mut rng = StdRng::seed_from_u64(2);
+    let data = policy_eval::PuddleWorld::default().dataset(256, &mut rng);
+    // move ψ away from φ0 (and ω away from its start) so every term of the loss is active
+    for _ in 0..5 {
+        bbo.update(&mut || Batch::sample(&data, 64, &mut rng, &device));
+    }
+    let b = Batch::sample(&data, 64, &mut rng, &device);
+    let psi = bbo.operator().theta();
+    let grad = bbo.operator().grads(bbo.loss_at(&psi, &b).backward()).to_vec();
+    let psi = psi.detach();
+    for k in 0..3 {
+        device.seed(100 + k);
+        let dir = ValueNetConfig::new(2).with_hidden(8).init(&device).theta().detach();
+        let dv = dir.to_vec();
+        let analytic: f64 = grad.iter().zip(&dv).map(|(g, d)| (*g as f64) * (*d as f64)).sum();
+        let h = 1e-2;
+        let l = |k: f64| bbo.loss_at(&psi.axpy(k * h, &dir), &b).into_scalar::<f32>() as f64;
+        let fd = (l(1.0) - l(-1.0)) / (2.0 * h);
+        assert!((fd - analytic).abs() < 2e-2 * (1.0 + analytic.abs()), "direction {k}: finite differences {fd} vs autodiff {analytic}");
+    }
+}
+
+fn bbo_eval(config: &Path, out: &Path, sets: &[&str]) -> std::process::Output {
+    let mut args: Vec<String> = vec![config.display().to_string(), "--out".into(), out.display().to_string()];
+    for s in sets {
+        args.push("--set".into());
+        args.push(s.to_string());
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    common::run(env!("CARGO_BIN_EXE_bbo_eval"), &args)
+}
+
+const TINY_MOUNTAINCAR: &[&str] = &[
+    "seeds=2",
+    "steps=40",
+    "eval_every=10",
+    "batch_size=64",
+    "hidden=16",
+    "task.transitions=2000",
+    "task.grid=5",
+    "task.mc_rollouts=1",
+    "task.mc_horizon=300",
+];
+
+/// A tiny Mountain Car run of every method: summary.json has the documented keys per method,
+/// metrics.csv one column per method and seed, a PNG is written, and the same seed gives the
+/// same numbers.
+#[test]
+fn bbo_eval_smoke_run_is_complete_and_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = common::root().join("runs/bbo/mountaincar.toml");
+    // `--set` cannot address one entry of the `[[methods]]` array: shorten through a copy
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("lower_steps = 10", "lower_steps = 2");
+    let cfg = dir.path().join("mc.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let sets = TINY_MOUNTAINCAR;
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    for out in [&a, &b] {
+        let o = bbo_eval(&cfg, out, sets);
+        assert_eq!(o.status.code(), Some(0), "{}", common::text(&o));
+    }
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
+    let methods = summary["methods"].as_object().unwrap();
+    assert_eq!(methods.len(), 6);
+    for (name, m) in methods {
+        for key in ["final_rmse_mean", "final_rmse_std", "diverged", "diverged_at_step", "seeds", "wall_s_per_100k_steps"] {
+            assert!(m.get(key).is_some(), "{name}: no `{key}`");
+        }
+        assert_eq!(m["seeds"], serde_json::json!([0, 1]));
+    }
+    assert!(a.join("plots/rmse.png").is_file());
+    let header = std::fs::read_to_string(a.join("metrics.csv")).unwrap().lines().next().unwrap().to_string();
+    assert!(header.contains("rmse/gradient_bbo_w_prior/seed_1") && header.contains("rmse/td_0/mean"), "{header}");
+    assert_eq!(common::metrics_without_wall_time(&a), common::metrics_without_wall_time(&b), "same seed, same numbers");
+}
+
+/// The triangle through the binary: TD(0) is reported as diverged with its step, the other
+/// methods still run, and the exit status is 0.
+#[test]
+fn bbo_eval_reports_td0_divergence_without_stopping() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = bbo_eval(&common::root().join("runs/bbo/tsitsiklis.toml"), &dir.path().join("t"), &["steps=8000"]);
+    let t = common::text(&o);
+    assert_eq!(o.status.code(), Some(0), "{t}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("t/summary.json")).unwrap()).unwrap();
+    let td = &summary["methods"]["TD(0)"];
+    assert_eq!(td["diverged"], true, "{td}");
+    assert!(td["diverged_at_step"].as_u64().unwrap() > 0);
+    assert_eq!(summary["methods"]["TDC"]["diverged"], false);
+    assert!(summary["methods"]["GTD2"]["final_rmse_mean"].as_f64().unwrap() < 1.0);
+    assert!(t.contains("TD(0)") && t.contains("diverged at step"), "{t}");
+}
+
+/// Bad method keys: exit 2 with the file, the key and the expected form.
+#[test]
+fn bbo_eval_config_errors_name_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = common::root().join("runs/bbo/tsitsiklis.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, text.replacen("lr = 2e-3", "lr = 2e-3\nfast_lr = 1.0", 1)).unwrap();
+    let o = bbo_eval(&bad, &dir.path().join("o"), &[]);
+    let t = common::text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(t.contains("bad.toml") && t.contains("methods[2].fast_lr") && t.contains("td0"), "{t}");
+    std::fs::write(&bad, text.replacen("lr = 2e-3", "", 1)).unwrap();
+    let t = common::text(&bbo_eval(&bad, &dir.path().join("o2"), &[]));
+    assert!(t.contains("methods[2].lr") && t.contains("(missing)"), "{t}");
+    let o = bbo_eval(&cfg, &dir.path().join("o3"), &["task.grid=25"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(common::text(&o).contains("task.grid"), "{}", common::text(&o));
+    let o = bbo_eval(&cfg, &dir.path().join("o4"), &["steps=0"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = bbo_eval(&cfg, &dir.path().join("o5"), &["methods=3"]);
+    assert_eq!(o.status.code(), Some(2), "{}", common::text(&o));
+    assert!(!common::text(&o).contains("panicked"));
 }

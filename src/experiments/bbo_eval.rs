@@ -1,0 +1,486 @@
+//! Policy evaluation with Bayesian Bellman Operators (thesis §3.6.1, figures 3.3/3.4,
+//! appendix A.2): every method of `[[methods]]` is trained on the task's dataset for each
+//! seed, `RMSE(V̂, V^π)` is logged against steps (metrics.csv, rerun, PNG), and a table of the
+//! final RMSEs is printed and written to `summary.json`.
+//!
+//! Ground truth: exact for the triangle (`V^π = 0`) and the LQ pendulum (Lyapunov equation),
+//! Monte Carlo on a 25×25 grid for Puddle World and Mountain Car, cached under
+//! `runs/out/bbo_ground_truth/` keyed by task and every ground-truth parameter.
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use envs::policy_eval::{self, lq_pendulum::LqPendulumConfig, mountain_car as mc, EvalSet, LqPendulum, PuddleWorld, Transitions};
+use rand::{rngs::StdRng, SeedableRng};
+use rerun::blueprint::{Blueprint, TimeSeriesView, Vertical};
+use serde::{Deserialize, Serialize};
+
+use crate::bbo::train::{train_network, train_triangle, SeedRun, TrainSettings};
+use crate::bbo::MethodConfig;
+use crate::cli::{RunArgs, EXIT_INTERRUPTED};
+use crate::config::{self, Checks, Validate};
+use crate::device::Backend;
+use crate::plot::{draw, Curve};
+use crate::progress::{bar, install_stop_handler, stop_requested};
+use crate::run::{write_atomic, Metrics, Run, DEFAULT_OUT_ROOT};
+use crate::viz::Viz;
+
+/// Experiment name: `runs/out/bbo_eval/`.
+pub const EXPERIMENT: &str = "bbo_eval";
+/// rerun application id (`rerun_blueprints/bbo_eval.rbl` applies to it).
+pub const APP_ID: &str = "embodied_bbo_eval";
+/// The default config.
+pub const DEFAULT_CONFIG: &str = "runs/bbo/mountaincar.toml";
+
+/// The four benchmark tasks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskName {
+    /// Tsitsiklis & Van Roy's triangle (A.2.1), scalar spiral model.
+    Tsitsiklis,
+    /// Puddle World, random up/down policy.
+    Puddle,
+    /// Mountain Car, push along the velocity.
+    Mountaincar,
+    /// The 100-link LQ pendulum, optimal policy.
+    Pendulum,
+}
+
+/// `[task]`: which task, its dataset and its ground truth. Only the keys the task uses may be
+/// given.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// The task.
+    pub name: TaskName,
+    /// Transitions in the dataset (A.2.2: 2e4 Puddle World and Mountain Car, 5e4 pendulum).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transitions: Option<usize>,
+    /// Puddle World / Mountain Car: ground-truth grid side (A.2.2: 25).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid: Option<usize>,
+    /// Puddle World / Mountain Car: Monte Carlo rollouts per grid state (A.2.2: 1000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mc_rollouts: Option<usize>,
+    /// Puddle World / Mountain Car: steps per rollout at most (A.2.2: 1000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mc_horizon: Option<usize>,
+    /// Puddle World: std of the motion noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<f64>,
+    /// Pendulum: evaluation states with exact values (A.2.2: 5000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_states: Option<usize>,
+    /// Pendulum: the LQ system.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pendulum: Option<LqPendulumConfig>,
+    /// Triangle: the initial parameter ω0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub omega0: Option<f64>,
+}
+
+/// Every setting of a `bbo_eval` run (`runs/bbo/<task>.toml`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BboEvalConfig {
+    /// First seed; the run uses `seed, seed + 1, ..., seed + seeds − 1`. A seed fixes the
+    /// dataset, the network initialisation and the minibatch stream.
+    pub seed: u64,
+    /// Number of seeds (each with its own dataset).
+    pub seeds: usize,
+    /// Training steps per method and seed.
+    pub steps: u64,
+    /// Measure RMSE every this many steps.
+    pub eval_every: u64,
+    /// burn backend.
+    pub device: Backend,
+    /// Discount (A.2.2: 0.98; A.2.1: 0.9).
+    pub gamma: f64,
+    /// Minibatch size (A.2.2: 512).
+    pub batch_size: usize,
+    /// Hidden units of the one-hidden-layer value network (A.2.2: 256; pendulum 512).
+    pub hidden: usize,
+    /// A method diverged when its RMSE exceeds this × its initial RMSE (or is not finite).
+    pub divergence_factor: f64,
+    /// The task.
+    pub task: TaskConfig,
+    /// The methods to compare.
+    pub methods: Vec<MethodConfig>,
+}
+
+impl Validate for BboEvalConfig {
+    fn validate(&self, c: &mut Checks) {
+        c.range("seeds", self.seeds, 1, 1000);
+        c.range("steps", self.steps, 1, 100_000_000);
+        c.range("eval_every", self.eval_every, 1, 100_000_000);
+        c.range("gamma", self.gamma, 0.0, 0.9999);
+        c.range("batch_size", self.batch_size, 1, 1 << 16);
+        c.range("hidden", self.hidden, 1, 8192);
+        c.require(self.divergence_factor > 1.0 && self.divergence_factor.is_finite(), "divergence_factor", self.divergence_factor, "a finite number > 1");
+        c.require(!self.methods.is_empty(), "methods", "[]", "at least one [[methods]] entry");
+        for (i, m) in self.methods.iter().enumerate() {
+            c.section(&format!("methods[{i}]"), |c| m.validate(c));
+            if self.methods[..i].iter().any(|o| o.name == m.name) {
+                c.require(false, &format!("methods[{i}].name"), &m.name, "a name no other method has");
+            }
+        }
+        let t = &self.task;
+        let uses: &[&str] = match t.name {
+            TaskName::Tsitsiklis => &["omega0"],
+            TaskName::Puddle => &["transitions", "grid", "mc_rollouts", "mc_horizon", "noise"],
+            TaskName::Mountaincar => &["transitions", "grid", "mc_rollouts", "mc_horizon"],
+            TaskName::Pendulum => &["transitions", "eval_states", "pendulum"],
+        };
+        let given = [
+            ("transitions", t.transitions.is_some()),
+            ("grid", t.grid.is_some()),
+            ("mc_rollouts", t.mc_rollouts.is_some()),
+            ("mc_horizon", t.mc_horizon.is_some()),
+            ("noise", t.noise.is_some()),
+            ("eval_states", t.eval_states.is_some()),
+            ("pendulum", t.pendulum.is_some()),
+            ("omega0", t.omega0.is_some()),
+        ];
+        let task = serde_json::to_value(t.name).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+        c.section("task", |c| {
+            for (key, present) in given {
+                if uses.contains(&key) != present {
+                    let expected =
+                        if present { format!("no `{key}`: task `{task}` uses only {}", uses.join(", ")) } else { format!("a value (task `{task}` needs {})", uses.join(", ")) };
+                    c.require(false, key, if present { "(given)" } else { "(missing)" }, &expected);
+                }
+            }
+            if let Some(n) = t.transitions {
+                c.range("transitions", n, 1, 10_000_000);
+            }
+            if let Some(n) = t.grid {
+                c.range("grid", n, 2, 1000);
+            }
+            if let Some(n) = t.mc_rollouts {
+                c.range("mc_rollouts", n, 1, 1_000_000);
+            }
+            if let Some(n) = t.mc_horizon {
+                c.range("mc_horizon", n, 1, 1_000_000);
+            }
+            if let Some(v) = t.noise {
+                c.range("noise", v, 0.0, 1.0);
+            }
+            if let Some(n) = t.eval_states {
+                c.range("eval_states", n, 1, 1_000_000);
+            }
+            if let Some(v) = t.omega0 {
+                c.range("omega0", v, -1e4, 1e4);
+            }
+            if let Some(p) = &t.pendulum {
+                c.section("pendulum", |c| {
+                    c.range("links", p.links, 1, 500);
+                    c.positive("mass", p.mass);
+                    c.positive("length", p.length);
+                    c.range("dt", p.dt, 1e-6, 1.0);
+                    c.range("noise", p.noise, 0.0, 100.0);
+                    c.positive("penalty", p.penalty);
+                    c.range("action_penalty", p.action_penalty, 0.0, 1e6);
+                });
+            }
+        });
+    }
+}
+
+/// The default viewer layout: the RMSE curves of all methods together (mean over seeds), and
+/// every seed's curve below.
+pub fn blueprint() -> Blueprint {
+    Blueprint::new(Vertical::new([
+        TimeSeriesView::new("RMSE(V̂, V^π), mean over seeds").with_origin("rmse_mean").into(),
+        TimeSeriesView::new("RMSE per method and seed").with_origin("rmse").into(),
+    ]))
+}
+
+/// `name` as an entity-path / CSV-column segment.
+pub fn slug(name: &str) -> String {
+    let s: String = name.chars().map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '_' }).collect();
+    s.split('_').filter(|p| !p.is_empty()).collect::<Vec<_>>().join("_")
+}
+
+/// The ground-truth evaluation set, cached for the Monte Carlo tasks.
+fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
+    let t = &cfg.task;
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    match t.name {
+        TaskName::Tsitsiklis => Ok((EvalSet { obs_dim: 1, obs: vec![], values: vec![0.0; 3] }, serde_json::json!({"source": "exact: V = 0"}))),
+        TaskName::Pendulum => {
+            let p = t.pendulum.clone().expect("validated");
+            let sys = LqPendulum::new(p, cfg.gamma).context("LQ pendulum ground truth")?;
+            // evaluation states: independent of the training seed
+            let mut rng = StdRng::seed_from_u64(0xe7a1_5eed);
+            let set = sys.eval_set(t.eval_states.expect("validated"), 1000, 10, &mut rng);
+            Ok((set, serde_json::json!({"source": "exact: discounted Lyapunov equation of the Riccati-optimal policy", "states": t.eval_states})))
+        }
+        TaskName::Puddle | TaskName::Mountaincar => {
+            let (grid, rollouts, horizon) = (t.grid.expect("validated"), t.mc_rollouts.expect("validated"), t.mc_horizon.expect("validated"));
+            let key = match t.name {
+                TaskName::Puddle => format!("puddle__grid{grid}_r{rollouts}_h{horizon}_g{}_noise{}", cfg.gamma, t.noise.expect("validated")),
+                _ => format!("mountaincar__grid{grid}_r{rollouts}_h{horizon}_g{}", cfg.gamma),
+            };
+            let dir = PathBuf::from(DEFAULT_OUT_ROOT).join("bbo_ground_truth");
+            let file = dir.join(format!("{key}.json"));
+            if let Ok(text) = std::fs::read_to_string(&file) {
+                if let Ok(set) = serde_json::from_str::<CachedSet>(&text) {
+                    println!("ground truth: cached {}", file.display());
+                    return Ok((EvalSet { obs_dim: 2, obs: set.obs, values: set.values }, serde_json::json!({"source": "monte carlo (cached)", "cache": file})));
+                }
+            }
+            let pb = bar((grid * grid) as u64, "ground truth");
+            let on_state = || pb.inc(1);
+            let started = std::time::Instant::now();
+            let (obs, values) = match t.name {
+                TaskName::Puddle => {
+                    let states = policy_eval::grid_states(grid, PuddleWorld::LOW, PuddleWorld::HIGH);
+                    let w = PuddleWorld { noise: t.noise.expect("validated") };
+                    let v = policy_eval::monte_carlo_values(&states, rollouts, horizon, cfg.gamma, 1, threads, |s, rng| w.step(*s, rng), &on_state);
+                    (states.iter().flat_map(|s| PuddleWorld::observe(*s)).collect::<Vec<f32>>(), v)
+                }
+                _ => {
+                    let states: Vec<[f32; 2]> = policy_eval::grid_states(grid, mc::LOW, mc::HIGH).iter().map(|s| [s[0] as f32, s[1] as f32]).collect();
+                    let v = policy_eval::monte_carlo_values(&states, rollouts, horizon, cfg.gamma, 1, threads, |s, _| mc::step(*s), &on_state);
+                    (states.iter().flat_map(|s| mc::observe(*s)).collect::<Vec<f32>>(), v)
+                }
+            };
+            pb.finish_and_clear();
+            let secs = started.elapsed().as_secs_f64();
+            println!("ground truth: {} states by Monte Carlo in {secs:.1} s on {threads} threads -> {}", grid * grid, file.display());
+            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            let cached = CachedSet { key: key.clone(), obs: obs.clone(), values: values.clone() };
+            write_atomic(&file, serde_json::to_string(&cached)?.as_bytes())?;
+            Ok((EvalSet { obs_dim: 2, obs, values }, serde_json::json!({"source": "monte carlo", "cache": file, "seconds": secs, "threads": threads})))
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct CachedSet {
+    key: String,
+    obs: Vec<f32>,
+    values: Vec<f64>,
+}
+
+/// The training dataset of one seed.
+fn dataset(cfg: &BboEvalConfig, seed: u64) -> Result<Transitions> {
+    let t = &cfg.task;
+    let mut rng = StdRng::seed_from_u64(seed ^ 0xda7a_5e7);
+    let n = t.transitions.unwrap_or(0);
+    Ok(match t.name {
+        TaskName::Tsitsiklis => Transitions::new(1),
+        TaskName::Puddle => PuddleWorld { noise: t.noise.expect("validated") }.dataset(n, &mut rng),
+        TaskName::Mountaincar => mc::dataset(n, &mut rng),
+        TaskName::Pendulum => LqPendulum::new(t.pendulum.clone().expect("validated"), cfg.gamma)?.dataset(n, 1000, &mut rng),
+    })
+}
+
+/// One method's result over all seeds (an entry of `summary.json["methods"]`).
+#[derive(Debug, Serialize)]
+pub struct MethodSummary {
+    /// The algorithm.
+    pub algorithm: crate::bbo::Algorithm,
+    /// Mean over the seeds that did not diverge of the last RMSE (null if all diverged).
+    pub final_rmse_mean: Option<f64>,
+    /// Population std of the same.
+    pub final_rmse_std: Option<f64>,
+    /// Whether any seed diverged.
+    pub diverged: bool,
+    /// The earliest step at which a seed's RMSE crossed the bound (null if none).
+    pub diverged_at_step: Option<u64>,
+    /// Seeds run.
+    pub seeds: Vec<u64>,
+    /// Last RMSE per seed (null where not finite).
+    pub final_rmse_per_seed: Vec<Option<f64>>,
+    /// Divergence step per seed.
+    pub diverged_at_step_per_seed: Vec<Option<u64>>,
+    /// Training steps done per seed.
+    pub steps_done_per_seed: Vec<u64>,
+    /// Mean wall time per 100k training steps [s].
+    pub wall_s_per_100k_steps: f64,
+}
+
+fn summarise(m: &MethodConfig, runs: &[SeedRun]) -> MethodSummary {
+    let ok: Vec<f64> = runs.iter().filter(|r| r.diverged_at_step.is_none() && r.final_rmse.is_finite()).map(|r| r.final_rmse).collect();
+    let (mean, std) = if ok.is_empty() {
+        (None, None)
+    } else {
+        let n = ok.len() as f64;
+        let mean = ok.iter().sum::<f64>() / n;
+        (Some(mean), Some((ok.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()))
+    };
+    let per_100k: Vec<f64> = runs.iter().filter(|r| r.steps_done > 0).map(|r| r.wall_s / r.steps_done as f64 * 1e5).collect();
+    MethodSummary {
+        algorithm: m.algorithm,
+        final_rmse_mean: mean,
+        final_rmse_std: std,
+        diverged: runs.iter().any(|r| r.diverged_at_step.is_some()),
+        diverged_at_step: runs.iter().filter_map(|r| r.diverged_at_step).min(),
+        seeds: runs.iter().map(|r| r.seed).collect(),
+        final_rmse_per_seed: runs.iter().map(|r| r.curve.last().map(|c| c.1).filter(|v| v.is_finite())).collect(),
+        diverged_at_step_per_seed: runs.iter().map(|r| r.diverged_at_step).collect(),
+        steps_done_per_seed: runs.iter().map(|r| r.steps_done).collect(),
+        wall_s_per_100k_steps: if per_100k.is_empty() { 0.0 } else { per_100k.iter().sum::<f64>() / per_100k.len() as f64 },
+    }
+}
+
+/// Mean ± std over seeds at every step all seeds evaluated with a finite value.
+fn curve(label: &str, runs: &[SeedRun]) -> Option<Curve> {
+    let first = runs.first()?;
+    let mut c = Curve { label: label.into(), x: vec![], mean: vec![], std: vec![] };
+    for (i, &(step, _)) in first.curve.iter().enumerate() {
+        let vals: Vec<f64> = runs.iter().filter_map(|r| r.curve.get(i).filter(|p| p.0 == step).map(|p| p.1)).collect();
+        if vals.len() != runs.len() || vals.iter().any(|v| !v.is_finite()) {
+            break;
+        }
+        let n = vals.len() as f64;
+        let m = vals.iter().sum::<f64>() / n;
+        c.x.push(step as f64);
+        c.mean.push(m);
+        c.std.push((vals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n).sqrt());
+    }
+    (!c.x.is_empty()).then_some(c)
+}
+
+/// Runs the comparison; returns the process exit code.
+pub fn run(args: &RunArgs) -> Result<i32> {
+    let path = args.config_path(DEFAULT_CONFIG);
+    let mut cfg: BboEvalConfig = config::load(&path, &args.set)?.config;
+    if let Some(d) = args.device {
+        cfg.device = d;
+    }
+    if args.resume {
+        anyhow::bail!("bbo_eval has no checkpoints to resume from; rerun with a shorter `--set steps=N` instead");
+    }
+    install_stop_handler();
+    let task = serde_json::to_value(cfg.task.name)?.as_str().unwrap_or("task").to_string();
+    let run = Run::create(EXPERIMENT, &task, cfg.seed, args.out.as_deref())?;
+    run.write_config(&config::to_toml(&cfg))?;
+    println!("run folder: {}", run.dir.display());
+    let viz = Viz::create(APP_ID, &run.name, &run.path("recording.rrd"), &args.live())?;
+    viz.blueprint(&blueprint())?;
+
+    let (eval, gt_info) = ground_truth(&cfg)?;
+    let seeds: Vec<u64> = (0..cfg.seeds as u64).map(|k| cfg.seed + k).collect();
+    let settings = TrainSettings {
+        steps: cfg.steps,
+        eval_every: cfg.eval_every,
+        batch_size: cfg.batch_size,
+        gamma: cfg.gamma,
+        hidden: cfg.hidden,
+        divergence_factor: cfg.divergence_factor,
+    };
+    let device = cfg.device.autodiff();
+    let datasets: Vec<Transitions> = seeds.iter().map(|&s| dataset(&cfg, s)).collect::<Result<_>>()?;
+    let mut results: Vec<Vec<SeedRun>> = Vec::new();
+    let mut interrupted = false;
+    'methods: for m in &cfg.methods {
+        let mut runs = Vec::new();
+        for (k, &seed) in seeds.iter().enumerate() {
+            let pb = bar(cfg.steps, &format!("{} s{seed}", m.name));
+            let entity = format!("rmse/{}/seed_{seed}", slug(&m.name));
+            let mut on_eval = |step: u64, r: f64| {
+                viz.set_step("global_step", step as i64);
+                if r.is_finite() {
+                    let _ = viz.scalar(&entity, r);
+                }
+            };
+            let r = match cfg.task.name {
+                TaskName::Tsitsiklis => train_triangle(m, &settings, cfg.task.omega0.expect("validated"), Some(&pb), &mut on_eval),
+                _ => train_network(m, &datasets[k], &eval, &settings, seed, &device, Some(&pb), &mut on_eval),
+            };
+            pb.finish_and_clear();
+            let fin = r.curve.last().map(|c| c.1).unwrap_or(f64::NAN);
+            match r.diverged_at_step {
+                Some(s) => println!("{} seed {seed}: diverged at step {s} (rmse {fin:.4e})", m.name),
+                None => println!("{} seed {seed}: final rmse {fin:.4} after {} steps ({:.1} s)", m.name, r.steps_done, r.wall_s),
+            }
+            let stop = r.interrupted || stop_requested();
+            runs.push(r);
+            if stop {
+                interrupted = true;
+                results.push(runs);
+                break 'methods;
+            }
+        }
+        results.push(runs);
+    }
+
+    // mean curves to rerun, metrics.csv (one column per method and seed, plus the mean)
+    let methods = &cfg.methods[..results.len()];
+    let mut curves = Vec::new();
+    for (m, runs) in methods.iter().zip(&results) {
+        if let Some(c) = curve(&m.name, runs) {
+            for (x, y) in c.x.iter().zip(&c.mean) {
+                viz.set_step("global_step", *x as i64);
+                viz.scalar(&format!("rmse_mean/{}", slug(&m.name)), *y)?;
+            }
+            curves.push(c);
+        }
+    }
+    let mut steps: Vec<u64> = results.iter().flatten().flat_map(|r| r.curve.iter().map(|c| c.0)).collect();
+    steps.sort_unstable();
+    steps.dedup();
+    let mut metrics = Metrics::open(&run.dir, None)?;
+    let mut names: Vec<String> = Vec::new();
+    for (m, runs) in methods.iter().zip(&results) {
+        names.push(format!("rmse/{}/mean", slug(&m.name)));
+        names.extend(runs.iter().map(|r| format!("rmse/{}/seed_{}", slug(&m.name), r.seed)));
+    }
+    for &step in &steps {
+        let mut row: Vec<(&str, f64)> = Vec::new();
+        let mut k = 0;
+        for (ci, runs) in results.iter().enumerate() {
+            let mean = curves.iter().find(|c| c.label == methods[ci].name).and_then(|c| c.x.iter().position(|x| *x as u64 == step).map(|i| c.mean[i]));
+            row.push((names[k].as_str(), mean.unwrap_or(f64::NAN)));
+            k += 1;
+            for r in runs {
+                let v = r.curve.iter().find(|c| c.0 == step).map(|c| c.1).unwrap_or(f64::NAN);
+                row.push((names[k].as_str(), v));
+                k += 1;
+            }
+        }
+        metrics.row(step, run.wall_time(), &row)?;
+    }
+    metrics.flush()?;
+    std::fs::create_dir_all(run.path("plots"))?;
+    let png = run.path("plots/rmse.png");
+    if !curves.is_empty() {
+        let title = format!("{task}: RMSE(V̂, V^π), mean ± std over {} seed(s)", seeds.len());
+        draw(&png, &title, "step", "RMSE", &curves, true)?;
+        println!("plot: {}", png.display());
+    }
+
+    // table + summary
+    let mut table = serde_json::Map::new();
+    println!("\n{:<28} {:>24} {:>18} {:>14}", "method", "final RMSE (mean ± std)", "diverged at step", "s / 100k steps");
+    for (m, runs) in methods.iter().zip(&results) {
+        let s = summarise(m, runs);
+        let rmse = match (s.final_rmse_mean, s.final_rmse_std) {
+            (Some(a), Some(b)) => format!("{a:.4} ± {b:.4}"),
+            _ => "-".into(),
+        };
+        let div = s.diverged_at_step.map(|v| v.to_string()).unwrap_or_else(|| "no".into());
+        println!("{:<28} {:>24} {:>18} {:>14.1}", m.name, rmse, div, s.wall_s_per_100k_steps);
+        table.insert(m.name.clone(), serde_json::to_value(&s)?);
+    }
+    let rrd = viz.finish()?;
+    let summary = serde_json::json!({
+        "experiment": EXPERIMENT,
+        "run": run.name,
+        "task": task,
+        "device": cfg.device.name(),
+        "steps": cfg.steps,
+        "seeds": seeds,
+        "interrupted": interrupted,
+        "ground_truth": gt_info,
+        "eval_states": eval.values.len(),
+        "wall_time_s": run.wall_time(),
+        "methods": table,
+        "plot": png,
+        "recording": rrd,
+        "config": serde_json::to_value(&cfg)?,
+    });
+    run.write_summary(&summary)?;
+    Ok(if interrupted { EXIT_INTERRUPTED } else { 0 })
+}
