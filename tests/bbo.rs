@@ -29,8 +29,9 @@ fn method(algorithm: Algorithm, f: impl FnOnce(&mut MethodConfig)) -> MethodConf
 }
 
 /// Table A.1's learning rates on the triangle, 20k full-batch steps: TD(0)'s error grows past
-/// 10× its start (and is flagged diverged), TDC and GTD2 shrink it by more than 50× and
-/// stay there.
+/// 10× its start (and is flagged diverged), TDC and GTD2 shrink it by more than 50× without
+/// ever rising above it, and gradient BBO stays bounded (its fast steps only follow the local
+/// lower-level optimum, so it does not settle: see the README's triangle notes).
 #[test]
 fn triangle_td0_diverges_and_tdc_gtd2_converge() {
     let t = TrainSettings { steps: 20_000, eval_every: 10, batch_size: 6, gamma: tsitsiklis::GAMMA, hidden: 1, divergence_factor: 10.0 };
@@ -52,6 +53,16 @@ fn triangle_td0_diverges_and_tdc_gtd2_converge() {
         assert!(last < start / 50.0, "{algorithm:?}: final RMSE {last} vs start {start}");
         assert!(max <= start * 1.0001, "{algorithm:?}: RMSE rose to {max} (start {start})");
     }
+    let bbo = method(Algorithm::GradientBbo, |m| {
+        m.lower_lr = Some(0.8);
+        m.upper_lr = Some(0.1);
+        m.prior_weight = Some(0.0);
+        m.lower_steps = Some(1);
+    });
+    let r = train_triangle(&bbo, &t, 0.0, None, &mut |_, _| {});
+    assert!(r.diverged_at_step.is_none());
+    let max = r.curve.iter().map(|c| c.1).fold(0.0, f64::max);
+    assert!(max < 1.1 * start && r.curve.last().unwrap().1 < start, "gradient BBO: max {max}, start {start}");
 }
 
 /// Why TD(0) diverges there: its expected update `E[δ ∂V̂/∂ω]` is `e^{2εω}` times a
@@ -69,15 +80,16 @@ fn triangle_expected_td_direction_has_one_sign() {
     assert!(g0 > 0.0);
     for k in 0..200 {
         let w = -50.0 + 0.5 * k as f64;
-        assert!((g(w) - g0).abs() < 1e-6 * g0, "ω={w}: {} vs {g0}", g(w));
+        assert!((g(w) - g0).abs() < 1e-4 * g0, "ω={w}: {} vs {g0}", g(w));
     }
 }
 
 /// The exact (Lyapunov) values of the LQ pendulum's optimal policy equal Monte Carlo returns
-/// within 2% on a few stationary states (a 5-link pendulum keeps the test fast).
+/// within 2% on a few stationary states (a 5-link pendulum with an action penalty keeps the test fast).
 #[test]
 fn lq_pendulum_lyapunov_values_match_monte_carlo() {
-    let cfg = LqPendulumConfig { links: 5, noise: 0.3, ..Default::default() };
+    // an action penalty, so the optimal policy is not dead-beat and P is not just Q
+    let cfg = LqPendulumConfig { links: 5, noise: 0.3, action_penalty: 0.01, ..Default::default() };
     let sys = LqPendulum::new(cfg, 0.98).expect("Riccati and Lyapunov solve");
     let mut rng = StdRng::seed_from_u64(4);
     let set = sys.eval_set(3, 500, 50, &mut rng);

@@ -249,3 +249,29 @@ mod tests {
         assert!(rho * s.gamma.sqrt() < 1.0, "closed loop spectral radius {rho}");
     }
 }
+
+#[cfg(test)]
+mod hundred_links {
+    use super::*;
+
+    /// The 100-link system of the shipped config solves (a few seconds; run with --ignored).
+    #[test]
+    #[ignore]
+    fn hundred_links_solve() {
+        let t = std::time::Instant::now();
+        let s = LqPendulum::new(LqPendulumConfig::default(), 0.98).unwrap();
+        let rho = s.a_k.clone().complex_eigenvalues().iter().map(|e| e.norm()).fold(0.0, f64::max);
+        let resid = &s.q + s.k.transpose() * &s.r * &s.k + s.a_k.transpose() * &s.p * &s.a_k * s.gamma - &s.p;
+        let mut rng = rand::SeedableRng::seed_from_u64(0);
+        let set = s.eval_set(5, 1000, 10, &mut rng);
+        eprintln!(
+            "100 links: {:.1} s, closed-loop rho {rho:.4}, residual {:.2e} of |P| {:.2e}, c {:.3e}, values {:?}",
+            t.elapsed().as_secs_f64(),
+            resid.norm(),
+            s.p.norm(),
+            s.c,
+            set.values
+        );
+        assert!(rho * s.gamma.sqrt() < 1.0);
+    }
+}
