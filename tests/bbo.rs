@@ -72,8 +72,7 @@ fn triangle_td0_diverges_and_tdc_gtd2_converge() {
 fn triangle_expected_td_direction_has_one_sign() {
     let g = |w: f64| {
         let s = tsitsiklis::spiral(w);
-        let d: f64 =
-            tsitsiklis::TRANSITIONS.iter().map(|&(i, j)| (tsitsiklis::GAMMA * s.v[j] - s.v[i]) * s.dv[i]).sum::<f64>() / 6.0;
+        let d: f64 = tsitsiklis::TRANSITIONS.iter().map(|&(i, j)| (tsitsiklis::GAMMA * s.v[j] - s.v[i]) * s.dv[i]).sum::<f64>() / 6.0;
         d / (2.0 * tsitsiklis::EPSILON * w).exp()
     };
     let g0 = g(0.0);

@@ -137,7 +137,8 @@ impl Batch {
     /// `size` transitions drawn uniformly with replacement from `data`.
     pub fn sample(data: &Transitions, size: usize, rng: &mut StdRng, device: &Device) -> Batch {
         let d = data.obs_dim;
-        let (mut o, mut r, mut o2, mut nd) = (Vec::with_capacity(size * d), Vec::with_capacity(size), Vec::with_capacity(size * d), Vec::with_capacity(size));
+        let (mut o, mut r, mut o2, mut nd) =
+            (Vec::with_capacity(size * d), Vec::with_capacity(size), Vec::with_capacity(size * d), Vec::with_capacity(size));
         for _ in 0..size {
             let i = rng.random_range(0..data.len());
             o.extend_from_slice(&data.obs[i * d..(i + 1) * d]);
@@ -145,6 +146,11 @@ impl Batch {
             r.push(data.reward[i]);
             nd.push(1.0 - data.terminal[i]);
         }
-        Batch { obs: matrix(o, size, d, device), reward: matrix(r, size, 1, device), next_obs: matrix(o2, size, d, device), not_done: matrix(nd, size, 1, device) }
+        Batch {
+            obs: matrix(o, size, d, device),
+            reward: matrix(r, size, 1, device),
+            next_obs: matrix(o2, size, d, device),
+            not_done: matrix(nd, size, 1, device),
+        }
     }
 }

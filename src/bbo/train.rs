@@ -127,7 +127,11 @@ pub fn gradient_settings(m: &MethodConfig, gamma: f64) -> GradientBboSettings {
 
 /// Direct BBO's (or TD(0)'s, prior 0) settings from a validated method config.
 pub fn direct_settings(m: &MethodConfig, gamma: f64) -> DirectBboSettings {
-    DirectBboSettings { gamma, lr: req(m.lr, "lr"), prior_weight: if m.algorithm == Algorithm::Td0 { 0.0 } else { req(m.prior_weight, "prior_weight") } }
+    DirectBboSettings {
+        gamma,
+        lr: req(m.lr, "lr"),
+        prior_weight: if m.algorithm == Algorithm::Td0 { 0.0 } else { req(m.prior_weight, "prior_weight") },
+    }
 }
 
 /// TDC's/GTD2's settings from a validated method config.
@@ -198,7 +202,13 @@ pub fn train_network(
 /// The triangle (A.2.1): the same methods on the scalar spiral model, full-batch normalised
 /// gradient steps from ω0 = `omega0` (deterministic: full batches and a fixed start, so every
 /// seed gives the same curve). RMSE against `V^π = 0` is `√MSE(ω)` of [`tsitsiklis::mse`].
-pub fn train_triangle(m: &MethodConfig, t: &TrainSettings, omega0: f64, pb: Option<&ProgressBar>, on_eval: &mut dyn FnMut(u64, f64)) -> SeedRun {
+pub fn train_triangle(
+    m: &MethodConfig,
+    t: &TrainSettings,
+    omega0: f64,
+    pb: Option<&ProgressBar>,
+    on_eval: &mut dyn FnMut(u64, f64),
+) -> SeedRun {
     let started = Instant::now();
     let mut run = SeedRun::new(0);
     let (mut main, mut aux) = (omega0, omega0); // (ψ, ω) for gradient BBO, (θ, w) for TDC/GTD2

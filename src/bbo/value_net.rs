@@ -85,7 +85,12 @@ impl Theta {
     }
     /// `k·self`.
     pub fn scale(&self, k: f64) -> Theta {
-        Theta { w1: self.w1.clone().mul_scalar(k), b1: self.b1.clone().mul_scalar(k), w2: self.w2.clone().mul_scalar(k), b2: self.b2.clone().mul_scalar(k) }
+        Theta {
+            w1: self.w1.clone().mul_scalar(k),
+            b1: self.b1.clone().mul_scalar(k),
+            w2: self.w2.clone().mul_scalar(k),
+            b2: self.b2.clone().mul_scalar(k),
+        }
     }
     /// Every tensor detached from the autodiff graph.
     pub fn detach(&self) -> Theta {

@@ -115,7 +115,12 @@ impl Validate for BboEvalConfig {
         c.range("gamma", self.gamma, 0.0, 0.9999);
         c.range("batch_size", self.batch_size, 1, 1 << 16);
         c.range("hidden", self.hidden, 1, 8192);
-        c.require(self.divergence_factor > 1.0 && self.divergence_factor.is_finite(), "divergence_factor", self.divergence_factor, "a finite number > 1");
+        c.require(
+            self.divergence_factor > 1.0 && self.divergence_factor.is_finite(),
+            "divergence_factor",
+            self.divergence_factor,
+            "a finite number > 1",
+        );
         c.require(!self.methods.is_empty(), "methods", "[]", "at least one [[methods]] entry");
         for (i, m) in self.methods.iter().enumerate() {
             c.section(&format!("methods[{i}]"), |c| m.validate(c));
@@ -144,8 +149,11 @@ impl Validate for BboEvalConfig {
         c.section("task", |c| {
             for (key, present) in given {
                 if uses.contains(&key) != present {
-                    let expected =
-                        if present { format!("no `{key}`: task `{task}` uses only {}", uses.join(", ")) } else { format!("a value (task `{task}` needs {})", uses.join(", ")) };
+                    let expected = if present {
+                        format!("no `{key}`: task `{task}` uses only {}", uses.join(", "))
+                    } else {
+                        format!("a value (task `{task}` needs {})", uses.join(", "))
+                    };
                     c.require(false, key, if present { "(given)" } else { "(missing)" }, &expected);
                 }
             }
@@ -205,19 +213,27 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
     let t = &cfg.task;
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     match t.name {
-        TaskName::Tsitsiklis => Ok((EvalSet { obs_dim: 1, obs: vec![], values: vec![0.0; 3] }, serde_json::json!({"source": "exact: V = 0"}))),
+        TaskName::Tsitsiklis => {
+            Ok((EvalSet { obs_dim: 1, obs: vec![], values: vec![0.0; 3] }, serde_json::json!({"source": "exact: V = 0"})))
+        }
         TaskName::Pendulum => {
             let p = t.pendulum.clone().expect("validated");
             let sys = LqPendulum::new(p, cfg.gamma).context("LQ pendulum ground truth")?;
             // evaluation states: independent of the training seed
             let mut rng = StdRng::seed_from_u64(0xe7a1_5eed);
             let set = sys.eval_set(t.eval_states.expect("validated"), 1000, 10, &mut rng);
-            Ok((set, serde_json::json!({"source": "exact: discounted Lyapunov equation of the Riccati-optimal policy", "states": t.eval_states})))
+            Ok((
+                set,
+                serde_json::json!({"source": "exact: discounted Lyapunov equation of the Riccati-optimal policy", "states": t.eval_states}),
+            ))
         }
         TaskName::Puddle | TaskName::Mountaincar => {
-            let (grid, rollouts, horizon) = (t.grid.expect("validated"), t.mc_rollouts.expect("validated"), t.mc_horizon.expect("validated"));
+            let (grid, rollouts, horizon) =
+                (t.grid.expect("validated"), t.mc_rollouts.expect("validated"), t.mc_horizon.expect("validated"));
             let key = match t.name {
-                TaskName::Puddle => format!("puddle__grid{grid}_r{rollouts}_h{horizon}_g{}_noise{}", cfg.gamma, t.noise.expect("validated")),
+                TaskName::Puddle => {
+                    format!("puddle__grid{grid}_r{rollouts}_h{horizon}_g{}_noise{}", cfg.gamma, t.noise.expect("validated"))
+                }
                 _ => format!("mountaincar__grid{grid}_r{rollouts}_h{horizon}_g{}", cfg.gamma),
             };
             let dir = PathBuf::from(DEFAULT_OUT_ROOT).join("bbo_ground_truth");
@@ -225,7 +241,10 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
             if let Ok(text) = std::fs::read_to_string(&file) {
                 if let Ok(set) = serde_json::from_str::<CachedSet>(&text) {
                     println!("ground truth: cached {}", file.display());
-                    return Ok((EvalSet { obs_dim: 2, obs: set.obs, values: set.values }, serde_json::json!({"source": "monte carlo (cached)", "cache": file})));
+                    return Ok((
+                        EvalSet { obs_dim: 2, obs: set.obs, values: set.values },
+                        serde_json::json!({"source": "monte carlo (cached)", "cache": file}),
+                    ));
                 }
             }
             let pb = bar((grid * grid) as u64, "ground truth");
@@ -235,12 +254,23 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
                 TaskName::Puddle => {
                     let states = policy_eval::grid_states(grid, PuddleWorld::LOW, PuddleWorld::HIGH);
                     let w = PuddleWorld { noise: t.noise.expect("validated") };
-                    let v = policy_eval::monte_carlo_values(&states, rollouts, horizon, cfg.gamma, 1, threads, |s, rng| w.step(*s, rng), &on_state);
+                    let v = policy_eval::monte_carlo_values(
+                        &states,
+                        rollouts,
+                        horizon,
+                        cfg.gamma,
+                        1,
+                        threads,
+                        |s, rng| w.step(*s, rng),
+                        &on_state,
+                    );
                     (states.iter().flat_map(|s| PuddleWorld::observe(*s)).collect::<Vec<f32>>(), v)
                 }
                 _ => {
-                    let states: Vec<[f32; 2]> = policy_eval::grid_states(grid, mc::LOW, mc::HIGH).iter().map(|s| [s[0] as f32, s[1] as f32]).collect();
-                    let v = policy_eval::monte_carlo_values(&states, rollouts, horizon, cfg.gamma, 1, threads, |s, _| mc::step(*s), &on_state);
+                    let states: Vec<[f32; 2]> =
+                        policy_eval::grid_states(grid, mc::LOW, mc::HIGH).iter().map(|s| [s[0] as f32, s[1] as f32]).collect();
+                    let v =
+                        policy_eval::monte_carlo_values(&states, rollouts, horizon, cfg.gamma, 1, threads, |s, _| mc::step(*s), &on_state);
                     (states.iter().flat_map(|s| mc::observe(*s)).collect::<Vec<f32>>(), v)
                 }
             };
@@ -250,7 +280,10 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
             std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
             let cached = CachedSet { key: key.clone(), obs: obs.clone(), values: values.clone() };
             write_atomic(&file, serde_json::to_string(&cached)?.as_bytes())?;
-            Ok((EvalSet { obs_dim: 2, obs, values }, serde_json::json!({"source": "monte carlo", "cache": file, "seconds": secs, "threads": threads})))
+            Ok((
+                EvalSet { obs_dim: 2, obs, values },
+                serde_json::json!({"source": "monte carlo", "cache": file, "seconds": secs, "threads": threads}),
+            ))
         }
     }
 }
@@ -431,7 +464,10 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         let mut row: Vec<(&str, f64)> = Vec::new();
         let mut k = 0;
         for (ci, runs) in results.iter().enumerate() {
-            let mean = curves.iter().find(|c| c.label == methods[ci].name).and_then(|c| c.x.iter().position(|x| *x as u64 == step).map(|i| c.mean[i]));
+            let mean = curves
+                .iter()
+                .find(|c| c.label == methods[ci].name)
+                .and_then(|c| c.x.iter().position(|x| *x as u64 == step).map(|i| c.mean[i]));
             row.push((names[k].as_str(), mean.unwrap_or(f64::NAN)));
             k += 1;
             for r in runs {

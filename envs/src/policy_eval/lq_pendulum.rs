@@ -121,7 +121,8 @@ impl LqPendulum {
             q[(i, i)] = config.penalty;
         }
         let r = DMatrix::identity(n, n) * config.action_penalty;
-        let mut sys = Self { config, gamma, a, b, q, r, k: DMatrix::zeros(n, 2 * n), a_k: DMatrix::zeros(0, 0), p: DMatrix::zeros(0, 0), c: 0.0 };
+        let mut sys =
+            Self { config, gamma, a, b, q, r, k: DMatrix::zeros(n, 2 * n), a_k: DMatrix::zeros(0, 0), p: DMatrix::zeros(0, 0), c: 0.0 };
         sys.solve()?;
         Ok(sys)
     }
