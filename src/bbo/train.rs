@@ -147,6 +147,7 @@ pub fn rmse(net: &ValueNet, obs: &Tensor<2>, values: &Tensor<2>) -> f64 {
 
 /// Trains method `m` on `data` for one seed and measures it on `eval`. `device` must record
 /// gradients (`Backend::autodiff`). `on_eval(step, rmse)` is called at every evaluation.
+#[allow(clippy::too_many_arguments)]
 pub fn train_network(
     m: &MethodConfig,
     data: &Transitions,

@@ -419,7 +419,11 @@ pub fn run(args: &RunArgs) -> Result<i32> {
                 }
             };
             let r = match cfg.task.name {
-                TaskName::Tsitsiklis => train_triangle(m, &settings, cfg.task.omega0.expect("validated"), Some(&pb), &mut on_eval),
+                TaskName::Tsitsiklis => {
+                    let mut r = train_triangle(m, &settings, cfg.task.omega0.expect("validated"), Some(&pb), &mut on_eval);
+                    r.seed = seed;
+                    r
+                }
                 _ => train_network(m, &datasets[k], &eval, &settings, seed, &device, Some(&pb), &mut on_eval),
             };
             pb.finish_and_clear();

@@ -21,6 +21,7 @@ pub fn state_rng(seed: u64, i: usize) -> StdRng {
 /// (`step(state, rng) -> (next_state, reward, terminal)`, the policy's own draws included).
 /// Runs on `threads` threads (at least one); `on_state` is called after each state finishes
 /// (for a progress bar).
+#[allow(clippy::too_many_arguments)]
 pub fn monte_carlo_values<S, F>(
     states: &[S],
     rollouts: usize,
