@@ -487,7 +487,11 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     let png = run.path("plots/rmse.png");
     if !curves.is_empty() {
         let title = format!("{task}: RMSE(V̂, V^π), mean ± std over {} seed(s)", seeds.len());
-        draw(&png, &title, "step", "RMSE", &curves, true)?;
+        // log scale only when the curves span more than a decade (plotters labels no ticks on
+        // a log axis narrower than that)
+        let means = curves.iter().flat_map(|c| c.mean.iter().copied()).filter(|v| *v > 0.0);
+        let (lo, hi) = means.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        draw(&png, &title, "step", "RMSE", &curves, hi > 10.0 * lo)?;
         println!("plot: {}", png.display());
     }
 
