@@ -257,14 +257,7 @@ mod tests {
         let h = 1e-2;
         let shifted = |k: f64| {
             let t = n.theta().detach().axpy(k * h, &d);
-            let m = ValueNet {
-                w1: Param::from_tensor(leaf(t.w1)),
-                b1: Param::from_tensor(leaf(t.b1)),
-                w2: Param::from_tensor(leaf(t.w2)),
-                b2: Param::from_tensor(leaf(t.b2)),
-                activation: ActivationConfig::Tanh.init(&dev),
-            };
-            grad_of_sum_v(&m, x.clone())
+            grad_of_sum_v(&net_at(t, ActivationConfig::Tanh, &dev), x.clone())
         };
         let (gp, gm) = (shifted(1.0), shifted(-1.0));
         let mut worst = 0.0f64;
@@ -280,6 +273,17 @@ mod tests {
         assert!((fd - u as f64).abs() < 1e-2 * (1.0 + fd.abs()), "jvp {u} vs {fd}");
     }
 
+    /// A network with parameters `t` (leaves, so burn can differentiate it again).
+    fn net_at(t: Theta, activation: ActivationConfig, dev: &Device) -> ValueNet {
+        ValueNet {
+            w1: Param::from_tensor(leaf(t.w1)),
+            b1: Param::from_tensor(leaf(t.b1)),
+            w2: Param::from_tensor(leaf(t.w2)),
+            b2: Param::from_tensor(leaf(t.b2)),
+            activation: activation.init(dev),
+        }
+    }
+
     /// ReLU: the R-operator keeps only the cross terms (σ'' = 0), and it still matches central
     /// differences of gradients away from kinks.
     #[test]
@@ -291,14 +295,7 @@ mod tests {
         let h = 1e-4;
         let g = |k: f64| {
             let t = n.theta().detach().axpy(k * h, &d);
-            let m = ValueNet {
-                w1: Param::from_tensor(leaf(t.w1)),
-                b1: Param::from_tensor(leaf(t.b1)),
-                w2: Param::from_tensor(leaf(t.w2)),
-                b2: Param::from_tensor(leaf(t.b2)),
-                activation: ActivationConfig::Relu.init(&dev),
-            };
-            grad_of_sum_v(&m, x.clone())
+            grad_of_sum_v(&net_at(t, ActivationConfig::Relu, &dev), x.clone())
         };
         let (gp, gm) = (g(1.0), g(-1.0));
         for i in 0..hv.len() {
