@@ -45,6 +45,13 @@ pub struct Curve {
     pub std: Vec<f64>,
 }
 
+/// Mean and population standard deviation of `values` (NaN, NaN when empty).
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    (mean, (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt())
+}
+
 /// Mean ± std of one column over several runs, on the steps every run has (finite values only).
 pub fn aggregate(tables: &[MetricsTable], column: &str, label: &str) -> Option<Curve> {
     let first = tables.first()?;
@@ -65,12 +72,10 @@ pub fn aggregate(tables: &[MetricsTable], column: &str, label: &str) -> Option<C
         if vals.is_empty() || vals.iter().any(|v| !v.is_finite()) {
             continue;
         }
-        let n = vals.len() as f64;
-        let m = vals.iter().sum::<f64>() / n;
-        let var = vals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n;
+        let (m, sd) = mean_std(&vals);
         curve.x.push(step as f64);
         curve.mean.push(m);
-        curve.std.push(var.sqrt());
+        curve.std.push(sd);
     }
     (!curve.x.is_empty()).then_some(curve)
 }

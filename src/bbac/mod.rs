@@ -89,6 +89,11 @@ pub struct AgentConfig {
 }
 
 impl AgentConfig {
+    /// The temperature's entropy target: `target_entropy`, else −|A|.
+    pub fn target_entropy(&self, act_dim: usize) -> f64 {
+        self.target_entropy.unwrap_or(-(act_dim as f64))
+    }
+
     /// Table A.6 with the MountainCar prior of A.3.1 (L = 8, σ = 100, λ = 3e-5).
     pub fn table_a6() -> Self {
         Self {
@@ -191,6 +196,14 @@ impl Temperature {
 pub fn normal(rng: &mut StdRng, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
     let v: Vec<f32> = (0..rows * cols).map(|_| StandardNormal.sample(rng)).collect();
     crate::tensors::matrix(v, rows, cols, device)
+}
+
+/// Each of the `n` rows of `states` (row-major) repeated `times` times in a row:
+/// `[n·times, dim]`, row `i·times + k` is state `i` (for averaging over sampled actions).
+pub fn repeat_rows(states: &[f32], n: usize, times: usize, device: &Device) -> Tensor<2> {
+    let dim = states.len() / n;
+    let tiled: Vec<f32> = states.chunks_exact(dim).flat_map(|s| std::iter::repeat_n(s, times).flatten().copied()).collect();
+    crate::tensors::matrix(tiled, n * times, dim, device)
 }
 
 /// `[obs | act]` rows, the critic input.

@@ -59,15 +59,16 @@ impl ReplayBuffer {
     /// Adds a transition, overwriting the oldest when full.
     pub fn push(&mut self, obs: &[f32], act: &[f32], rew: f64, next_obs: &[f32], terminated: bool) {
         let w = self.width();
-        let row: Vec<f32> =
-            obs.iter().chain(act).copied().chain([rew as f32, terminated as u8 as f32]).chain(next_obs.iter().copied()).collect();
-        debug_assert_eq!(row.len(), w);
+        let row = obs.iter().chain(act).copied().chain([rew as f32, terminated as u8 as f32]).chain(next_obs.iter().copied());
         if self.len < self.capacity {
-            self.rows.extend_from_slice(&row);
+            self.rows.extend(row);
             self.len += 1;
         } else {
-            self.rows[self.next * w..(self.next + 1) * w].copy_from_slice(&row);
+            for (slot, v) in self.rows[self.next * w..(self.next + 1) * w].iter_mut().zip(row) {
+                *slot = v;
+            }
         }
+        debug_assert_eq!(self.rows.len(), self.len * w);
         self.next = (self.next + 1) % self.capacity;
     }
 

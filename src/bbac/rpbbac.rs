@@ -37,8 +37,8 @@ use rand::Rng;
 
 use super::params::{flat_params, force_init, polyak, sq_distance};
 use super::{
-    adam, by_member, critic_input, load_module, load_optim, normal, per_member, save_module, save_optim, AgentConfig, Batch, Learner,
-    Temperature, UpdateStats,
+    adam, by_member, critic_input, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim, AgentConfig, Batch,
+    Learner, Temperature, UpdateStats,
 };
 use crate::tensors::{matrix, scalar, to_vec};
 
@@ -97,10 +97,6 @@ impl Rpbbac {
             plain,
             member: 0,
         }
-    }
-
-    fn target_entropy(&self) -> f64 {
-        self.cfg.target_entropy.unwrap_or(-(self.act_dim as f64))
     }
 
     /// `[L, rows, obs]` copies of `obs` next to each member's actions `[L·rows, act]`.
@@ -178,7 +174,7 @@ impl Learner for Rpbbac {
         let (ab, logp) = self.behaviour.forward(batch.obs.clone()).rsample(normal(rng, b, self.act_dim, &self.device));
         let q_mean = frozen.forward_shared(critic_input(batch.obs.clone(), ab)).mean_dim(0).reshape([b, 1]);
         let behaviour_loss = (logp.clone().mul_scalar(alpha) - q_mean).mean();
-        let temperature_loss = self.temperature.loss(logp, self.target_entropy());
+        let temperature_loss = self.temperature.loss(logp, self.cfg.target_entropy(self.act_dim));
 
         let stats = UpdateStats {
             critic_loss: scalar(critic_loss.clone().inner()) / l as f64,
@@ -206,9 +202,7 @@ impl Learner for Rpbbac {
 
     fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> Vec<Vec<f32>> {
         let l = self.cfg.ensemble;
-        let tiled: Vec<f32> =
-            (0..n).flat_map(|i| (0..samples).flat_map(move |_| states[i * self.obs_dim..(i + 1) * self.obs_dim].iter().copied())).collect();
-        let obs = matrix(tiled, n * samples, self.obs_dim, &self.plain);
+        let obs = repeat_rows(states, n, samples, &self.plain);
         let (a, _) = self.actors.valid().forward_shared(obs.clone()).rsample(normal(rng, l * n * samples, self.act_dim, &self.plain));
         let q = self.critic.valid().forward(Self::member_input(obs, a, l)).reshape([l, n, samples]).mean_dim(2);
         per_member(q)

@@ -19,8 +19,8 @@ use rand::rngs::StdRng;
 use super::icm::Icm;
 use super::params::{force_init, polyak};
 use super::{
-    adam, critic_input, load_module, load_optim, normal, per_member, save_module, save_optim, AgentConfig, Algo, Batch, Learner,
-    Temperature, UpdateStats,
+    adam, critic_input, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim, AgentConfig, Algo, Batch,
+    Learner, Temperature, UpdateStats,
 };
 use crate::tensors::{matrix, scalar, to_vec};
 
@@ -114,7 +114,7 @@ impl Learner for Sac {
         let (a, logp) = self.actor.forward(batch.obs.clone()).rsample(normal(rng, b, self.act_dim, &self.device));
         let q_pi = Self::min_q(self.critic.clone().no_grad().forward_shared(critic_input(batch.obs.clone(), a)));
         let actor_loss = (logp.clone().mul_scalar(alpha) - q_pi).mean();
-        let temperature_loss = self.temperature.loss(logp, self.cfg.target_entropy.unwrap_or(-(self.act_dim as f64)));
+        let temperature_loss = self.temperature.loss(logp, self.cfg.target_entropy(self.act_dim));
 
         let stats = UpdateStats {
             critic_loss: scalar(critic_loss.clone().inner()) / n_q as f64,
@@ -144,9 +144,7 @@ impl Learner for Sac {
     }
 
     fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> Vec<Vec<f32>> {
-        let tiled: Vec<f32> =
-            (0..n).flat_map(|i| (0..samples).flat_map(move |_| states[i * self.obs_dim..(i + 1) * self.obs_dim].iter().copied())).collect();
-        let obs = matrix(tiled, n * samples, self.obs_dim, &self.plain);
+        let obs = repeat_rows(states, n, samples, &self.plain);
         let (a, _) = self.actor.valid().forward(obs.clone()).rsample(normal(rng, n * samples, self.act_dim, &self.plain));
         let q = self.critic.valid().forward_shared(critic_input(obs, a));
         let l = q.dims()[0];

@@ -523,9 +523,6 @@ fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<(SeedRepo
 fn mark_run_checkpoint(run_dir: &Path) -> Result<()> {
     static MARK: Mutex<()> = Mutex::new(());
     let _g = MARK.lock().unwrap_or_else(|e| e.into_inner());
-    let d = run_dir.join("checkpoints").join("per_seed");
-    std::fs::create_dir_all(&d)?;
-    crate::run::write_atomic(&d.join("README"), b"checkpoints are per seed: see seed<k>/checkpoints/\n")?;
     crate::run::write_atomic(&run_dir.join("checkpoints").join("latest"), b"per_seed")
 }
 
@@ -535,11 +532,7 @@ fn disagreement(qs: &[Vec<f32>]) -> f64 {
     if l < 2 || n == 0 {
         return 0.0;
     }
-    let mut total = 0.0;
-    for i in 0..n {
-        let mean = qs.iter().map(|q| q[i] as f64).sum::<f64>() / l as f64;
-        total += (qs.iter().map(|q| (q[i] as f64 - mean).powi(2)).sum::<f64>() / l as f64).sqrt();
-    }
+    let total: f64 = (0..n).map(|i| crate::plot::mean_std(&qs.iter().map(|q| q[i] as f64).collect::<Vec<_>>()).1).sum();
     total / n as f64
 }
 
@@ -592,6 +585,9 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         run
     };
     println!("run folder: {}", run.dir.display());
+    let per_seed = run.dir.join("checkpoints").join("per_seed");
+    std::fs::create_dir_all(&per_seed)?;
+    crate::run::write_atomic(&per_seed.join("README"), b"checkpoints are per seed: see seed<k>/checkpoints/\n")?;
     let rrd = if args.resume { run.path(&format!("recording.resume-{}.rrd", std::process::id())) } else { run.path("recording.rrd") };
     let viz = Viz::create(APP_ID, &run.name, &rrd, &args.live())?;
     let members = match cfg.algo {
@@ -648,8 +644,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         return Ok(EXIT_INTERRUPTED);
     }
     let finals: Vec<f64> = reports.iter().map(|r| r.final_return).collect();
-    let mean = finals.iter().sum::<f64>() / finals.len() as f64;
-    let std = (finals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / finals.len() as f64).sqrt();
+    let (mean, std) = crate::plot::mean_std(&finals);
     let summary = Summary {
         algo: cfg.algo,
         env: cfg.env,

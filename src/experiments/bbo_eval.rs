@@ -338,9 +338,8 @@ fn summarise(m: &MethodConfig, runs: &[SeedRun]) -> MethodSummary {
     let (mean, std) = if ok.is_empty() {
         (None, None)
     } else {
-        let n = ok.len() as f64;
-        let mean = ok.iter().sum::<f64>() / n;
-        (Some(mean), Some((ok.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()))
+        let (m, sd) = crate::plot::mean_std(&ok);
+        (Some(m), Some(sd))
     };
     let per_100k: Vec<f64> = runs.iter().filter(|r| r.steps_done > 0).map(|r| r.wall_s / r.steps_done as f64 * 1e5).collect();
     MethodSummary {
@@ -366,11 +365,10 @@ fn curve(label: &str, runs: &[SeedRun]) -> Option<Curve> {
         if vals.len() != runs.len() || vals.iter().any(|v| !v.is_finite()) {
             break;
         }
-        let n = vals.len() as f64;
-        let m = vals.iter().sum::<f64>() / n;
+        let (m, sd) = crate::plot::mean_std(&vals);
         c.x.push(step as f64);
         c.mean.push(m);
-        c.std.push((vals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n).sqrt());
+        c.std.push(sd);
     }
     (!c.x.is_empty()).then_some(c)
 }
