@@ -97,7 +97,9 @@ pub fn draw(path: &Path, title: &str, x_label: &str, y_label: &str, curves: &[Cu
     }
     if log_y {
         let lo = curves.iter().flat_map(|c| c.mean.iter().copied()).filter(|v| *v > 0.0).fold(f64::INFINITY, f64::min);
-        y0 = if y0 > 0.0 { y0 } else { lo };
+        // at most 12 decades: plotters labels no ticks on a wider log axis, and values that
+        // underflow towards 0 would stretch it without end; lower values sit on the floor
+        y0 = (if y0 > 0.0 { y0 } else { lo }).max(y1 * 1e-12);
     }
     if x1 <= x0 {
         x1 = x0 + 1.0;
@@ -130,25 +132,25 @@ pub fn draw(path: &Path, title: &str, x_label: &str, y_label: &str, curves: &[Cu
             let mut mesh = chart.configure_mesh();
             if text {
                 mesh.x_desc(x_label).y_desc(y_label).label_style(("sans-serif", 14));
+                if log_y {
+                    mesh.y_label_formatter(&|v| format!("{v:.0e}"));
+                }
             } else {
                 mesh.disable_x_axis().disable_y_axis();
             }
             mesh.draw()?;
             for (k, c) in curves.iter().enumerate() {
                 let col = palette[k % palette.len()];
+                let floor = |m: f64| if log_y { m.max(y0) } else { m };
                 let band: Vec<(f64, f64)> =
                     c.x.iter()
                         .zip(c.mean.iter().zip(&c.std))
-                        .map(|(x, (m, s))| (*x, m + s))
-                        .chain(
-                            c.x.iter()
-                                .zip(c.mean.iter().zip(&c.std))
-                                .rev()
-                                .map(|(x, (m, s))| (*x, if log_y { (m - s).max(y0) } else { m - s })),
-                        )
+                        .map(|(x, (m, s))| (*x, floor(m + s)))
+                        .chain(c.x.iter().zip(c.mean.iter().zip(&c.std)).rev().map(|(x, (m, s))| (*x, floor(m - s))))
                         .collect();
                 chart.draw_series(std::iter::once(Polygon::new(band, col.mix(0.2).filled())))?;
-                let s = chart.draw_series(LineSeries::new(c.x.iter().copied().zip(c.mean.iter().copied()), col.stroke_width(2)))?;
+                let s =
+                    chart.draw_series(LineSeries::new(c.x.iter().copied().zip(c.mean.iter().map(|m| floor(*m))), col.stroke_width(2)))?;
                 if text {
                     s.label(c.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
                 }

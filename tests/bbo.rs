@@ -6,9 +6,9 @@ use std::path::Path;
 
 use burn::prelude::*;
 use embodied::bbo::gradient_bbo::{GradientBbo, GradientBboSettings};
-use embodied::bbo::train::{train_triangle, TrainSettings};
+use embodied::bbo::train::{train_triangle, SeedRun, TrainSettings};
 use embodied::bbo::value_net::ValueNetConfig;
-use embodied::bbo::{Algorithm, Batch, MethodConfig};
+use embodied::bbo::{Algorithm, Batch, LowerLevel, MethodConfig};
 use envs::policy_eval::{self, lq_pendulum::LqPendulumConfig, tsitsiklis, LqPendulum};
 use rand::{rngs::StdRng, SeedableRng};
 
@@ -21,6 +21,7 @@ fn method(algorithm: Algorithm, f: impl FnOnce(&mut MethodConfig)) -> MethodConf
         upper_lr: None,
         prior_weight: None,
         lower_steps: None,
+        lower_level: None,
         fast_lr: None,
         slow_lr: None,
     };
@@ -28,41 +29,52 @@ fn method(algorithm: Algorithm, f: impl FnOnce(&mut MethodConfig)) -> MethodConf
     m
 }
 
-/// Table A.1's learning rates on the triangle, 20k full-batch steps: TD(0)'s error grows past
-/// 10× its start (and is flagged diverged), TDC and GTD2 shrink it by more than 50× without
-/// ever rising above it, and gradient BBO stays bounded (its fast steps only follow the local
-/// lower-level optimum, so it does not settle: see the README's triangle notes).
+/// Table A.1's learning rates on the triangle with normalised steps (see `src/bbo/triangle.rs`):
+/// TD(0)'s error grows past 10× its start within the shipped budget (150k steps) and is flagged
+/// diverged; TDC, GTD2 and gradient BBO with the exact lower-level MAP end below 1e-2 MSE
+/// without ever rising above the start; gradient BBO whose lower level takes local gradient
+/// steps follows TD(0) upwards (its local optimum lies on TD's side).
 #[test]
-fn triangle_td0_diverges_and_tdc_gtd2_converge() {
-    let t = TrainSettings { steps: 20_000, eval_every: 10, batch_size: 6, gamma: tsitsiklis::GAMMA, hidden: 1, divergence_factor: 10.0 };
+fn triangle_td0_diverges_and_tdc_gtd2_bbo_converge() {
+    let t = |steps| TrainSettings { steps, eval_every: 50, batch_size: 6, gamma: tsitsiklis::GAMMA, hidden: 1, divergence_factor: 10.0 };
+    let mse = |r: &SeedRun| r.curve.last().unwrap().1.powi(2);
     let td0 = method(Algorithm::Td0, |m| m.lr = Some(2e-3));
-    let r = train_triangle(&td0, &t, 0.0, None, &mut |_, _| {});
+    let r = train_triangle(&td0, &t(150_000), 0.0, None, &mut |_, _| {});
     let start = r.curve[0].1;
     let step = r.diverged_at_step.expect("TD(0) diverges on the triangle");
-    assert!(r.curve.last().unwrap().1 > 10.0 * start || !r.curve.last().unwrap().1.is_finite());
-    assert!(step < t.steps, "diverged within the budget");
-    for (algorithm, fast) in [(Algorithm::Tdc, 1.0), (Algorithm::Gtd2, 0.8)] {
-        let m = method(algorithm, |m| {
+    assert!(r.curve.last().unwrap().1 > 10.0 * start, "{:?}", r.curve.last());
+    assert!((100_000..150_000).contains(&step), "TD(0) diverged at step {step}");
+    let gradient_td = |fast: f64| {
+        move |m: &mut MethodConfig| {
             m.fast_lr = Some(fast);
             m.slow_lr = Some(0.1);
-        });
-        let r = train_triangle(&m, &t, 0.0, None, &mut |_, _| {});
-        assert!(r.diverged_at_step.is_none(), "{algorithm:?} diverged");
-        let last = r.curve.last().unwrap().1;
+        }
+    };
+    let bbo = |level: LowerLevel| {
+        move |m: &mut MethodConfig| {
+            m.upper_lr = Some(0.1);
+            m.prior_weight = Some(0.0);
+            m.lower_level = Some(level);
+            if level == LowerLevel::Steps {
+                m.lower_lr = Some(0.8);
+                m.lower_steps = Some(1);
+            }
+        }
+    };
+    for (m, steps) in [
+        (method(Algorithm::Tdc, gradient_td(1.0)), 10_000),
+        (method(Algorithm::Gtd2, gradient_td(0.8)), 10_000),
+        (method(Algorithm::GradientBbo, bbo(LowerLevel::ExactMap)), 1_000),
+    ] {
+        let r = train_triangle(&m, &t(steps), 0.0, None, &mut |_, _| {});
+        assert!(r.diverged_at_step.is_none(), "{} diverged", m.name);
         let max = r.curve.iter().map(|c| c.1).fold(0.0, f64::max);
-        assert!(last < start / 50.0, "{algorithm:?}: final RMSE {last} vs start {start}");
-        assert!(max <= start * 1.0001, "{algorithm:?}: RMSE rose to {max} (start {start})");
+        assert!(mse(&r) < 1e-2, "{}: final MSE {} after {steps} steps", m.name, mse(&r));
+        assert!(max <= start * 1.0001, "{}: RMSE rose to {max} (start {start})", m.name);
     }
-    let bbo = method(Algorithm::GradientBbo, |m| {
-        m.lower_lr = Some(0.8);
-        m.upper_lr = Some(0.1);
-        m.prior_weight = Some(0.0);
-        m.lower_steps = Some(1);
-    });
-    let r = train_triangle(&bbo, &t, 0.0, None, &mut |_, _| {});
-    assert!(r.diverged_at_step.is_none());
-    let max = r.curve.iter().map(|c| c.1).fold(0.0, f64::max);
-    assert!(max < 1.1 * start && r.curve.last().unwrap().1 < start, "gradient BBO: max {max}, start {start}");
+    let local = method(Algorithm::GradientBbo, bbo(LowerLevel::Steps));
+    let r = train_triangle(&local, &t(10_000), 0.0, None, &mut |_, _| {});
+    assert!(r.diverged_at_step.is_some(), "gradient BBO with local lower-level steps: {:?}", r.curve.last());
 }
 
 /// Why TD(0) diverges there: its expected update `E[δ ∂V̂/∂ω]` is `e^{2εω}` times a
@@ -124,7 +136,14 @@ fn bbo_critic_loss_gradient_matches_finite_differences() {
     let device = Device::flex().autodiff();
     device.seed(11);
     let net = ValueNetConfig::new(2).with_hidden(8).init(&device);
-    let s = GradientBboSettings { gamma: 0.98, lower_lr: 1e-2, upper_lr: 0.5, prior_weight: 0.3, lower_steps: 3 };
+    let s = GradientBboSettings {
+        gamma: 0.98,
+        lower_lr: 1e-2,
+        upper_lr: 0.5,
+        prior_weight: 0.3,
+        lower_steps: 3,
+        lower_level: LowerLevel::Steps,
+    };
     let mut bbo = GradientBbo::new(net, s);
     let mut rng = StdRng::seed_from_u64(2);
     let data = policy_eval::PuddleWorld::default().dataset(256, &mut rng);
@@ -202,20 +221,26 @@ fn bbo_eval_smoke_run_is_complete_and_deterministic() {
     assert_eq!(common::metrics_without_wall_time(&a), common::metrics_without_wall_time(&b), "same seed, same numbers");
 }
 
-/// The triangle through the binary: TD(0) is reported as diverged with its step, the other
-/// methods still run, and the exit status is 0.
+/// The triangle through the binary (with a tighter divergence bound, so TD(0) crosses it in
+/// 40k steps): TD(0) and local-step BBO are reported as diverged with their steps, the other
+/// methods still run to the end, and the exit status is 0.
 #[test]
 fn bbo_eval_reports_td0_divergence_without_stopping() {
     let dir = tempfile::tempdir().unwrap();
-    let o = bbo_eval(&common::root().join("runs/bbo/tsitsiklis.toml"), &dir.path().join("t"), &["steps=8000"]);
+    let o = bbo_eval(&common::root().join("runs/bbo/tsitsiklis.toml"), &dir.path().join("t"), &["steps=40000", "divergence_factor=2"]);
     let t = common::text(&o);
     assert_eq!(o.status.code(), Some(0), "{t}");
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("t/summary.json")).unwrap()).unwrap();
     let td = &summary["methods"]["TD(0)"];
     assert_eq!(td["diverged"], true, "{td}");
     assert!(td["diverged_at_step"].as_u64().unwrap() > 0);
-    assert_eq!(summary["methods"]["TDC"]["diverged"], false);
-    assert!(summary["methods"]["GTD2"]["final_rmse_mean"].as_f64().unwrap() < 1.0);
+    assert!(td["diverged_at_step"].as_u64().unwrap() > 0);
+    assert_eq!(summary["methods"]["gradient BBO (local steps)"]["diverged"], true);
+    for name in ["TDC", "GTD2", "gradient BBO"] {
+        let m = &summary["methods"][name];
+        assert_eq!(m["diverged"], false, "{name}: {m}");
+        assert!(m["final_rmse_mean"].as_f64().unwrap() < 1e-1, "{name}: {m}");
+    }
     assert!(t.contains("TD(0)") && t.contains("diverged at step"), "{t}");
 }
 
@@ -242,4 +267,41 @@ fn bbo_eval_config_errors_name_the_key() {
     let o = bbo_eval(&cfg, &dir.path().join("o5"), &["methods=3"]);
     assert_eq!(o.status.code(), Some(2), "{}", common::text(&o));
     assert!(!common::text(&o).contains("panicked"));
+    // the exact lower level exists only for the scalar triangle, and drops the step keys
+    let puddle = std::fs::read_to_string(common::root().join("runs/bbo/puddle.toml")).unwrap();
+    std::fs::write(&bad, puddle.replacen("algorithm = \"gradient_bbo\"", "algorithm = \"gradient_bbo\"\nlower_level = \"exact_map\"", 1))
+        .unwrap();
+    let o = bbo_eval(&bad, &dir.path().join("o6"), &[]);
+    let t = common::text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(t.contains("methods[0].lower_lr") && t.contains("exact_map") && t.contains("uses only upper_lr, prior_weight"), "{t}");
+    let text = std::fs::read_to_string(&bad).unwrap().replacen("lower_lr = 1e-2\n", "", 1).replacen("lower_steps = 10\n", "", 1);
+    std::fs::write(&bad, text).unwrap();
+    let o = bbo_eval(&bad, &dir.path().join("o7"), &[]);
+    let t = common::text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(t.contains("methods[0].lower_level") && t.contains("triangle"), "{t}");
+}
+
+/// The triangle's exact lower level finds the global minimiser of the operator loss: no
+/// point of a 100x finer scan over ±300 around ω (with and without the prior) does better.
+#[test]
+fn triangle_exact_map_is_the_global_minimiser() {
+    use embodied::bbo::gradient_bbo::{triangle_loss, triangle_map};
+    for (omega, prior) in [(0.0, 0.0), (-37.3, 0.0), (12.0, 1.0), (-250.0, 1e-3)] {
+        let s = GradientBboSettings {
+            gamma: 0.9,
+            lower_lr: 0.0,
+            upper_lr: 0.1,
+            prior_weight: prior,
+            lower_steps: 1,
+            lower_level: LowerLevel::ExactMap,
+        };
+        let psi = triangle_map(omega, 0.0, &s);
+        let got = triangle_loss(psi, omega, 0.0, &s);
+        let scan =
+            (0..=60_000).map(|k| omega - 300.0 + 0.01 * k as f64).map(|p| triangle_loss(p, omega, 0.0, &s)).fold(f64::INFINITY, f64::min);
+        assert!(got <= scan * (1.0 + 1e-9), "ω={omega}, prior {prior}: ψ*={psi} has loss {got}, the scan {scan}");
+        assert!(got < triangle_loss(omega, omega, 0.0, &s), "ω={omega}: ψ = ω is not the MAP here");
+    }
 }

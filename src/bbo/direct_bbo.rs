@@ -11,7 +11,7 @@
 //! also provides the TD(0) baseline.
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 
-use super::triangle::{transitions_mean, Features};
+use super::triangle::{normalised_step, transitions_mean, Features};
 use super::value_net::{Theta, ValueNet};
 use super::Batch;
 
@@ -61,9 +61,10 @@ impl DirectBbo {
     }
 }
 
-/// The update on the triangle's scalar model (full batch, normalised features).
+/// The update on the triangle's scalar model: a full-batch, normalised gradient step along
+/// `E[δ ∂V̂/∂ω] − (σ²/σ0²)(ω − φ0)` (see [`super::triangle`]).
 pub fn triangle_step(omega: &mut f64, phi0: f64, s: &DirectBboSettings) {
     let f = Features::at(*omega);
-    let g = transitions_mean(|i, j| (s.gamma * f.v[j] - f.v[i]) * f.phi[i]);
-    *omega += s.lr * (g - s.prior_weight * (*omega - phi0));
+    let d = transitions_mean(|i, j| (s.gamma * f.v[j] - f.v[i]) * f.phi[i]) - s.prior_weight * (*omega - phi0);
+    *omega += normalised_step(s.lr, d);
 }

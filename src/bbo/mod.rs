@@ -42,6 +42,28 @@ pub enum Algorithm {
     Gtd2,
 }
 
+/// How gradient BBO solves its lower-level problem (`lower_level = "..."`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LowerLevel {
+    /// `lower_steps` gradient steps of ψ per training step at `lower_lr` (eq. 3.27).
+    #[default]
+    Steps,
+    /// ψ is the exact global MAP of the lower-level problem (§3.4.1); the triangle's scalar
+    /// model only ([`gradient_bbo::triangle_map`]).
+    ExactMap,
+}
+
+impl LowerLevel {
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            LowerLevel::Steps => "steps",
+            LowerLevel::ExactMap => "exact_map",
+        }
+    }
+}
+
 /// One method to compare: an algorithm and its hyperparameters. Only the keys the algorithm
 /// uses may be given (see [`Algorithm`]).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -66,6 +88,9 @@ pub struct MethodConfig {
     /// Gradient BBO: lower-level steps per training step.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lower_steps: Option<usize>,
+    /// Gradient BBO: how the lower level is solved (default `steps`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lower_level: Option<LowerLevel>,
     /// TDC/GTD2: fast timescale (w) learning rate β.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fast_lr: Option<f64>,
@@ -76,8 +101,9 @@ pub struct MethodConfig {
 
 impl MethodConfig {
     /// Required keys of each algorithm.
-    fn keys(a: Algorithm) -> &'static [&'static str] {
-        match a {
+    fn keys(&self) -> &'static [&'static str] {
+        match self.algorithm {
+            Algorithm::GradientBbo if self.lower_level == Some(LowerLevel::ExactMap) => &["upper_lr", "prior_weight"],
             Algorithm::GradientBbo => &["lower_lr", "upper_lr", "prior_weight", "lower_steps"],
             Algorithm::DirectBbo => &["lr", "prior_weight"],
             Algorithm::Td0 => &["lr"],
@@ -88,7 +114,15 @@ impl MethodConfig {
     /// Range checks: every required key present and in range, no key of another algorithm.
     pub fn validate(&self, c: &mut Checks) {
         c.require(!self.name.trim().is_empty() && self.name.len() <= 64, "name", &self.name, "a non-empty label of at most 64 characters");
-        let req = Self::keys(self.algorithm);
+        let req = self.keys();
+        if self.lower_level.is_some() && self.algorithm != Algorithm::GradientBbo {
+            c.require(
+                false,
+                "lower_level",
+                self.lower_level.map_or("", LowerLevel::name),
+                "no `lower_level`: only `gradient_bbo` has a lower level",
+            );
+        }
         let given: [(&str, Option<f64>); 7] = [
             ("lr", self.lr),
             ("lower_lr", self.lower_lr),
@@ -98,7 +132,10 @@ impl MethodConfig {
             ("fast_lr", self.fast_lr),
             ("slow_lr", self.slow_lr),
         ];
-        let algo = serde_json::to_value(self.algorithm).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+        let mut algo = serde_json::to_value(self.algorithm).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+        if let Some(LowerLevel::ExactMap) = self.lower_level {
+            algo.push_str(" with lower_level = \"exact_map\"");
+        }
         for (key, v) in given {
             match (req.contains(&key), v) {
                 (true, None) => c.require(false, key, "(missing)", &format!("a value: `{algo}` needs {}", req.join(", "))),

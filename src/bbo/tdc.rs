@@ -18,7 +18,7 @@
 //! A.2.2: TDC uses tanh (a ReLU network has `∇²V̂ = 0` almost everywhere in the first layer).
 use burn::optim::{AdamConfig, ModuleOptimizer};
 
-use super::triangle::{transitions_mean, Features};
+use super::triangle::{normalised_step, transitions_mean, Features};
 use super::value_net::{jvp, ValueNet};
 use super::Batch;
 
@@ -96,20 +96,28 @@ impl Tdc {
 }
 
 /// Both gradient-TD updates on the triangle's scalar model with its closed-form `d²V̂/dω²`
-/// (full batch, features normalised by `‖dV̂/dω‖`): updates `(θ, w)` in place.
+/// (full batch): updates `(θ, w)` in place.
+///
+/// w is fitted by normalised LMS on the features `φ̃ = φ/‖φ‖`, so it stores `w̃ = ‖φ‖ w`; the θ
+/// direction is then formed with `w = w̃/‖φ‖` in the doc comment's units (`φᵀw = φ̃ᵀw̃`,
+/// `h = (δ − φᵀw) ∇²V̂ w`). Scaling h consistently matters: with `∇²V̂` divided by `‖φ‖` only
+/// once, h is out of scale with the other terms and θ stalls at a spurious stationary point
+/// (MSE ≈ 0.44). θ takes a normalised step ([`super::triangle`]).
 pub fn triangle_step(theta: &mut f64, w: &mut f64, kind: GradientTd, s: &TdcSettings) {
     let f = Features::at(*theta);
     let g = s.gamma;
+    let w_raw = *w / f.norm;
     let dtheta = transitions_mean(|i, j| {
         let delta = g * f.v[j] - f.v[i];
-        let u = f.phi[i] * *w;
-        let h = (delta - u) * f.hess[i] * *w;
+        let u = f.phi[i] * w_raw;
+        let h = (delta - u) * f.hess[i] * w_raw;
         match kind {
             GradientTd::Tdc => delta * f.phi[i] - g * f.phi[j] * u - h,
             GradientTd::Gtd2 => (f.phi[i] - g * f.phi[j]) * u - h,
         }
     });
-    let dw = transitions_mean(|i, j| (g * f.v[j] - f.v[i] - f.phi[i] * *w) * f.phi[i]);
-    *theta += s.slow_lr * dtheta;
+    let phi_n = f.phi.map(|x| x / f.norm);
+    let dw = transitions_mean(|i, j| (g * f.v[j] - f.v[i] - phi_n[i] * *w) * phi_n[i]);
+    *theta += normalised_step(s.slow_lr, dtheta);
     *w += s.fast_lr * dw;
 }

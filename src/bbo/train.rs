@@ -118,10 +118,11 @@ impl Learner {
 pub fn gradient_settings(m: &MethodConfig, gamma: f64) -> GradientBboSettings {
     GradientBboSettings {
         gamma,
-        lower_lr: req(m.lower_lr, "lower_lr"),
         upper_lr: req(m.upper_lr, "upper_lr"),
         prior_weight: req(m.prior_weight, "prior_weight"),
         lower_steps: m.lower_steps.unwrap_or(1),
+        lower_level: m.lower_level.unwrap_or_default(),
+        lower_lr: m.lower_lr.unwrap_or(0.0),
     }
 }
 

@@ -1,30 +1,42 @@
 //! The triangle's scalar model as the algorithms see it (A.2.1): values, features and
-//! curvature from the closed form of [`envs::policy_eval::tsitsiklis`], with the gradient
-//! steps normalised.
+//! curvature from the closed form of [`envs::policy_eval::tsitsiklis`], full batches of the six
+//! transitions, and the normalised gradient steps.
 //!
-//! "We normalize the gradient steps to stabilize the updates" (A.2.1) is read here as
-//! normalising the features: `φ(s) = (dV̂(s)/dω) / ‖dV̂/dω‖` (and `∇²V̂` by the same norm),
-//! i.e. a learning rate divided by the norm of the value vector's derivative. The
-//! thesis does not spell the normalisation out.
-use envs::policy_eval::tsitsiklis::{spiral, TRANSITIONS};
+//! "We normalize the gradient steps to stabilize the updates" (A.2.1) is read as: every
+//! gradient step on the value parameter (TD(0)'s and direct BBO's ω, TDC's/GTD2's θ, gradient
+//! BBO's ψ) moves it by its learning rate along the unit direction of the update,
+//! `Δ = α d/‖d‖` ([`normalised_step`]; for one scalar, `α·sign(d)`). Why this reading:
+//! - every quantity of the spiral scales with `e^{εω}`, so an unnormalised step (or one divided
+//!   by `‖∂V̂/∂ω‖` only) shrinks like `|V̂|` as the error falls and the gradient-TD methods crawl;
+//!   a step divided by `‖∂V̂/∂ω‖²` is scale-free, but the MSPBE's slope relative to its size is
+//!   `2ε`, so at table A.1's rates TDC would need millions of steps;
+//! - a unit step keeps the fixed points and the direction of every method, and is the one
+//!   reading under which table A.1's rates converge in thousands of steps.
+//!
+//! The auxiliary weight w of TDC/GTD2 is a least-squares fit, not a gradient step of the value
+//! parameter: it is updated as normalised LMS (features `φ/‖φ‖`), which keeps its fast rate of
+//! 1e0 stable; see [`super::tdc::triangle_step`].
+use envs::policy_eval::tsitsiklis::{spiral, Spiral, TRANSITIONS};
 
-/// Values, normalised features and normalised curvature at one parameter.
+/// Values, features `φ = ∂V̂/∂ω` and curvature `∂²V̂/∂ω²` at one parameter, with `‖φ‖`.
 #[derive(Clone, Copy, Debug)]
 pub struct Features {
     /// `V̂(s)` per state.
     pub v: [f64; 3],
-    /// `(dV̂(s)/dω) / ‖dV̂/dω‖`.
+    /// `∂V̂(s)/∂ω`.
     pub phi: [f64; 3],
-    /// `(d²V̂(s)/dω²) / ‖dV̂/dω‖`.
+    /// `∂²V̂(s)/∂ω²`.
     pub hess: [f64; 3],
+    /// `‖∂V̂/∂ω‖` over the three states.
+    pub norm: f64,
 }
 
 impl Features {
     /// At parameter `omega`.
     pub fn at(omega: f64) -> Self {
-        let s = spiral(omega);
-        let n = s.dv.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-300);
-        Self { v: s.v, phi: s.dv.map(|x| x / n), hess: s.d2v.map(|x| x / n) }
+        let Spiral { v, dv, d2v } = spiral(omega);
+        let norm = dv.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-300);
+        Self { v, phi: dv, hess: d2v, norm }
     }
 }
 
@@ -32,4 +44,26 @@ impl Features {
 /// uniform stationary distribution): the full-batch updates of A.2.1.
 pub fn transitions_mean(f: impl Fn(usize, usize) -> f64) -> f64 {
     TRANSITIONS.iter().map(|&(i, j)| f(i, j)).sum::<f64>() / TRANSITIONS.len() as f64
+}
+
+/// A normalised gradient step of length `lr` along `direction` (A.2.1).
+pub fn normalised_step(lr: f64, direction: f64) -> f64 {
+    if direction == 0.0 || !direction.is_finite() {
+        0.0
+    } else {
+        lr * direction.signum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normalised_step_has_the_learning_rate_as_length() {
+        assert_eq!(normalised_step(0.1, 437.0), 0.1);
+        assert_eq!(normalised_step(0.1, -1e-30), -0.1);
+        assert_eq!(normalised_step(0.1, 0.0), 0.0);
+        assert_eq!(normalised_step(0.1, f64::NAN), 0.0);
+    }
 }

@@ -15,7 +15,7 @@ use rerun::blueprint::{Blueprint, TimeSeriesView, Vertical};
 use serde::{Deserialize, Serialize};
 
 use crate::bbo::train::{train_network, train_triangle, SeedRun, TrainSettings};
-use crate::bbo::MethodConfig;
+use crate::bbo::{LowerLevel, MethodConfig};
 use crate::cli::{RunArgs, EXIT_INTERRUPTED};
 use crate::config::{self, Checks, Validate};
 use crate::device::Backend;
@@ -126,6 +126,18 @@ impl Validate for BboEvalConfig {
             c.section(&format!("methods[{i}]"), |c| m.validate(c));
             if self.methods[..i].iter().any(|o| o.name == m.name) {
                 c.require(false, &format!("methods[{i}].name"), &m.name, "a name no other method has");
+            }
+        }
+        if self.task.name != TaskName::Tsitsiklis {
+            for (i, m) in self.methods.iter().enumerate() {
+                if m.lower_level == Some(LowerLevel::ExactMap) {
+                    c.require(
+                        false,
+                        &format!("methods[{i}].lower_level"),
+                        "exact_map",
+                        "`steps`: the exact lower level exists only for the triangle's scalar model",
+                    );
+                }
             }
         }
         let t = &self.task;
@@ -428,7 +440,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
             let fin = r.curve.last().map(|c| c.1).unwrap_or(f64::NAN);
             match r.diverged_at_step {
                 Some(s) => println!("{} seed {seed}: diverged at step {s} (rmse {fin:.4e})", m.name),
-                None => println!("{} seed {seed}: final rmse {fin:.4} after {} steps ({:.1} s)", m.name, r.steps_done, r.wall_s),
+                None => println!("{} seed {seed}: final rmse {fin:.4e} after {} steps ({:.1} s)", m.name, r.steps_done, r.wall_s),
             }
             let stop = r.interrupted || stop_requested();
             runs.push(r);
@@ -499,6 +511,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     for (m, runs) in methods.iter().zip(&results) {
         let s = summarise(m, runs);
         let rmse = match (s.final_rmse_mean, s.final_rmse_std) {
+            (Some(a), Some(b)) if a < 1e-3 => format!("{a:.3e} ± {b:.1e}"),
             (Some(a), Some(b)) => format!("{a:.4} ± {b:.4}"),
             _ => "-".into(),
         };
