@@ -1,6 +1,6 @@
 # The two commands of the README. Both run scripts/setup.sh first (idempotent: MuJoCo's
 # library and the rerun viewer into .deps/), so a fresh machine needs nothing by hand.
-.PHONY: run demo test setup bench bench-track bench-updates blueprints
+.PHONY: run demo test setup bench bench-track bench-updates bench-jax blueprints
 
 setup:
 	bash scripts/setup.sh
@@ -21,6 +21,14 @@ bench: setup
 
 bench-updates: setup
 	cargo run --release --bin bench_updates
+
+# The JAX reference of bench-updates, to run side by side on the same machine (issue 4):
+# JAX 0.10 + optax from PyPI into .deps/jax-venv.
+JAX_VENV := .deps/jax-venv
+bench-jax:
+	test -x $(JAX_VENV)/bin/python || python3 -m venv $(JAX_VENV)
+	$(JAX_VENV)/bin/pip install --quiet "jax[cpu]==0.10.2" "optax==0.2.9"
+	$(JAX_VENV)/bin/python scripts/bench_jax_reference.py
 
 bench-track: setup
 	cargo run --release --bin bench_track

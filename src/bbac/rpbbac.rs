@@ -22,9 +22,10 @@
 //! pumping, and all members settle on doing nothing (measured: MountainCar seed 0, no goal
 //! in 15k steps, episode returns → −0.7).
 //!
-//! All five losses are summed into one graph and take one backward pass; the actor and
-//! policy losses read a `no_grad` copy of the critic, so each optimizer sees only its own
-//! loss's gradient, and both actors see the critic from before this step's update.
+//! The update runs on two threads with one backward pass each: the critic step, and the step
+//! of the actors, the behavioural policy and the temperature, whose losses read a `no_grad`
+//! copy of the critic. Each optimizer sees only its own loss's gradient, both actors see the
+//! critic from before this step's update, and the targets the actors from before it.
 use std::path::Path;
 
 use anyhow::Result;
@@ -107,23 +108,42 @@ impl Rpbbac {
 
     /// The critic loss of eq. 3.23 on `batch` with bootstrap targets `y` (`[L, B, 1]`, constant).
     pub fn critic_loss(&self, batch: &Batch, y: Tensor<3>) -> (Tensor<1>, Tensor<3>) {
-        let q = self.critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
+        Self::critic_loss_of(&self.critic, &self.anchor, &self.cfg, batch, y)
+    }
+
+    fn critic_loss_of(
+        critic: &EnsembleMlp,
+        anchor: &[Tensor<1>],
+        cfg: &AgentConfig,
+        batch: &Batch,
+        y: Tensor<3>,
+    ) -> (Tensor<1>, Tensor<3>) {
+        let q = critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
         let fit = (q.clone() - y).square().mean_dim(1).sum().reshape([1]).mul_scalar(0.5);
-        let reg = sq_distance(&self.critic, &self.anchor).mul_scalar(0.5 * self.cfg.prior_scale.powi(2) * self.cfg.reg_weight);
+        // eq. 3.23's prior term σ²/σ0² (ψ_l − ε_l − φ0)
+        let reg = sq_distance(critic, anchor).mul_scalar(0.5 * cfg.prior_scale.powi(2) * cfg.reg_weight);
         (fit + reg, q)
     }
 
     /// `r + γ(1 − d)Q̂ω_l(s', a'_l)`, a'_l ~ π_θl(·|s'): `[L, B, 1]` without autodiff.
     pub fn bootstrap_targets(&self, batch: &Batch, rng: &mut StdRng) -> Tensor<3> {
-        let l = self.cfg.ensemble;
+        let b = batch.next_obs.dims()[0];
+        let eps = normal(rng, self.cfg.ensemble * b, self.act_dim, &self.plain);
+        let q_net = if self.with_target { self.target.clone() } else { self.critic.valid() };
+        Self::targets_of(&self.actors.valid(), &q_net, self.cfg.gamma, batch, eps)
+    }
+
+    /// [`Rpbbac::bootstrap_targets`] from plain-device `actors` and bootstrap critic `q_net`
+    /// with the actions' noise `eps` (`[L·B, act]`).
+    fn targets_of(actors: &EnsembleGaussianActor, q_net: &EnsembleMlp, gamma: f64, batch: &Batch, eps: Tensor<2>) -> Tensor<3> {
+        let l = eps.dims()[0] / batch.next_obs.dims()[0];
         let next = batch.next_obs.clone().inner();
         let b = next.dims()[0];
-        let (a2, _) = self.actors.valid().forward_shared(next.clone()).rsample(normal(rng, l * b, self.act_dim, &self.plain));
-        let x2 = Self::member_input(next, a2, l);
-        let q2 = if self.with_target { self.target.forward(x2) } else { self.critic.valid().forward(x2) };
+        let (a2, _) = actors.forward_shared(next.clone()).rsample(eps);
+        let q2 = q_net.forward(Self::member_input(next, a2, l));
         let r = batch.rew.clone().inner().reshape([1, b, 1]);
         let nd = batch.not_done.clone().inner().reshape([1, b, 1]);
-        r + nd * q2.mul_scalar(self.cfg.gamma)
+        r + nd * q2.mul_scalar(gamma)
     }
 
     /// The prior anchors φ0 + ε_l, flattened in the critic's parameter order (for tests).
@@ -161,43 +181,67 @@ impl Learner for Rpbbac {
     fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats {
         let l = self.cfg.ensemble;
         let b = batch.obs.dims()[0];
-        let y = self.bootstrap_targets(batch, rng);
-        let (critic_loss, q) = self.critic_loss(batch, y);
+        // all noise first, in a fixed order: the numbers do not depend on thread scheduling
+        let eps_next = normal(rng, l * b, self.act_dim, &self.plain);
+        let eps_actors = normal(rng, l * b, self.act_dim, &self.device);
+        let eps_behaviour = normal(rng, b, self.act_dim, &self.device);
+        // the critic side reads the actors, and the actor side the critic, from before this step
+        let actors_now = self.actors.valid();
+        let q_net = if self.with_target { self.target.clone() } else { self.critic.valid() };
         let frozen = self.critic.clone().no_grad();
-
-        // exploration actors, eq. 3.25: each on its own critic
-        let (a, _) = self.actors.forward_shared(batch.obs.clone()).rsample(normal(rng, l * b, self.act_dim, &self.device));
-        let actors_loss = -frozen.forward(Self::member_input(batch.obs.clone(), a, l)).mean_dim(1).sum().reshape([1]);
-
-        // behavioural policy, eq. 3.26: the ensemble mean plus entropy
         let alpha = self.temperature.alpha();
-        let (ab, logp) = self.behaviour.forward(batch.obs.clone()).rsample(normal(rng, b, self.act_dim, &self.device));
-        let q_mean = frozen.forward_shared(critic_input(batch.obs.clone(), ab)).mean_dim(0).reshape([b, 1]);
-        let behaviour_loss = (logp.clone().mul_scalar(alpha) - q_mean).mean();
-        let temperature_loss = self.temperature.loss(logp, self.cfg.target_entropy(self.act_dim));
-
-        let stats = UpdateStats {
-            critic_loss: scalar(critic_loss.clone().inner()) / l as f64,
-            actor_loss: scalar(behaviour_loss.clone().inner()),
-            alpha,
-            q_mean: scalar(q.inner().mean()),
-            intrinsic: f64::NAN,
-        };
-        let mut grads = (critic_loss + actors_loss + behaviour_loss + temperature_loss).backward();
-        let lr = self.cfg.lr;
-        let g = GradientsParams::from_module(&mut grads, &self.critic);
-        self.critic = self.opt_critic.step(lr, self.critic.clone(), g);
-        let g = GradientsParams::from_module(&mut grads, &self.actors);
-        self.actors = self.opt_actors.step(lr, self.actors.clone(), g);
-        let g = GradientsParams::from_module(&mut grads, &self.behaviour);
-        self.behaviour = self.opt_behaviour.step(lr, self.behaviour.clone(), g);
-        let g = GradientsParams::from_module(&mut grads, &self.temperature);
-        self.temperature = self.opt_temperature.step(lr, self.temperature.clone(), g);
-        if self.with_target {
-            // eq. 3.24
-            self.target = polyak(self.target.clone(), &self.critic, self.cfg.tau);
-        }
-        stats
+        let Self {
+            cfg,
+            critic,
+            anchor,
+            target,
+            actors,
+            behaviour,
+            temperature,
+            opt_critic,
+            opt_actors,
+            opt_behaviour,
+            opt_temperature,
+            act_dim,
+            with_target,
+            ..
+        } = self;
+        let (cfg, act_dim, with_target) = (&*cfg, *act_dim, *with_target);
+        // Two threads, two autodiff graphs that share no node: the critic step (eqs. 3.23-3.24)
+        // and the step of the exploration actors, the behavioural policy and its temperature.
+        let ((critic_loss, q_mean), actor_loss) = std::thread::scope(|scope| {
+            let critic_side = scope.spawn(move || {
+                let y = Self::targets_of(&actors_now, &q_net, cfg.gamma, batch, eps_next);
+                let (loss, q) = Self::critic_loss_of(critic, anchor, cfg, batch, y);
+                let stats = (scalar(loss.clone().inner()) / l as f64, scalar(q.inner().mean()));
+                let mut grads = loss.backward();
+                let g = GradientsParams::from_module(&mut grads, &*critic);
+                *critic = opt_critic.step(cfg.lr, critic.clone(), g);
+                if with_target {
+                    // eq. 3.24
+                    *target = polyak(target.clone(), critic, cfg.tau);
+                }
+                stats
+            });
+            // exploration actors, eq. 3.25: each on its own critic
+            let (a, _) = actors.forward_shared(batch.obs.clone()).rsample(eps_actors);
+            let actors_loss = -frozen.forward(Self::member_input(batch.obs.clone(), a, l)).mean_dim(1).sum().reshape([1]);
+            // behavioural policy, eq. 3.26: the ensemble mean plus entropy
+            let (ab, logp) = behaviour.forward(batch.obs.clone()).rsample(eps_behaviour);
+            let q_mean = frozen.forward_shared(critic_input(batch.obs.clone(), ab)).mean_dim(0).reshape([b, 1]);
+            let behaviour_loss = (logp.clone().mul_scalar(alpha) - q_mean).mean();
+            let temperature_loss = temperature.loss(logp, cfg.target_entropy(act_dim));
+            let value = scalar(behaviour_loss.clone().inner());
+            let mut grads = (actors_loss + behaviour_loss + temperature_loss).backward();
+            let g = GradientsParams::from_module(&mut grads, &*actors);
+            *actors = opt_actors.step(cfg.lr, actors.clone(), g);
+            let g = GradientsParams::from_module(&mut grads, &*behaviour);
+            *behaviour = opt_behaviour.step(cfg.lr, behaviour.clone(), g);
+            let g = GradientsParams::from_module(&mut grads, &*temperature);
+            *temperature = opt_temperature.step(cfg.lr, temperature.clone(), g);
+            (critic_side.join().expect("the critic update thread panicked"), value)
+        });
+        UpdateStats { critic_loss, actor_loss, alpha, q_mean, intrinsic: f64::NAN }
     }
 
     fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> Vec<Vec<f32>> {

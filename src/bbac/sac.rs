@@ -5,8 +5,9 @@
 //! - `sac_star`: one soft Q, updates (6) and (13) of Haarnoja et al. (2018b), no min;
 //! - `sac_icm`: `sac` trained on `r + r_int` from an [`Icm`].
 //!
-//! As in [`super::rpbbac`], all losses share one backward pass; the actor reads a `no_grad`
-//! critic from before this step's update.
+//! The critic step and the actor/temperature step run on two threads, each with its own
+//! backward pass; the actor reads a `no_grad` critic, and the targets the actor, from before
+//! this step's update.
 use std::path::Path;
 
 use anyhow::Result;
@@ -94,53 +95,64 @@ impl Learner for Sac {
     fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats {
         let b = batch.obs.dims()[0];
         let alpha = self.temperature.alpha();
-        let next = batch.next_obs.clone().inner();
-        let (a2, logp2) = self.actor.valid().forward(next.clone()).rsample(normal(rng, b, self.act_dim, &self.plain));
-        let soft_next = Self::min_q(self.target.forward_shared(critic_input(next, a2))) - logp2.mul_scalar(alpha);
-        let mut rew = batch.rew.clone().inner();
-        let mut icm_loss = None;
-        let mut intrinsic = f64::NAN;
-        if let Some(icm) = &self.icm {
-            let (loss, r_int) = icm.loss(batch.obs.clone(), batch.act.clone(), batch.next_obs.clone());
-            intrinsic = scalar(r_int.clone().mean());
-            rew = rew + r_int;
-            icm_loss = Some(loss);
-        }
-        let y = rew + batch.not_done.clone().inner() * soft_next.mul_scalar(self.cfg.gamma);
-        let q = self.critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
-        let n_q = q.dims()[0];
-        let critic_loss = (q.clone() - y.reshape([1, b, 1])).square().mean_dim(1).sum().reshape([1]).mul_scalar(0.5);
-
-        let (a, logp) = self.actor.forward(batch.obs.clone()).rsample(normal(rng, b, self.act_dim, &self.device));
-        let q_pi = Self::min_q(self.critic.clone().no_grad().forward_shared(critic_input(batch.obs.clone(), a)));
-        let actor_loss = (logp.clone().mul_scalar(alpha) - q_pi).mean();
-        let temperature_loss = self.temperature.loss(logp, self.cfg.target_entropy(self.act_dim));
-
-        let stats = UpdateStats {
-            critic_loss: scalar(critic_loss.clone().inner()) / n_q as f64,
-            actor_loss: scalar(actor_loss.clone().inner()),
-            alpha,
-            q_mean: scalar(q.inner().mean()),
-            intrinsic,
-        };
-        let mut total = critic_loss + actor_loss + temperature_loss;
-        if let Some(l) = icm_loss {
-            total = total + l;
-        }
-        let mut grads = total.backward();
-        let lr = self.cfg.lr;
-        let g = GradientsParams::from_module(&mut grads, &self.critic);
-        self.critic = self.opt_critic.step(lr, self.critic.clone(), g);
-        let g = GradientsParams::from_module(&mut grads, &self.actor);
-        self.actor = self.opt_actor.step(lr, self.actor.clone(), g);
-        let g = GradientsParams::from_module(&mut grads, &self.temperature);
-        self.temperature = self.opt_temperature.step(lr, self.temperature.clone(), g);
-        if let Some(icm) = self.icm.take() {
-            let g = GradientsParams::from_module(&mut grads, &icm);
-            self.icm = Some(self.opt_icm.step(lr, icm, g));
-        }
-        self.target = polyak(self.target.clone(), &self.critic, self.cfg.tau);
-        stats
+        // all noise first, in a fixed order: the numbers do not depend on thread scheduling
+        let eps_next = normal(rng, b, self.act_dim, &self.plain);
+        let eps_pi = normal(rng, b, self.act_dim, &self.device);
+        // the critic side reads the actor, and the actor side the critic, from before this step
+        let actor_now = self.actor.valid();
+        let frozen = self.critic.clone().no_grad();
+        let Self { cfg, critic, target, actor, temperature, icm, opt_critic, opt_actor, opt_temperature, opt_icm, act_dim, .. } = self;
+        let (cfg, act_dim) = (&*cfg, *act_dim);
+        // The two halves of the update share no graph node, so they run on two threads (two
+        // autodiff graphs, each behind its own lock): the critic (and ICM) step, and the actor
+        // and temperature step.
+        let (critic_side, actor_loss) = std::thread::scope(|scope| {
+            let critic_side = scope.spawn(move || {
+                let next = batch.next_obs.clone().inner();
+                let (a2, logp2) = actor_now.forward(next.clone()).rsample(eps_next);
+                let soft_next = Self::min_q(target.forward_shared(critic_input(next, a2))) - logp2.mul_scalar(alpha);
+                let mut rew = batch.rew.clone().inner();
+                let mut icm_loss = None;
+                let mut intrinsic = f64::NAN;
+                if let Some(icm) = &*icm {
+                    let (loss, r_int) = icm.loss(batch.obs.clone(), batch.act.clone(), batch.next_obs.clone());
+                    intrinsic = scalar(r_int.clone().mean());
+                    rew = rew + r_int;
+                    icm_loss = Some(loss);
+                }
+                let y = rew + batch.not_done.clone().inner() * soft_next.mul_scalar(cfg.gamma);
+                let q = critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
+                let n_q = q.dims()[0];
+                let critic_loss = (q.clone() - y.reshape([1, b, 1])).square().mean_dim(1).sum().reshape([1]).mul_scalar(0.5);
+                let stats = (scalar(critic_loss.clone().inner()) / n_q as f64, scalar(q.inner().mean()), intrinsic);
+                let total = match icm_loss {
+                    Some(l) => critic_loss + l,
+                    None => critic_loss,
+                };
+                let mut grads = total.backward();
+                let g = GradientsParams::from_module(&mut grads, &*critic);
+                *critic = opt_critic.step(cfg.lr, critic.clone(), g);
+                if let Some(m) = icm.take() {
+                    let g = GradientsParams::from_module(&mut grads, &m);
+                    *icm = Some(opt_icm.step(cfg.lr, m, g));
+                }
+                *target = polyak(target.clone(), critic, cfg.tau);
+                stats
+            });
+            let (a, logp) = actor.forward(batch.obs.clone()).rsample(eps_pi);
+            let q_pi = Self::min_q(frozen.forward_shared(critic_input(batch.obs.clone(), a)));
+            let actor_loss = (logp.clone().mul_scalar(alpha) - q_pi).mean();
+            let temperature_loss = temperature.loss(logp, cfg.target_entropy(act_dim));
+            let value = scalar(actor_loss.clone().inner());
+            let mut grads = (actor_loss + temperature_loss).backward();
+            let g = GradientsParams::from_module(&mut grads, &*actor);
+            *actor = opt_actor.step(cfg.lr, actor.clone(), g);
+            let g = GradientsParams::from_module(&mut grads, &*temperature);
+            *temperature = opt_temperature.step(cfg.lr, temperature.clone(), g);
+            (critic_side.join().expect("the critic update thread panicked"), value)
+        });
+        let (critic_loss, q_mean, intrinsic) = critic_side;
+        UpdateStats { critic_loss, actor_loss, alpha, q_mean, intrinsic }
     }
 
     fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> Vec<Vec<f32>> {

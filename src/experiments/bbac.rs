@@ -56,7 +56,8 @@ pub struct BbacConfig {
     pub env: EnvName,
     /// Seeds, one independent training each.
     pub seeds: Vec<u64>,
-    /// Seeds trained at once (threads).
+    /// Seeds trained at once (threads). Each update already runs on two threads (critic, actors),
+    /// so on 2 cores `threads = 1` leaves one core to each update thread.
     pub threads: usize,
     /// burn backend.
     pub device: Backend,
