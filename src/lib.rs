@@ -18,6 +18,12 @@
 //! - [`experiments`]: one module per experiment (config, loop, blueprint).
 #![warn(missing_docs)]
 
+/// mimalloc keeps freed large blocks in its own segments. glibc's malloc returns every block
+/// above 128 KiB with `munmap`, and with the two update threads of [`bbac`] each `munmap`
+/// costs a TLB shootdown on the other core (13 % of the RP-BBAC update in `perf`).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 pub mod bbac;
 pub mod bbo;
 pub mod bench;
