@@ -136,11 +136,19 @@ impl Rpbbac {
     /// [`Rpbbac::bootstrap_targets`] from plain-device `actors` and bootstrap critic `q_net`
     /// with the actions' noise `eps` (`[L·B, act]`).
     fn targets_of(actors: &EnsembleGaussianActor, q_net: &EnsembleMlp, gamma: f64, batch: &Batch, eps: Tensor<2>) -> Tensor<3> {
-        let l = eps.dims()[0] / batch.next_obs.dims()[0];
+        Self::targets_at(q_net, gamma, batch, Self::target_actions(actors, batch, eps))
+    }
+
+    /// a'_l ~ π_θl(·|s') for every member: `[L·B, act]` on the plain device.
+    fn target_actions(actors: &EnsembleGaussianActor, batch: &Batch, eps: Tensor<2>) -> Tensor<2> {
+        actors.forward_shared(batch.next_obs.clone().inner()).rsample(eps).0
+    }
+
+    /// `r + γ(1 − d)Q̂ω_l(s', a'_l)` for given target actions `a2` (`[L·B, act]`).
+    fn targets_at(q_net: &EnsembleMlp, gamma: f64, batch: &Batch, a2: Tensor<2>) -> Tensor<3> {
         let next = batch.next_obs.clone().inner();
         let b = next.dims()[0];
-        let (a2, _) = actors.forward_shared(next.clone()).rsample(eps);
-        let q2 = q_net.forward(Self::member_input(next, a2, l));
+        let q2 = q_net.forward(Self::member_input(next, a2.clone(), a2.dims()[0] / b));
         let r = batch.rew.clone().inner().reshape([1, b, 1]);
         let nd = batch.not_done.clone().inner().reshape([1, b, 1]);
         r + nd * q2.mul_scalar(gamma)
@@ -189,6 +197,7 @@ impl Learner for Rpbbac {
         let actors_now = self.actors.valid();
         let q_net = if self.with_target { self.target.clone() } else { self.critic.valid() };
         let frozen = self.critic.clone().no_grad();
+        let frozen_actors = frozen.clone();
         let alpha = self.temperature.alpha();
         let Self {
             cfg,
@@ -207,13 +216,29 @@ impl Learner for Rpbbac {
             ..
         } = self;
         let (cfg, act_dim, with_target) = (&*cfg, *act_dim, *with_target);
-        // Two threads, two autodiff graphs that share no node: the critic step (eqs. 3.23-3.24)
-        // and the step of the exploration actors, the behavioural policy and its temperature.
-        let ((critic_loss, q_mean), actor_loss) = std::thread::scope(|scope| {
+        // Two threads and three autodiff graphs that share no node. The critic thread steps the
+        // behavioural policy and its temperature (eq. 3.26), then the critic (eqs. 3.23-3.24)
+        // once the actor thread has sent the target actions; the actor thread draws those and
+        // steps the exploration actors (eq. 3.25). This split balances the FLOPs (≈1.8 and 1.6
+        // GFLOP per update at table A.6 sizes, L = 8).
+        let (tx, rx) = std::sync::mpsc::channel::<Tensor<2>>();
+        let ((critic_loss, q_mean, actor_loss), ()) = std::thread::scope(|scope| {
             let critic_side = scope.spawn(move || {
-                let y = Self::targets_of(&actors_now, &q_net, cfg.gamma, batch, eps_next);
+                let (ab, logp) = behaviour.forward(batch.obs.clone()).rsample(eps_behaviour);
+                let q_mean = frozen.forward_shared(critic_input(batch.obs.clone(), ab)).mean_dim(0).reshape([b, 1]);
+                let behaviour_loss = (logp.clone().mul_scalar(alpha) - q_mean).mean();
+                let temperature_loss = temperature.loss(logp, cfg.target_entropy(act_dim));
+                let behaviour_value = scalar(behaviour_loss.clone().inner());
+                let mut grads = (behaviour_loss + temperature_loss).backward();
+                let g = GradientsParams::from_module(&mut grads, &*behaviour);
+                *behaviour = opt_behaviour.step(cfg.lr, behaviour.clone(), g);
+                let g = GradientsParams::from_module(&mut grads, &*temperature);
+                *temperature = opt_temperature.step(cfg.lr, temperature.clone(), g);
+
+                let a2 = rx.recv().expect("the actor thread sends the target actions");
+                let y = Self::targets_at(&q_net, cfg.gamma, batch, a2);
                 let (loss, q) = Self::critic_loss_of(critic, anchor, cfg, batch, y);
-                let stats = (scalar(loss.clone().inner()) / l as f64, scalar(q.inner().mean()));
+                let stats = (scalar(loss.clone().inner()) / l as f64, scalar(q.inner().mean()), behaviour_value);
                 let mut grads = loss.backward();
                 let g = GradientsParams::from_module(&mut grads, &*critic);
                 *critic = opt_critic.step(cfg.lr, critic.clone(), g);
@@ -223,23 +248,15 @@ impl Learner for Rpbbac {
                 }
                 stats
             });
+            // the receiver lives until the critic thread ends, so this send cannot fail
+            let _ = tx.send(Self::target_actions(&actors_now, batch, eps_next));
             // exploration actors, eq. 3.25: each on its own critic
             let (a, _) = actors.forward_shared(batch.obs.clone()).rsample(eps_actors);
-            let actors_loss = -frozen.forward(Self::member_input(batch.obs.clone(), a, l)).mean_dim(1).sum().reshape([1]);
-            // behavioural policy, eq. 3.26: the ensemble mean plus entropy
-            let (ab, logp) = behaviour.forward(batch.obs.clone()).rsample(eps_behaviour);
-            let q_mean = frozen.forward_shared(critic_input(batch.obs.clone(), ab)).mean_dim(0).reshape([b, 1]);
-            let behaviour_loss = (logp.clone().mul_scalar(alpha) - q_mean).mean();
-            let temperature_loss = temperature.loss(logp, cfg.target_entropy(act_dim));
-            let value = scalar(behaviour_loss.clone().inner());
-            let mut grads = (actors_loss + behaviour_loss + temperature_loss).backward();
+            let actors_loss = -frozen_actors.forward(Self::member_input(batch.obs.clone(), a, l)).mean_dim(1).sum().reshape([1]);
+            let mut grads = actors_loss.backward();
             let g = GradientsParams::from_module(&mut grads, &*actors);
             *actors = opt_actors.step(cfg.lr, actors.clone(), g);
-            let g = GradientsParams::from_module(&mut grads, &*behaviour);
-            *behaviour = opt_behaviour.step(cfg.lr, behaviour.clone(), g);
-            let g = GradientsParams::from_module(&mut grads, &*temperature);
-            *temperature = opt_temperature.step(cfg.lr, temperature.clone(), g);
-            (critic_side.join().expect("the critic update thread panicked"), value)
+            (critic_side.join().expect("the critic update thread panicked"), ())
         });
         UpdateStats { critic_loss, actor_loss, alpha, q_mean, intrinsic: f64::NAN }
     }
