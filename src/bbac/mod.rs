@@ -191,6 +191,35 @@ impl Temperature {
     }
 }
 
+/// One step of an entropy-regularised policy and its temperature: SAC's actor update, and
+/// RP-BBAC's behavioural policy (eq. 3.26), `mean[α log π(a|s) − Q(s, a)]` with a ~ π(·|s)
+/// drawn with noise `eps`, `q(obs, a)` a `no_grad` critic value `[B, 1]`, and SAC's
+/// automatic temperature. Returns the policy loss.
+#[allow(clippy::too_many_arguments)]
+pub fn soft_policy_step(
+    policy: &mut models::GaussianActor,
+    opt_policy: &mut burn::optim::ModuleOptimizer,
+    temperature: &mut Temperature,
+    opt_temperature: &mut burn::optim::ModuleOptimizer,
+    cfg: &AgentConfig,
+    obs: Tensor<2>,
+    eps: Tensor<2>,
+    q: impl FnOnce(Tensor<2>, Tensor<2>) -> Tensor<2>,
+) -> f64 {
+    let act_dim = eps.dims()[1];
+    let alpha = temperature.alpha();
+    let (a, logp) = policy.forward(obs.clone()).rsample(eps);
+    let loss = (logp.clone().mul_scalar(alpha) - q(obs, a)).mean();
+    let temperature_loss = temperature.loss(logp, cfg.target_entropy(act_dim));
+    let value = crate::tensors::scalar(loss.clone().inner());
+    let mut grads = (loss + temperature_loss).backward();
+    let g = burn::optim::GradientsParams::from_module(&mut grads, &*policy);
+    *policy = opt_policy.step(cfg.lr, policy.clone(), g);
+    let g = burn::optim::GradientsParams::from_module(&mut grads, &*temperature);
+    *temperature = opt_temperature.step(cfg.lr, temperature.clone(), g);
+    value
+}
+
 /// Unit-normal noise `[rows, cols]` from the learner's RNG (reparameterised sampling stays a
 /// function of the run's seed, whichever backend runs it).
 pub fn normal(rng: &mut StdRng, rows: usize, cols: usize, device: &Device) -> Tensor<2> {

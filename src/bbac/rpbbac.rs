@@ -38,8 +38,8 @@ use rand::Rng;
 
 use super::params::{flat_params, force_init, polyak, sq_distance};
 use super::{
-    adam, by_member, critic_input, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim, AgentConfig, Batch,
-    Learner, Temperature, UpdateStats,
+    adam, by_member, critic_input, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim, soft_policy_step,
+    AgentConfig, Batch, Learner, Temperature, UpdateStats,
 };
 use crate::tensors::{matrix, scalar, to_vec};
 
@@ -211,11 +211,10 @@ impl Learner for Rpbbac {
             opt_actors,
             opt_behaviour,
             opt_temperature,
-            act_dim,
             with_target,
             ..
         } = self;
-        let (cfg, act_dim, with_target) = (&*cfg, *act_dim, *with_target);
+        let (cfg, with_target) = (&*cfg, *with_target);
         // Two threads and three autodiff graphs that share no node. The critic thread steps the
         // behavioural policy and its temperature (eq. 3.26), then the critic (eqs. 3.23-3.24)
         // once the actor thread has sent the target actions; the actor thread draws those and
@@ -224,16 +223,18 @@ impl Learner for Rpbbac {
         let (tx, rx) = std::sync::mpsc::channel::<Tensor<2>>();
         let ((critic_loss, q_mean, actor_loss), ()) = std::thread::scope(|scope| {
             let critic_side = scope.spawn(move || {
-                let (ab, logp) = behaviour.forward(batch.obs.clone()).rsample(eps_behaviour);
-                let q_mean = frozen.forward_shared(critic_input(batch.obs.clone(), ab)).mean_dim(0).reshape([b, 1]);
-                let behaviour_loss = (logp.clone().mul_scalar(alpha) - q_mean).mean();
-                let temperature_loss = temperature.loss(logp, cfg.target_entropy(act_dim));
-                let behaviour_value = scalar(behaviour_loss.clone().inner());
-                let mut grads = (behaviour_loss + temperature_loss).backward();
-                let g = GradientsParams::from_module(&mut grads, &*behaviour);
-                *behaviour = opt_behaviour.step(cfg.lr, behaviour.clone(), g);
-                let g = GradientsParams::from_module(&mut grads, &*temperature);
-                *temperature = opt_temperature.step(cfg.lr, temperature.clone(), g);
+                // the ensemble mean plus entropy, eq. 3.26
+                let ensemble_mean = |obs, a| frozen.forward_shared(critic_input(obs, a)).mean_dim(0).reshape([b, 1]);
+                let behaviour_value = soft_policy_step(
+                    behaviour,
+                    opt_behaviour,
+                    temperature,
+                    opt_temperature,
+                    cfg,
+                    batch.obs.clone(),
+                    eps_behaviour,
+                    ensemble_mean,
+                );
 
                 let a2 = rx.recv().expect("the actor thread sends the target actions");
                 let y = Self::targets_at(&q_net, cfg.gamma, batch, a2);

@@ -20,8 +20,8 @@ use rand::rngs::StdRng;
 use super::icm::Icm;
 use super::params::{force_init, polyak};
 use super::{
-    adam, critic_input, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim, AgentConfig, Algo, Batch,
-    Learner, Temperature, UpdateStats,
+    adam, critic_input, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim, soft_policy_step, AgentConfig,
+    Algo, Batch, Learner, Temperature, UpdateStats,
 };
 use crate::tensors::{matrix, scalar, to_vec};
 
@@ -101,8 +101,8 @@ impl Learner for Sac {
         // the critic side reads the actor, and the actor side the critic, from before this step
         let actor_now = self.actor.valid();
         let frozen = self.critic.clone().no_grad();
-        let Self { cfg, critic, target, actor, temperature, icm, opt_critic, opt_actor, opt_temperature, opt_icm, act_dim, .. } = self;
-        let (cfg, act_dim) = (&*cfg, *act_dim);
+        let Self { cfg, critic, target, actor, temperature, icm, opt_critic, opt_actor, opt_temperature, opt_icm, .. } = self;
+        let cfg = &*cfg;
         // The two halves of the update share no graph node, so they run on two threads (two
         // autodiff graphs, each behind its own lock): the critic (and ICM) step, and the actor
         // and temperature step.
@@ -139,16 +139,8 @@ impl Learner for Sac {
                 *target = polyak(target.clone(), critic, cfg.tau);
                 stats
             });
-            let (a, logp) = actor.forward(batch.obs.clone()).rsample(eps_pi);
-            let q_pi = Self::min_q(frozen.forward_shared(critic_input(batch.obs.clone(), a)));
-            let actor_loss = (logp.clone().mul_scalar(alpha) - q_pi).mean();
-            let temperature_loss = temperature.loss(logp, cfg.target_entropy(act_dim));
-            let value = scalar(actor_loss.clone().inner());
-            let mut grads = (actor_loss + temperature_loss).backward();
-            let g = GradientsParams::from_module(&mut grads, &*actor);
-            *actor = opt_actor.step(cfg.lr, actor.clone(), g);
-            let g = GradientsParams::from_module(&mut grads, &*temperature);
-            *temperature = opt_temperature.step(cfg.lr, temperature.clone(), g);
+            let min_q = |obs, a| Self::min_q(frozen.forward_shared(critic_input(obs, a)));
+            let value = soft_policy_step(actor, opt_actor, temperature, opt_temperature, cfg, batch.obs.clone(), eps_pi, min_q);
             (critic_side.join().expect("the critic update thread panicked"), value)
         });
         let (critic_loss, q_mean, intrinsic) = critic_side;
