@@ -220,6 +220,17 @@ pub fn soft_policy_step(
     value
 }
 
+/// Each critic member's `Q(s, a)` at the `n` row-major pairs `(states, actions)`, on the
+/// plain device: `[members][n]` (what [`Learner::q_values`] returns).
+pub fn ensemble_q_values(critic: &models::EnsembleMlp, states: &[f32], actions: &[f32], n: usize, plain: &Device) -> Vec<Vec<f32>> {
+    let (obs_dim, act_dim) = (states.len() / n, actions.len() / n);
+    let x = critic_input(
+        crate::tensors::matrix(states.to_vec(), n, obs_dim, plain),
+        crate::tensors::matrix(actions.to_vec(), n, act_dim, plain),
+    );
+    per_member(critic.valid().forward_shared(x))
+}
+
 /// Unit-normal noise `[rows, cols]` from the learner's RNG (reparameterised sampling stays a
 /// function of the run's seed, whichever backend runs it).
 pub fn normal(rng: &mut StdRng, rows: usize, cols: usize, device: &Device) -> Tensor<2> {

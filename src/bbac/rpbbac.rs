@@ -38,8 +38,8 @@ use rand::Rng;
 
 use super::params::{flat_params, force_init, polyak, sq_distance};
 use super::{
-    adam, by_member, critic_input, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim, soft_policy_step,
-    AgentConfig, Batch, Learner, Temperature, UpdateStats,
+    adam, by_member, critic_input, ensemble_q_values, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim,
+    soft_policy_step, AgentConfig, Batch, Learner, Temperature, UpdateStats,
 };
 use crate::tensors::{matrix, scalar, to_vec};
 
@@ -271,8 +271,7 @@ impl Learner for Rpbbac {
     }
 
     fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> Vec<Vec<f32>> {
-        let x = critic_input(matrix(states.to_vec(), n, self.obs_dim, &self.plain), matrix(actions.to_vec(), n, self.act_dim, &self.plain));
-        per_member(self.critic.valid().forward_shared(x))
+        ensemble_q_values(&self.critic, states, actions, n, &self.plain)
     }
 
     fn save(&self, dir: &Path) -> Result<()> {

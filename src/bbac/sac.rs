@@ -20,8 +20,8 @@ use rand::rngs::StdRng;
 use super::icm::Icm;
 use super::params::{force_init, polyak};
 use super::{
-    adam, critic_input, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim, soft_policy_step, AgentConfig,
-    Algo, Batch, Learner, Temperature, UpdateStats,
+    adam, critic_input, ensemble_q_values, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim,
+    soft_policy_step, AgentConfig, Algo, Batch, Learner, Temperature, UpdateStats,
 };
 use crate::tensors::{matrix, scalar, to_vec};
 
@@ -156,8 +156,7 @@ impl Learner for Sac {
     }
 
     fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> Vec<Vec<f32>> {
-        let x = critic_input(matrix(states.to_vec(), n, self.obs_dim, &self.plain), matrix(actions.to_vec(), n, self.act_dim, &self.plain));
-        per_member(self.critic.valid().forward_shared(x))
+        ensemble_q_values(&self.critic, states, actions, n, &self.plain)
     }
 
     fn save(&self, dir: &Path) -> Result<()> {
