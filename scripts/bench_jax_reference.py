@@ -178,6 +178,29 @@ def mlp_step():
     return params, st, update
 
 
+def pass_flop(widths):
+    return sum(2.0 * BATCH * i * o for i, o in zip(widths[:-1], widths[1:]))
+
+
+def gflop_per_update(name):
+    """Matrix-product FLOPs per update, as `embodied::bench::update_flop` counts them."""
+    a, c = [OBS, HID, HID, 2 * ACT], [OBS + ACT, HID, HID, 1]
+    pa, pc, fa, fc = pass_flop(a), pass_flop(c), pass_flop(a[:2]), pass_flop(c[:2])
+    critic_step = 3 * pc - fc
+
+    def actor_step(critics):
+        return pa + critics * 2 * pc + 2 * pa - fa
+
+    if name == "sac_update":
+        flop = pa + 2 * pc + 2 * critic_step + actor_step(2)
+    elif name == "rpbbac_l8_update":
+        flop = 8 * (pa + pc + critic_step + actor_step(1)) + actor_step(8)
+    else:
+        m = [10, HID, HID, 1]
+        flop = 3 * pass_flop(m) - pass_flop(m[:2])
+    return flop / 1e9
+
+
 def measure(name, make, secs):
     state, opts, update = make()
     key = jax.random.PRNGKey(1)
@@ -194,7 +217,10 @@ def measure(name, make, secs):
             jax.block_until_ready(state)
     jax.block_until_ready(state)
     rate = n / (time.perf_counter() - start)
-    print(json.dumps({"name": name, "value": round(rate, 2), "unit": "updates/s", "impl": "jax", "jax": jax.__version__}), flush=True)
+    g = gflop_per_update(name)
+    out = {"name": name, "value": round(rate, 2), "unit": "updates/s", "impl": "jax", "jax": jax.__version__,
+           "gflop_per_update": g, "gflops": rate * g}
+    print(json.dumps(out), flush=True)
 
 
 def main():

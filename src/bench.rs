@@ -36,3 +36,78 @@ pub fn mlp_step_rate(device: &Device, batch: usize, secs: f64) -> (f64, u64, Mlp
     });
     (r, n, slot.expect("model"))
 }
+
+/// Floating-point operations of the matrix products in one pass of an MLP with layer widths
+/// `widths` at batch `batch` (2 per multiply-add): the forward pass, and equally the weight
+/// gradients of its backward pass.
+pub fn mlp_pass_flop(widths: &[usize], batch: usize) -> f64 {
+    widths.windows(2).map(|w| 2.0 * (batch * w[0] * w[1]) as f64).sum()
+}
+
+/// The matrix-product FLOPs of one learner update at batch `batch` (elementwise work left
+/// out): what an implementation of the algorithm must compute, whatever its framework, so
+/// `updates/s × flop` is the rate it sustains against the machine's matmul peak.
+/// `ensemble` is the number of Q's for SAC (2, or 1 for SAC*) and `L` for RP-BBAC.
+pub fn update_flop(rpbbac: bool, obs: usize, act: usize, hidden: &[usize], batch: usize, ensemble: usize) -> f64 {
+    let widths = |d_in: usize, d_out: usize| -> Vec<usize> { std::iter::once(d_in).chain(hidden.iter().copied()).chain([d_out]).collect() };
+    let (a, c) = (widths(obs, 2 * act), widths(obs + act, 1));
+    let (pa, pc) = (mlp_pass_flop(&a, batch), mlp_pass_flop(&c, batch));
+    // the input gradient of the first layer is not needed where the input is data
+    let (first_a, first_c) = (mlp_pass_flop(&a[..2], batch), mlp_pass_flop(&c[..2], batch));
+    let n = ensemble as f64;
+    // a critic trained on replay actions: forward, weight and hidden-input gradients
+    let critic_step = 3.0 * pc - first_c;
+    // an actor stepped through a frozen critic: actor forward, critic forward and input
+    // gradient (down to the action), actor weight and hidden-input gradients
+    let actor_step = |critics: f64| pa + critics * 2.0 * pc + 2.0 * pa - first_a;
+    if rpbbac {
+        // per member: target action and target critic, critic step, exploration actor step
+        // (eqs. 3.23-3.25); then the behavioural policy through all L critics (eq. 3.26)
+        n * (pa + pc + critic_step + actor_step(1.0)) + actor_step(n)
+    } else {
+        // target action and the target Q's, the Q's step, the actor through every Q
+        pa + n * pc + n * critic_step + actor_step(n)
+    }
+}
+
+/// The machine's matmul ceiling on `device` (no autodiff): `threads` threads each multiplying
+/// two `[n, n]` matrices for `secs`; total GFLOP/s over all threads.
+pub fn matmul_gflops(device: &Device, n: usize, threads: usize, secs: f64) -> f64 {
+    let calls: Vec<(f64, u64)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let a = Tensor::<2>::random([n, n], burn::tensor::Distribution::Normal(0.0, 1.0), device);
+                    let b = Tensor::<2>::random([n, n], burn::tensor::Distribution::Normal(0.0, 1.0), device);
+                    rate(secs, || {
+                        let _ = a.clone().matmul(b.clone()).slice([0..1, 0..1]).into_scalar::<f32>();
+                    })
+                })
+            })
+            .collect();
+        workers.into_iter().map(|w| w.join().expect("matmul thread panicked")).collect()
+    });
+    calls.iter().map(|(r, _)| r * 2.0 * (n * n * n) as f64).sum::<f64>() / 1e9
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Widths 3-4-2 at batch 5: forward 2·5·(3·4 + 4·2) = 200.
+    #[test]
+    fn mlp_pass_flop_counts_multiply_adds_twice() {
+        assert_eq!(mlp_pass_flop(&[3, 4, 2], 5), 200.0);
+    }
+
+    /// SAC* (one Q), obs 1, act 1, one hidden layer of 2, batch 1, counted by hand:
+    /// actor 1-2-2, critic 2-2-1: a pass costs pa = 2(2+4) = 12, pc = 2(4+2) = 12;
+    /// first layers 4 and 8. Target 12 + 12; critic step 36 − 8 = 28; actor step
+    /// 12 + 24 + 24 − 4 = 56. Total 108.
+    #[test]
+    fn update_flop_matches_a_hand_count() {
+        assert_eq!(update_flop(false, 1, 1, &[2], 1, 1), 108.0);
+        // RP-BBAC with L = 1 does the same products as SAC* plus one behavioural actor step
+        assert_eq!(update_flop(true, 1, 1, &[2], 1, 1), 108.0 + 56.0);
+    }
+}

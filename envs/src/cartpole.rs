@@ -221,6 +221,62 @@ mod tests {
         assert!((o[1] + 1.0).abs() < 1e-9 && o[0].abs() < 1e-9, "{o:?}");
     }
 
+    /// The sparse bonus of eq. A.30 is reachable from the hanging start within one episode:
+    /// an energy-pumping swing-up hands over to an LQR on MuJoCo's own linearisation at the
+    /// top, and the episode collects the bonus. (A learner that never sees the bonus is then
+    /// failing to explore, not facing an unsolvable task.)
+    #[test]
+    fn swing_up_controller_reaches_the_sparse_bonus() {
+        use nalgebra::{Matrix1, Matrix4, Matrix4x1, Vector4};
+        let mut env = Cartpole::new(CartpoleConfig::default()).unwrap();
+        env.reset(Some(0)).unwrap();
+        // the LQR gain at the upright equilibrium, from a discrete Riccati iteration on
+        // central differences of one RK4 step (mjd_transitionFD does not take RK4)
+        let mut top = Cartpole::new(CartpoleConfig::default()).unwrap();
+        let mut next = |s: Vector4<f64>, u: f64| -> Vector4<f64> {
+            top.sim.set_state(&[0.0, s[0], s[1], s[2], s[3]]);
+            top.sim.step(&[u], 1).unwrap();
+            let (q, v) = (top.sim.data().qpos(), top.sim.data().qvel());
+            Vector4::new(q[0], q[1], v[0], v[1])
+        };
+        let h = 1e-6;
+        let mut a = Matrix4::zeros();
+        for j in 0..4 {
+            let e = Vector4::ith(j, h);
+            a.set_column(j, &((next(e, 0.0) - next(-e, 0.0)) / (2.0 * h)));
+        }
+        let b: Matrix4x1<f64> = (next(Vector4::zeros(), h) - next(Vector4::zeros(), -h)) / (2.0 * h);
+        let (q, r) = (Matrix4::from_diagonal(&Vector4::new(10.0, 10.0, 1.0, 1.0)), Matrix1::new(1.0));
+        let mut p = q;
+        for _ in 0..5000 {
+            let k = (r + b.transpose() * p * b).try_inverse().unwrap() * b.transpose() * p * a;
+            p = q + a.transpose() * p * (a - b * k);
+        }
+        let k = (r + b.transpose() * p * b).try_inverse().unwrap() * b.transpose() * p * a;
+        // pole about its hinge: a 1 m rod of 0.1 kg, its centre of mass 0.5 m up
+        let (inertia, mgl) = (0.1 / 3.0, 0.1 * 9.81 * 0.5);
+        let (mut first, mut paid) = (None, 0);
+        for t in 0..1000 {
+            let (qp, qv) = (env.sim.data().qpos().to_vec(), env.sim.data().qvel().to_vec());
+            let (x, th, xd, thd) = (qp[0], qp[1], qv[0], qv[1]);
+            let err = (th + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+            let u = if err.cos() > 0.8 {
+                -(k * Vector4::new(x, err, xd, thd))[0]
+            } else {
+                // energy zero at upright rest; dE/dt = −m l a θ̇ cos θ, so push a ∝ (E − 0)·θ̇ cos θ
+                let energy = 0.5 * inertia * thd * thd + mgl * (err.cos() - 1.0);
+                5.0 * energy * thd * err.cos() - 0.5 * x - 0.5 * xd
+            };
+            let s = env.step(&[u.clamp(-1.0, 1.0) as f32]).unwrap();
+            if s.reward > 0.5 {
+                paid += 1;
+                first.get_or_insert(t);
+            }
+        }
+        assert!(paid >= 100, "the bonus was paid on {paid} steps (first at {first:?}); the swing-up failed");
+        eprintln!("swing-up: bonus from step {first:?}, paid on {paid} of 1000 steps");
+    }
+
     #[test]
     fn stays_finite_for_10k_random_steps() {
         let mut env = Cartpole::new(CartpoleConfig { init_noise: 0.01, ..Default::default() }).unwrap();

@@ -105,12 +105,11 @@ impl Learner for Sac {
         let cfg = &*cfg;
         // The two halves of the update share no graph node, so they run on two threads (two
         // autodiff graphs, each behind its own lock): the critic (and ICM) step, and the actor
-        // and temperature step.
+        // and temperature step. The actor thread also samples the target actions a' ~ π(·|s')
+        // and hands them over, which balances the FLOPs (≈0.28 GFLOP a side at table A.6 sizes).
+        let (tx, rx) = std::sync::mpsc::channel::<(Tensor<2>, Tensor<2>)>();
         let (critic_side, actor_loss) = std::thread::scope(|scope| {
             let critic_side = scope.spawn(move || {
-                let next = batch.next_obs.clone().inner();
-                let (a2, logp2) = actor_now.forward(next.clone()).rsample(eps_next);
-                let soft_next = Self::min_q(target.forward_shared(critic_input(next, a2))) - logp2.mul_scalar(alpha);
                 let mut rew = batch.rew.clone().inner();
                 let mut icm_loss = None;
                 let mut intrinsic = f64::NAN;
@@ -120,8 +119,11 @@ impl Learner for Sac {
                     rew = rew + r_int;
                     icm_loss = Some(loss);
                 }
-                let y = rew + batch.not_done.clone().inner() * soft_next.mul_scalar(cfg.gamma);
                 let q = critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
+                let (a2, logp2) = rx.recv().expect("the actor thread sends the target actions");
+                let next = batch.next_obs.clone().inner();
+                let soft_next = Self::min_q(target.forward_shared(critic_input(next, a2))) - logp2.mul_scalar(alpha);
+                let y = rew + batch.not_done.clone().inner() * soft_next.mul_scalar(cfg.gamma);
                 let n_q = q.dims()[0];
                 let critic_loss = (q.clone() - y.reshape([1, b, 1])).square().mean_dim(1).sum().reshape([1]).mul_scalar(0.5);
                 let stats = (scalar(critic_loss.clone().inner()) / n_q as f64, scalar(q.inner().mean()), intrinsic);
@@ -139,6 +141,8 @@ impl Learner for Sac {
                 *target = polyak(target.clone(), critic, cfg.tau);
                 stats
             });
+            // the receiver lives until the critic thread ends, so this send cannot fail
+            let _ = tx.send(actor_now.forward(batch.next_obs.clone().inner()).rsample(eps_next));
             let min_q = |obs, a| Self::min_q(frozen.forward_shared(critic_input(obs, a)));
             let value = soft_policy_step(actor, opt_actor, temperature, opt_temperature, cfg, batch.obs.clone(), eps_pi, min_q);
             (critic_side.join().expect("the critic update thread panicked"), value)

@@ -1,10 +1,14 @@
 //! Update-throughput benchmark (not a test): gradient updates per second of SAC and RP-BBAC
 //! (L = 8) at table A.6 sizes (2×256 ReLU, batch 256) with obs 8 and act 2, and one Adam step
 //! of a 10-256-256-1 MLP at batch 256. Prints one JSON object per line:
-//! `{"name": "sac_update", "value": U, "unit": "updates/s", "backend": "flex", ...}`.
+//! `{"name": "sac_update", "value": U, "unit": "updates/s", "backend": "flex", ...}`, with
+//! `gflop_per_update` (the matrix products the algorithm must compute, see
+//! [`embodied::bench::update_flop`]) and `gflops` (the rate sustained), and the roofline to
+//! read them against: `{"name": "matmul_peak", "value": G, "unit": "GFLOP/s", "n": N,
+//! "threads": T}`, square matmuls on T threads at once.
 use clap::Parser;
 use embodied::bbac::{self, Algo, ReplayBuffer};
-use embodied::bench::{mlp_step_rate, rate};
+use embodied::bench::{matmul_gflops, mlp_pass_flop, mlp_step_rate, rate, update_flop};
 use embodied::Backend;
 use rand::{rngs::StdRng, Rng, SeedableRng};
 
@@ -25,8 +29,8 @@ struct Args {
     hidden: Vec<usize>,
 }
 
-fn emit(name: &str, value: f64, n: u64, args: &Args, extra: serde_json::Value) {
-    let mut j = serde_json::json!({"name": name, "value": value, "unit": "updates/s", "backend": args.device.name(), "iterations": n});
+fn emit(name: &str, value: f64, unit: &str, args: &Args, extra: serde_json::Value) {
+    let mut j = serde_json::json!({"name": name, "value": value, "unit": unit, "backend": args.device.name()});
     if let (Some(o), Some(e)) = (j.as_object_mut(), extra.as_object()) {
         o.extend(e.clone());
     }
@@ -58,16 +62,35 @@ fn main() {
             let s = learner.update(&b, &mut rng);
             assert!(s.critic_loss.is_finite());
         });
+        let ensemble = if algo == Algo::Rpbbac { cfg.ensemble } else { 2 };
+        let gflop = update_flop(algo == Algo::Rpbbac, obs, act, &args.hidden, batch, ensemble) / 1e9;
         emit(
             name,
             u,
-            n,
+            "updates/s",
             &args,
-            serde_json::json!({"batch": batch, "hidden": args.hidden, "obs": obs, "act": act, "ensemble": if algo == Algo::Rpbbac { 8 } else { 2 }}),
+            serde_json::json!({"iterations": n, "batch": batch, "hidden": args.hidden, "obs": obs, "act": act, "ensemble": ensemble,
+                "gflop_per_update": gflop, "gflops": u * gflop}),
         );
     }
     if want("mlp_step") {
         let (u, n, _) = mlp_step_rate(&device, batch, args.secs);
-        emit("mlp_step", u, n, &args, serde_json::json!({"batch": batch}));
+        // forward, weight gradients, and input gradients below the first layer
+        let widths = [10, 256, 256, 1];
+        let gflop = (3.0 * mlp_pass_flop(&widths, batch) - mlp_pass_flop(&widths[..2], batch)) / 1e9;
+        emit(
+            "mlp_step",
+            u,
+            "updates/s",
+            &args,
+            serde_json::json!({"iterations": n, "batch": batch, "gflop_per_update": gflop, "gflops": u * gflop}),
+        );
+    }
+    if want("matmul_peak") {
+        let plain = args.device.device();
+        for (n, threads) in [(256, 2), (1024, 1), (1024, 2)] {
+            let g = matmul_gflops(&plain, n, threads, args.secs);
+            emit("matmul_peak", g, "GFLOP/s", &args, serde_json::json!({"n": n, "threads": threads}));
+        }
     }
 }
