@@ -21,8 +21,8 @@ struct Args {
     /// burn backend.
     #[arg(long, value_enum, default_value_t = Backend::Flex)]
     device: Backend,
-    /// Measurements to run (default: all).
-    #[arg(long)]
+    /// Measurements to run (repeatable; default: all).
+    #[arg(long, value_parser = ["sac_update", "rpbbac_l8_update", "mlp_step", "matmul_peak"])]
     only: Vec<String>,
     /// Hidden widths of actors and critics (table A.6: 256,256).
     #[arg(long, value_delimiter = ',', default_values_t = [256usize, 256])]
