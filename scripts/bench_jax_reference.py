@@ -182,22 +182,26 @@ def pass_flop(widths):
     return sum(2.0 * BATCH * i * o for i, o in zip(widths[:-1], widths[1:]))
 
 
+def train_flop(widths):
+    """A training step on data: forward, weight gradients, input gradients below layer one."""
+    return 3 * pass_flop(widths) - pass_flop(widths[:2])
+
+
 def gflop_per_update(name):
     """Matrix-product FLOPs per update, as `embodied::bench::update_flop` counts them."""
     a, c = [OBS, HID, HID, 2 * ACT], [OBS + ACT, HID, HID, 1]
-    pa, pc, fa, fc = pass_flop(a), pass_flop(c), pass_flop(a[:2]), pass_flop(c[:2])
-    critic_step = 3 * pc - fc
+    pa, pc = pass_flop(a), pass_flop(c)
+    critic_step = train_flop(c)
 
     def actor_step(critics):
-        return pa + critics * 2 * pc + 2 * pa - fa
+        return train_flop(a) + critics * 2 * pc
 
     if name == "sac_update":
         flop = pa + 2 * pc + 2 * critic_step + actor_step(2)
     elif name == "rpbbac_l8_update":
         flop = 8 * (pa + pc + critic_step + actor_step(1)) + actor_step(8)
     else:
-        m = [10, HID, HID, 1]
-        flop = 3 * pass_flop(m) - pass_flop(m[:2])
+        flop = train_flop([10, HID, HID, 1])
     return flop / 1e9
 
 

@@ -44,6 +44,12 @@ pub fn mlp_pass_flop(widths: &[usize], batch: usize) -> f64 {
     widths.windows(2).map(|w| 2.0 * (batch * w[0] * w[1]) as f64).sum()
 }
 
+/// The matrix-product FLOPs of one training step of an MLP on data: the forward pass, the
+/// weight gradients, and the input gradients of every layer but the first (its input is data).
+pub fn mlp_train_flop(widths: &[usize], batch: usize) -> f64 {
+    3.0 * mlp_pass_flop(widths, batch) - mlp_pass_flop(&widths[..2], batch)
+}
+
 /// The matrix-product FLOPs of one learner update at batch `batch` (elementwise work left
 /// out): what an implementation of the algorithm must compute, whatever its framework, so
 /// `updates/s × flop` is the rate it sustains against the machine's matmul peak.
@@ -52,14 +58,12 @@ pub fn update_flop(rpbbac: bool, obs: usize, act: usize, hidden: &[usize], batch
     let widths = |d_in: usize, d_out: usize| -> Vec<usize> { std::iter::once(d_in).chain(hidden.iter().copied()).chain([d_out]).collect() };
     let (a, c) = (widths(obs, 2 * act), widths(obs + act, 1));
     let (pa, pc) = (mlp_pass_flop(&a, batch), mlp_pass_flop(&c, batch));
-    // the input gradient of the first layer is not needed where the input is data
-    let (first_a, first_c) = (mlp_pass_flop(&a[..2], batch), mlp_pass_flop(&c[..2], batch));
     let n = ensemble as f64;
-    // a critic trained on replay actions: forward, weight and hidden-input gradients
-    let critic_step = 3.0 * pc - first_c;
-    // an actor stepped through a frozen critic: actor forward, critic forward and input
-    // gradient (down to the action), actor weight and hidden-input gradients
-    let actor_step = |critics: f64| pa + critics * 2.0 * pc + 2.0 * pa - first_a;
+    // a critic trained on replay actions
+    let critic_step = mlp_train_flop(&c, batch);
+    // an actor stepped through frozen critics: its own training step, plus each critic's
+    // forward pass and input gradient down to the action
+    let actor_step = |critics: f64| mlp_train_flop(&a, batch) + critics * 2.0 * pc;
     if rpbbac {
         // per member: target action and target critic, critic step, exploration actor step
         // (eqs. 3.23-3.25); then the behavioural policy through all L critics (eq. 3.26)

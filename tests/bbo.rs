@@ -234,7 +234,6 @@ fn bbo_eval_reports_td0_divergence_without_stopping() {
     let td = &summary["methods"]["TD(0)"];
     assert_eq!(td["diverged"], true, "{td}");
     assert!(td["diverged_at_step"].as_u64().unwrap() > 0);
-    assert!(td["diverged_at_step"].as_u64().unwrap() > 0);
     assert_eq!(summary["methods"]["gradient BBO (local steps)"]["diverged"], true);
     for name in ["TDC", "GTD2", "gradient BBO"] {
         let m = &summary["methods"][name];

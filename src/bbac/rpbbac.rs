@@ -130,13 +130,7 @@ impl Rpbbac {
         let b = batch.next_obs.dims()[0];
         let eps = normal(rng, self.cfg.ensemble * b, self.act_dim, &self.plain);
         let q_net = if self.with_target { self.target.clone() } else { self.critic.valid() };
-        Self::targets_of(&self.actors.valid(), &q_net, self.cfg.gamma, batch, eps)
-    }
-
-    /// [`Rpbbac::bootstrap_targets`] from plain-device `actors` and bootstrap critic `q_net`
-    /// with the actions' noise `eps` (`[L·B, act]`).
-    fn targets_of(actors: &EnsembleGaussianActor, q_net: &EnsembleMlp, gamma: f64, batch: &Batch, eps: Tensor<2>) -> Tensor<3> {
-        Self::targets_at(q_net, gamma, batch, Self::target_actions(actors, batch, eps))
+        Self::targets_at(&q_net, self.cfg.gamma, batch, Self::target_actions(&self.actors.valid(), batch, eps))
     }
 
     /// a'_l ~ π_θl(·|s') for every member: `[L·B, act]` on the plain device.

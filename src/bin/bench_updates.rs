@@ -8,7 +8,7 @@
 //! "threads": T}`, square matmuls on T threads at once.
 use clap::Parser;
 use embodied::bbac::{self, Algo, ReplayBuffer};
-use embodied::bench::{matmul_gflops, mlp_pass_flop, mlp_step_rate, rate, update_flop};
+use embodied::bench::{matmul_gflops, mlp_step_rate, mlp_train_flop, rate, update_flop};
 use embodied::Backend;
 use rand::{rngs::StdRng, Rng, SeedableRng};
 
@@ -75,9 +75,7 @@ fn main() {
     }
     if want("mlp_step") {
         let (u, n, _) = mlp_step_rate(&device, batch, args.secs);
-        // forward, weight gradients, and input gradients below the first layer
-        let widths = [10, 256, 256, 1];
-        let gflop = (3.0 * mlp_pass_flop(&widths, batch) - mlp_pass_flop(&widths[..2], batch)) / 1e9;
+        let gflop = mlp_train_flop(&[10, 256, 256, 1], batch) / 1e9;
         emit(
             "mlp_step",
             u,
