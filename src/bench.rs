@@ -23,10 +23,22 @@ pub fn rate(secs: f64, mut f: impl FnMut()) -> (f64, u64) {
 /// MLP on a fixed batch `[batch, 10]`, timed for `secs` on `device` (an autodiff device).
 /// Returns `(steps/s, steps, trained model)`.
 pub fn mlp_step_rate(device: &Device, batch: usize, secs: f64) -> (f64, u64, Mlp) {
-    let mut slot = Some(MlpConfig::new(10, 1).with_hidden(vec![256, 256]).init(device));
+    let mut slot = Some(
+        MlpConfig::new(10, 1)
+            .with_hidden(vec![256, 256])
+            .init(device),
+    );
     let mut optim = AdamConfig::new().init();
-    let x = Tensor::<2>::random([batch, 10], burn::tensor::Distribution::Normal(0.0, 1.0), device);
-    let y = Tensor::<2>::random([batch, 1], burn::tensor::Distribution::Normal(0.0, 1.0), device);
+    let x = Tensor::<2>::random(
+        [batch, 10],
+        burn::tensor::Distribution::Normal(0.0, 1.0),
+        device,
+    );
+    let y = Tensor::<2>::random(
+        [batch, 1],
+        burn::tensor::Distribution::Normal(0.0, 1.0),
+        device,
+    );
     let (r, n) = rate(secs, || {
         let m = slot.take().expect("model");
         let loss = (m.forward(x.clone()) - y.clone()).square().mean();
@@ -41,7 +53,10 @@ pub fn mlp_step_rate(device: &Device, batch: usize, secs: f64) -> (f64, u64, Mlp
 /// `widths` at batch `batch` (2 per multiply-add): the forward pass, and equally the weight
 /// gradients of its backward pass.
 pub fn mlp_pass_flop(widths: &[usize], batch: usize) -> f64 {
-    widths.windows(2).map(|w| 2.0 * (batch * w[0] * w[1]) as f64).sum()
+    widths
+        .windows(2)
+        .map(|w| 2.0 * (batch * w[0] * w[1]) as f64)
+        .sum()
 }
 
 /// The matrix-product FLOPs of one training step of an MLP on data: the forward pass, the
@@ -54,8 +69,20 @@ pub fn mlp_train_flop(widths: &[usize], batch: usize) -> f64 {
 /// out): what an implementation of the algorithm must compute, whatever its framework, so
 /// `updates/s × flop` is the rate it sustains against the machine's matmul peak.
 /// `ensemble` is the number of Q's for SAC (2, or 1 for SAC*) and `L` for RP-BBAC.
-pub fn update_flop(rpbbac: bool, obs: usize, act: usize, hidden: &[usize], batch: usize, ensemble: usize) -> f64 {
-    let widths = |d_in: usize, d_out: usize| -> Vec<usize> { std::iter::once(d_in).chain(hidden.iter().copied()).chain([d_out]).collect() };
+pub fn update_flop(
+    rpbbac: bool,
+    obs: usize,
+    act: usize,
+    hidden: &[usize],
+    batch: usize,
+    ensemble: usize,
+) -> f64 {
+    let widths = |d_in: usize, d_out: usize| -> Vec<usize> {
+        std::iter::once(d_in)
+            .chain(hidden.iter().copied())
+            .chain([d_out])
+            .collect()
+    };
     let (a, c) = (widths(obs, 2 * act), widths(obs + act, 1));
     let (pa, pc) = (mlp_pass_flop(&a, batch), mlp_pass_flop(&c, batch));
     let n = ensemble as f64;
@@ -81,17 +108,36 @@ pub fn matmul_gflops(device: &Device, n: usize, threads: usize, secs: f64) -> f6
         let workers: Vec<_> = (0..threads)
             .map(|_| {
                 scope.spawn(|| {
-                    let a = Tensor::<2>::random([n, n], burn::tensor::Distribution::Normal(0.0, 1.0), device);
-                    let b = Tensor::<2>::random([n, n], burn::tensor::Distribution::Normal(0.0, 1.0), device);
+                    let a = Tensor::<2>::random(
+                        [n, n],
+                        burn::tensor::Distribution::Normal(0.0, 1.0),
+                        device,
+                    );
+                    let b = Tensor::<2>::random(
+                        [n, n],
+                        burn::tensor::Distribution::Normal(0.0, 1.0),
+                        device,
+                    );
                     rate(secs, || {
-                        let _ = a.clone().matmul(b.clone()).slice([0..1, 0..1]).into_scalar::<f32>();
+                        let _ = a
+                            .clone()
+                            .matmul(b.clone())
+                            .slice([0..1, 0..1])
+                            .into_scalar::<f32>();
                     })
                 })
             })
             .collect();
-        workers.into_iter().map(|w| w.join().expect("matmul thread panicked")).collect()
+        workers
+            .into_iter()
+            .map(|w| w.join().expect("matmul thread panicked"))
+            .collect()
     });
-    calls.iter().map(|(r, _)| r * 2.0 * (n * n * n) as f64).sum::<f64>() / 1e9
+    calls
+        .iter()
+        .map(|(r, _)| r * 2.0 * (n * n * n) as f64)
+        .sum::<f64>()
+        / 1e9
 }
 
 #[cfg(test)]

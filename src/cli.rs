@@ -44,7 +44,9 @@ impl RunArgs {
     }
     /// The config path, or `default`.
     pub fn config_path(&self, default: &str) -> PathBuf {
-        self.config.clone().unwrap_or_else(|| PathBuf::from(default))
+        self.config
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(default))
     }
 }
 
@@ -65,7 +67,10 @@ pub fn exit_on_error(main: impl FnOnce() -> anyhow::Result<i32>) -> ! {
                 eprintln!("  caused by: {cause}");
             }
             let bad_input = e.chain().any(|c| {
-                c.is::<crate::config::ConfigError>() || c.is::<envs::EnvError>() || c.is::<envs::SimError>() || c.is::<envs::MotionError>()
+                c.is::<crate::config::ConfigError>()
+                    || c.is::<envs::EnvError>()
+                    || c.is::<envs::SimError>()
+                    || c.is::<envs::MotionError>()
             });
             std::process::exit(if bad_input { EXIT_BAD_INPUT } else { 1 });
         }

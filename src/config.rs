@@ -74,19 +74,25 @@ impl Checks {
     /// Requires `lo <= v <= hi`.
     pub fn range<T: PartialOrd + Display>(&mut self, key: &str, v: T, lo: T, hi: T) {
         if !(v >= lo && v <= hi) {
-            self.errors.push((key.into(), v.to_string(), format!("a value in [{lo}, {hi}]")));
+            self.errors.push((
+                key.into(),
+                v.to_string(),
+                format!("a value in [{lo}, {hi}]"),
+            ));
         }
     }
     /// Requires `v > 0` (and finite, for floats).
     pub fn positive(&mut self, key: &str, v: f64) {
         if !(v > 0.0 && v.is_finite()) {
-            self.errors.push((key.into(), v.to_string(), "a finite number > 0".into()));
+            self.errors
+                .push((key.into(), v.to_string(), "a finite number > 0".into()));
         }
     }
     /// Requires an integer `v >= 1`.
     pub fn at_least_one(&mut self, key: &str, v: usize) {
         if v < 1 {
-            self.errors.push((key.into(), v.to_string(), "an integer >= 1".into()));
+            self.errors
+                .push((key.into(), v.to_string(), "an integer >= 1".into()));
         }
     }
     /// Requires a non-empty list of layer widths, each in `[1, 8192]`.
@@ -101,14 +107,20 @@ impl Checks {
     /// Requires `cond`, else reports `expected`.
     pub fn require(&mut self, cond: bool, key: &str, value: impl Display, expected: &str) {
         if !cond {
-            self.errors.push((key.into(), value.to_string(), expected.into()));
+            self.errors
+                .push((key.into(), value.to_string(), expected.into()));
         }
     }
     /// Prefixes later keys with `section.` while `f` runs (for nested sections).
     pub fn section(&mut self, section: &str, f: impl FnOnce(&mut Checks)) {
         let mut inner = Checks::default();
         f(&mut inner);
-        self.errors.extend(inner.errors.into_iter().map(|(k, v, e)| (format!("{section}.{k}"), v, e)));
+        self.errors.extend(
+            inner
+                .errors
+                .into_iter()
+                .map(|(k, v, e)| (format!("{section}.{k}"), v, e)),
+        );
     }
 }
 
@@ -123,15 +135,27 @@ pub struct Loaded<T> {
 
 /// Reads `path`, applies `overrides` (`a.b=value`, the value parsed as TOML and taken as a
 /// string when it is not valid TOML), deserialises into `T` and range-checks it.
-pub fn load<T: DeserializeOwned + Validate>(path: &Path, overrides: &[String]) -> Result<Loaded<T>, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io { path: path.into(), reason: e.to_string() })?;
+pub fn load<T: DeserializeOwned + Validate>(
+    path: &Path,
+    overrides: &[String],
+) -> Result<Loaded<T>, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+        path: path.into(),
+        reason: e.to_string(),
+    })?;
     from_str(&text, path, overrides)
 }
 
 /// As [`load`], from text (`path` only names the source in errors).
-pub fn from_str<T: DeserializeOwned + Validate>(text: &str, path: &Path, overrides: &[String]) -> Result<Loaded<T>, ConfigError> {
-    let mut value: toml::Table =
-        toml::from_str(text).map_err(|e| ConfigError::Syntax { path: path.into(), message: e.to_string().trim().replace('\n', " ") })?;
+pub fn from_str<T: DeserializeOwned + Validate>(
+    text: &str,
+    path: &Path,
+    overrides: &[String],
+) -> Result<Loaded<T>, ConfigError> {
+    let mut value: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Syntax {
+        path: path.into(),
+        message: e.to_string().trim().replace('\n', " "),
+    })?;
     for arg in overrides {
         apply_override(&mut value, arg)?;
     }
@@ -140,20 +164,35 @@ pub fn from_str<T: DeserializeOwned + Validate>(text: &str, path: &Path, overrid
         let key = e.path().to_string();
         ConfigError::Field {
             path: path.into(),
-            key: if key == "." { "(top level)".into() } else { key },
+            key: if key == "." {
+                "(top level)".into()
+            } else {
+                key
+            },
             message: e.into_inner().to_string(),
         }
     })?;
     let mut checks = Checks::default();
     config.validate(&mut checks);
     if let Some((key, value, expected)) = checks.errors.into_iter().next() {
-        return Err(ConfigError::Range { path: path.into(), key, value, expected });
+        return Err(ConfigError::Range {
+            path: path.into(),
+            key,
+            value,
+            expected,
+        });
     }
-    Ok(Loaded { config, path: path.into() })
+    Ok(Loaded {
+        config,
+        path: path.into(),
+    })
 }
 
 fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigError> {
-    let bad = |m: &str| ConfigError::Override { arg: arg.into(), message: m.into() };
+    let bad = |m: &str| ConfigError::Override {
+        arg: arg.into(),
+        message: m.into(),
+    };
     let (key, raw) = arg.split_once('=').ok_or_else(|| bad("no `=`"))?;
     let parts: Vec<&str> = key.trim().split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {
@@ -165,8 +204,12 @@ fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigError>
     };
     let mut cur = table;
     for p in &parts[..parts.len() - 1] {
-        let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(Default::default()));
-        cur = entry.as_table_mut().ok_or_else(|| bad(&format!("`{p}` is a value, not a section")))?;
+        let entry = cur
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(Default::default()));
+        cur = entry
+            .as_table_mut()
+            .ok_or_else(|| bad(&format!("`{p}` is a value, not a section")))?;
     }
     cur.insert(parts[parts.len() - 1].to_string(), value);
     Ok(())
@@ -216,12 +259,25 @@ mod tests {
 
     #[test]
     fn errors_name_file_key_and_expected_form() {
-        let e = load_str("seed = 1\n[train]\nlr = 0.001\nsteps = 10\nbogus = 3\n", &[]).unwrap_err().to_string();
-        assert!(e.contains("runs/x.toml") && e.contains("train") && e.contains("unknown field `bogus`"), "{e}");
-        let e = load_str("seed = 1\n[train]\nlr = \"fast\"\nsteps = 10\n", &[]).unwrap_err().to_string();
+        let e = load_str(
+            "seed = 1\n[train]\nlr = 0.001\nsteps = 10\nbogus = 3\n",
+            &[],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("runs/x.toml") && e.contains("train") && e.contains("unknown field `bogus`"),
+            "{e}"
+        );
+        let e = load_str("seed = 1\n[train]\nlr = \"fast\"\nsteps = 10\n", &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("train.lr") && e.contains("expected f64"), "{e}");
         let e = load_str(OK, &["train.steps=0"]).unwrap_err().to_string();
-        assert!(e.contains("train.steps") && e.contains("[1, 1000000]"), "{e}");
+        assert!(
+            e.contains("train.steps") && e.contains("[1, 1000000]"),
+            "{e}"
+        );
         let e = load_str(OK, &["train.lr=-1"]).unwrap_err().to_string();
         assert!(e.contains("train.lr") && e.contains("> 0"), "{e}");
         let e = load_str(OK, &["train"]).unwrap_err().to_string();

@@ -49,14 +49,22 @@ pub struct Curve {
 pub fn mean_std(values: &[f64]) -> (f64, f64) {
     let n = values.len() as f64;
     let mean = values.iter().sum::<f64>() / n;
-    (mean, (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt())
+    (
+        mean,
+        (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt(),
+    )
 }
 
 /// Mean ± std of one column over several runs, on the steps every run has (finite values only).
 pub fn aggregate(tables: &[MetricsTable], column: &str, label: &str) -> Option<Curve> {
     let first = tables.first()?;
     first.column(column)?;
-    let mut curve = Curve { label: label.into(), x: vec![], mean: vec![], std: vec![] };
+    let mut curve = Curve {
+        label: label.into(),
+        x: vec![],
+        mean: vec![],
+        std: vec![],
+    };
     for (i, &step) in first.steps.iter().enumerate() {
         let mut vals = vec![first.column(column)?[i]];
         for t in &tables[1..] {
@@ -81,12 +89,24 @@ pub fn aggregate(tables: &[MetricsTable], column: &str, label: &str) -> Option<C
 }
 
 /// Draws curves (mean line and a ±std band each) into a PNG.
-pub fn draw(path: &Path, title: &str, x_label: &str, y_label: &str, curves: &[Curve], log_y: bool) -> Result<()> {
+pub fn draw(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    curves: &[Curve],
+    log_y: bool,
+) -> Result<()> {
     if curves.is_empty() {
         bail!("plot {}: nothing to draw", path.display());
     }
     let text = font_ready();
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for c in curves {
         for i in 0..c.x.len() {
             x0 = x0.min(c.x[i]);
@@ -96,7 +116,11 @@ pub fn draw(path: &Path, title: &str, x_label: &str, y_label: &str, curves: &[Cu
         }
     }
     if log_y {
-        let lo = curves.iter().flat_map(|c| c.mean.iter().copied()).filter(|v| *v > 0.0).fold(f64::INFINITY, f64::min);
+        let lo = curves
+            .iter()
+            .flat_map(|c| c.mean.iter().copied())
+            .filter(|v| *v > 0.0)
+            .fold(f64::INFINITY, f64::min);
         // at most 12 decades: plotters labels no ticks on a wider log axis, and values that
         // underflow towards 0 would stretch it without end; lower values sit on the floor
         y0 = (if y0 > 0.0 { y0 } else { lo }).max(y1 * 1e-12);
@@ -112,7 +136,10 @@ pub fn draw(path: &Path, title: &str, x_label: &str, y_label: &str, curves: &[Cu
     let root = BitMapBackend::new(path, (960, 600)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut builder = ChartBuilder::on(&root);
-    builder.margin(16).x_label_area_size(if text { 40 } else { 8 }).y_label_area_size(if text { 70 } else { 8 });
+    builder
+        .margin(16)
+        .x_label_area_size(if text { 40 } else { 8 })
+        .y_label_area_size(if text { 70 } else { 8 });
     if text {
         builder.caption(title, ("sans-serif", 24));
     }
@@ -131,7 +158,9 @@ pub fn draw(path: &Path, title: &str, x_label: &str, y_label: &str, curves: &[Cu
             let mut chart = $chart;
             let mut mesh = chart.configure_mesh();
             if text {
-                mesh.x_desc(x_label).y_desc(y_label).label_style(("sans-serif", 14));
+                mesh.x_desc(x_label)
+                    .y_desc(y_label)
+                    .label_style(("sans-serif", 14));
                 if log_y {
                     mesh.y_label_formatter(&|v| format!("{v:.0e}"));
                 }
@@ -146,13 +175,22 @@ pub fn draw(path: &Path, title: &str, x_label: &str, y_label: &str, curves: &[Cu
                     c.x.iter()
                         .zip(c.mean.iter().zip(&c.std))
                         .map(|(x, (m, s))| (*x, floor(m + s)))
-                        .chain(c.x.iter().zip(c.mean.iter().zip(&c.std)).rev().map(|(x, (m, s))| (*x, floor(m - s))))
+                        .chain(
+                            c.x.iter()
+                                .zip(c.mean.iter().zip(&c.std))
+                                .rev()
+                                .map(|(x, (m, s))| (*x, floor(m - s))),
+                        )
                         .collect();
                 chart.draw_series(std::iter::once(Polygon::new(band, col.mix(0.2).filled())))?;
-                let s =
-                    chart.draw_series(LineSeries::new(c.x.iter().copied().zip(c.mean.iter().map(|m| floor(*m))), col.stroke_width(2)))?;
+                let s = chart.draw_series(LineSeries::new(
+                    c.x.iter().copied().zip(c.mean.iter().map(|m| floor(*m))),
+                    col.stroke_width(2),
+                ))?;
                 if text {
-                    s.label(c.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+                    s.label(c.label.clone()).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                    });
                 }
             }
             if text && curves.len() > 1 {
@@ -170,7 +208,8 @@ pub fn draw(path: &Path, title: &str, x_label: &str, y_label: &str, curves: &[Cu
     } else {
         body!(builder.build_cartesian_2d(x0..x1, y0..y1)?);
     }
-    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    root.present()
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 
@@ -180,19 +219,33 @@ pub fn plot_runs(run_dirs: &[PathBuf], out: Option<&Path>) -> Result<Vec<PathBuf
     if run_dirs.is_empty() {
         bail!("plot: give at least one run folder");
     }
-    let tables = run_dirs.iter().map(|d| MetricsTable::read(d)).collect::<Result<Vec<_>>>()?;
-    let out = out.map(Path::to_path_buf).unwrap_or_else(|| run_dirs[0].join("plots"));
+    let tables = run_dirs
+        .iter()
+        .map(|d| MetricsTable::read(d))
+        .collect::<Result<Vec<_>>>()?;
+    let out = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| run_dirs[0].join("plots"));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut written = Vec::new();
-    let label = if tables.len() > 1 { format!("mean ± std over {} runs", tables.len()) } else { "run".into() };
+    let label = if tables.len() > 1 {
+        format!("mean ± std over {} runs", tables.len())
+    } else {
+        "run".into()
+    };
     for col in &tables[0].columns {
-        let Some(curve) = aggregate(&tables, col, &label) else { continue };
+        let Some(curve) = aggregate(&tables, col, &label) else {
+            continue;
+        };
         let file = out.join(format!("{}.png", col.replace(['/', ' '], "_")));
         draw(&file, col, "step", col, &[curve], false)?;
         written.push(file);
     }
     if written.is_empty() {
-        bail!("plot: no column of {} has finite values", run_dirs[0].display());
+        bail!(
+            "plot: no column of {} has finite values",
+            run_dirs[0].display()
+        );
     }
     Ok(written)
 }
@@ -200,21 +253,41 @@ pub fn plot_runs(run_dirs: &[PathBuf], out: Option<&Path>) -> Result<Vec<PathBuf
 /// Figures 3.7–3.9 as one PNG: a row per diagnostics step (at most 6, evenly spaced), a
 /// column per critic's `E_a[Q]` map and a last column for the replay visitation; each map is
 /// `grid × grid` row-major (row 0 at the top) and coloured on its own range.
-pub fn map_panels(path: &Path, snapshots: &[crate::experiments::bbac::MapSnapshot], grid: usize, axes: [&str; 2]) -> Result<()> {
+pub fn map_panels(
+    path: &Path,
+    snapshots: &[crate::experiments::bbac::MapSnapshot],
+    grid: usize,
+    axes: [&str; 2],
+) -> Result<()> {
     if snapshots.is_empty() {
         bail!("map_panels: no snapshot");
     }
-    let rows: Vec<&crate::experiments::bbac::MapSnapshot> =
-        if snapshots.len() <= 6 { snapshots.iter().collect() } else { (0..6).map(|i| &snapshots[i * (snapshots.len() - 1) / 5]).collect() };
+    let rows: Vec<&crate::experiments::bbac::MapSnapshot> = if snapshots.len() <= 6 {
+        snapshots.iter().collect()
+    } else {
+        (0..6)
+            .map(|i| &snapshots[i * (snapshots.len() - 1) / 5])
+            .collect()
+    };
     let cols = rows[0].q.len() + 1;
     let (cell, label_h) = (4u32.max(200 / grid as u32), 22u32);
     let side = cell * grid as u32;
     let text = font_ready();
-    let root = BitMapBackend::new(path, (cols as u32 * (side + 8) + 8, rows.len() as u32 * (side + label_h + 8) + 24)).into_drawing_area();
+    let root = BitMapBackend::new(
+        path,
+        (
+            cols as u32 * (side + 8) + 8,
+            rows.len() as u32 * (side + label_h + 8) + 24,
+        ),
+    )
+    .into_drawing_area();
     root.fill(&WHITE)?;
     if text {
         root.draw(&Text::new(
-            format!("E_a[Q(s, a)] per critic and replay visitation ({} ↑, {} →)", axes[1], axes[0]),
+            format!(
+                "E_a[Q(s, a)] per critic and replay visitation ({} ↑, {} →)",
+                axes[1], axes[0]
+            ),
             (8, 4),
             ("sans-serif", 14).into_font(),
         ))?;
@@ -228,8 +301,12 @@ pub fn map_panels(path: &Path, snapshots: &[crate::experiments::bbac::MapSnapsho
                 (format!("visits @ {}", snap.step), &snap.visitation)
             };
             let x0 = 8 + c as i32 * (side + 8) as i32;
-            let (lo, hi) =
-                values.iter().filter(|v| v.is_finite()).fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+            let (lo, hi) = values
+                .iter()
+                .filter(|v| v.is_finite())
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v), b.max(v))
+                });
             let title = format!("{title} [{lo:.3}, {hi:.3}]");
             if text {
                 root.draw(&Text::new(title, (x0, y0), ("sans-serif", 11).into_font()))?;
@@ -237,13 +314,20 @@ pub fn map_panels(path: &Path, snapshots: &[crate::experiments::bbac::MapSnapsho
             let rgb = crate::viz::heatmap_rgb(values, grid, grid);
             for i in 0..grid * grid {
                 let (gy, gx) = ((i / grid) as i32, (i % grid) as i32);
-                let (px, py) = (x0 + gx * cell as i32, y0 + label_h as i32 + gy * cell as i32);
+                let (px, py) = (
+                    x0 + gx * cell as i32,
+                    y0 + label_h as i32 + gy * cell as i32,
+                );
                 let color = RGBColor(rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]);
-                root.draw(&Rectangle::new([(px, py), (px + cell as i32, py + cell as i32)], color.filled()))?;
+                root.draw(&Rectangle::new(
+                    [(px, py), (px + cell as i32, py + cell as i32)],
+                    color.filled(),
+                ))?;
             }
         }
     }
-    root.present().with_context(|| format!("cannot write {}", path.display()))?;
+    root.present()
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 
@@ -252,7 +336,12 @@ mod tests {
     use super::*;
 
     fn table(steps: &[u64], v: &[f64]) -> MetricsTable {
-        MetricsTable { columns: vec!["r".into()], steps: steps.to_vec(), wall_time: vec![0.0; steps.len()], values: vec![v.to_vec()] }
+        MetricsTable {
+            columns: vec!["r".into()],
+            steps: steps.to_vec(),
+            wall_time: vec![0.0; steps.len()],
+            values: vec![v.to_vec()],
+        }
     }
 
     #[test]

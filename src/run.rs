@@ -35,14 +35,20 @@ impl Run {
         let dir = match out {
             Some(d) => d.to_path_buf(),
             None => {
-                let t = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-                PathBuf::from(DEFAULT_OUT_ROOT).join(experiment).join(format!("{env}__{experiment}__{seed}__{t}"))
+                let t = SystemTime::now()
+                    .duration_since(UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
+                PathBuf::from(DEFAULT_OUT_ROOT)
+                    .join(experiment)
+                    .join(format!("{env}__{experiment}__{seed}__{t}"))
             }
         };
         if dir.join("checkpoints").join("latest").exists() {
             bail!("run folder {} already holds a run; pass --resume to continue it or choose another --out", dir.display());
         }
-        fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create run folder {}", dir.display()))?;
+        fs::create_dir_all(dir.join("checkpoints"))
+            .with_context(|| format!("cannot create run folder {}", dir.display()))?;
         Ok(Self::at(dir, experiment, 0.0))
     }
 
@@ -54,14 +60,26 @@ impl Run {
             None => newest_with_checkpoint(&PathBuf::from(DEFAULT_OUT_ROOT).join(experiment))?,
         };
         if latest_checkpoint(&dir)?.is_none() {
-            bail!("--resume: run folder {} has no checkpoint (checkpoints/latest is missing)", dir.display());
+            bail!(
+                "--resume: run folder {} has no checkpoint (checkpoints/latest is missing)",
+                dir.display()
+            );
         }
         Ok(Self::at(dir, experiment, 0.0))
     }
 
     fn at(dir: PathBuf, experiment: &str, wall_offset: f64) -> Self {
-        let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        Self { dir, experiment: experiment.into(), name, started: Instant::now(), wall_offset }
+        let name = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Self {
+            dir,
+            experiment: experiment.into(),
+            name,
+            started: Instant::now(),
+            wall_offset,
+        }
     }
 
     /// Seconds of wall time this run has used, including before a resume.
@@ -91,7 +109,8 @@ impl Run {
 
 fn newest_with_checkpoint(root: &Path) -> Result<PathBuf> {
     let mut best: Option<(SystemTime, PathBuf)> = None;
-    let entries = fs::read_dir(root).with_context(|| format!("--resume: no runs under {}", root.display()))?;
+    let entries = fs::read_dir(root)
+        .with_context(|| format!("--resume: no runs under {}", root.display()))?;
     for e in entries.flatten() {
         let latest = e.path().join("checkpoints").join("latest");
         if let Ok(m) = fs::metadata(&latest).and_then(|m| m.modified()) {
@@ -100,18 +119,24 @@ fn newest_with_checkpoint(root: &Path) -> Result<PathBuf> {
             }
         }
     }
-    best.map(|(_, p)| p).with_context(|| format!("--resume: no run under {} has a checkpoint", root.display()))
+    best.map(|(_, p)| p)
+        .with_context(|| format!("--resume: no run under {} has a checkpoint", root.display()))
 }
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
     {
-        let mut f = fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+        let mut f =
+            fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
         f.write_all(bytes)?;
         f.sync_all()?;
     }
-    fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
@@ -122,7 +147,11 @@ pub fn latest_checkpoint(run_dir: &Path) -> Result<Option<PathBuf>> {
         Ok(name) => {
             let p = run_dir.join("checkpoints").join(name.trim());
             if !p.is_dir() {
-                bail!("{} names {}, which does not exist", latest.display(), p.display());
+                bail!(
+                    "{} names {}, which does not exist",
+                    latest.display(),
+                    p.display()
+                );
             }
             Ok(Some(p))
         }
@@ -134,7 +163,12 @@ pub fn latest_checkpoint(run_dir: &Path) -> Result<Option<PathBuf>> {
 /// Writes one checkpoint atomically. `write` fills the temporary folder it is given.
 /// `keep_every`: checkpoints at multiples of it are kept; the others are removed once a
 /// newer one is complete (the latest is always kept).
-pub fn save_checkpoint(run_dir: &Path, step: u64, keep_every: u64, write: impl FnOnce(&Path) -> Result<()>) -> Result<PathBuf> {
+pub fn save_checkpoint(
+    run_dir: &Path,
+    step: u64,
+    keep_every: u64,
+    write: impl FnOnce(&Path) -> Result<()>,
+) -> Result<PathBuf> {
     let ckdir = run_dir.join("checkpoints");
     fs::create_dir_all(&ckdir)?;
     let name = format!("step_{step:09}");
@@ -152,7 +186,11 @@ pub fn save_checkpoint(run_dir: &Path, step: u64, keep_every: u64, write: impl F
     let previous = latest_checkpoint(run_dir).ok().flatten();
     write_atomic(&ckdir.join("latest"), name.as_bytes())?;
     if let Some(prev) = previous {
-        let prev_step = prev.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_prefix("step_")).and_then(|s| s.parse::<u64>().ok());
+        let prev_step = prev
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_prefix("step_"))
+            .and_then(|s| s.parse::<u64>().ok());
         if let Some(ps) = prev_step {
             if ps != step && (keep_every == 0 || ps % keep_every != 0) {
                 let _ = fs::remove_dir_all(prev);
@@ -185,7 +223,11 @@ impl Metrics {
                     kept.push('\n');
                     continue;
                 }
-                let step: u64 = line.split(',').next().and_then(|v| v.parse().ok()).unwrap_or(u64::MAX);
+                let step: u64 = line
+                    .split(',')
+                    .next()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or(u64::MAX);
                 if step <= s {
                     kept.push_str(line);
                     kept.push('\n');
@@ -193,9 +235,17 @@ impl Metrics {
             }
             write_atomic(&path, kept.as_bytes())?;
             let file = fs::OpenOptions::new().append(true).open(&path)?;
-            return Ok(Self { path, columns, file: Some(file) });
+            return Ok(Self {
+                path,
+                columns,
+                file: Some(file),
+            });
         }
-        Ok(Self { path, columns, file: None })
+        Ok(Self {
+            path,
+            columns,
+            file: None,
+        })
     }
 
     /// Appends one row. Names missing from a later row are written empty; new names after the
@@ -212,8 +262,17 @@ impl Metrics {
                 bail!("metrics.csv: scalar `{k}` is not among the columns fixed by the first row");
             }
         }
-        let vals: Vec<String> =
-            self.columns.iter().map(|c| scalars.iter().find(|(k, _)| k == c).map(|(_, v)| format!("{v}")).unwrap_or_default()).collect();
+        let vals: Vec<String> = self
+            .columns
+            .iter()
+            .map(|c| {
+                scalars
+                    .iter()
+                    .find(|(k, _)| k == c)
+                    .map(|(_, v)| format!("{v}"))
+                    .unwrap_or_default()
+            })
+            .collect();
         let f = self.file.as_mut().expect("opened above");
         writeln!(f, "{step},{wall_time:.3},{}", vals.join(","))?;
         Ok(())
@@ -244,18 +303,37 @@ pub struct MetricsTable {
 impl MetricsTable {
     /// Reads `metrics.csv` of a run folder (or the file itself).
     pub fn read(path: &Path) -> Result<Self> {
-        let file = if path.is_dir() { path.join("metrics.csv") } else { path.to_path_buf() };
-        let mut rdr = csv::Reader::from_path(&file).with_context(|| format!("cannot read {}", file.display()))?;
+        let file = if path.is_dir() {
+            path.join("metrics.csv")
+        } else {
+            path.to_path_buf()
+        };
+        let mut rdr = csv::Reader::from_path(&file)
+            .with_context(|| format!("cannot read {}", file.display()))?;
         let header: Vec<String> = rdr.headers()?.iter().map(String::from).collect();
         if header.len() < 2 || header[0] != "step" || header[1] != "wall_time" {
-            bail!("{}: header must start with `step,wall_time`, found {:?}", file.display(), header);
+            bail!(
+                "{}: header must start with `step,wall_time`, found {:?}",
+                file.display(),
+                header
+            );
         }
         let columns = header[2..].to_vec();
-        let mut t = MetricsTable { values: vec![Vec::new(); columns.len()], columns, steps: Vec::new(), wall_time: Vec::new() };
+        let mut t = MetricsTable {
+            values: vec![Vec::new(); columns.len()],
+            columns,
+            steps: Vec::new(),
+            wall_time: Vec::new(),
+        };
         for (i, rec) in rdr.records().enumerate() {
             let rec = rec.with_context(|| format!("{}: row {}", file.display(), i + 2))?;
-            let num = |j: usize| -> f64 { rec.get(j).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN) };
-            t.steps.push(rec.get(0).and_then(|v| v.parse().ok()).with_context(|| format!("{}: row {}: bad step", file.display(), i + 2))?);
+            let num =
+                |j: usize| -> f64 { rec.get(j).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN) };
+            t.steps.push(
+                rec.get(0)
+                    .and_then(|v| v.parse().ok())
+                    .with_context(|| format!("{}: row {}: bad step", file.display(), i + 2))?,
+            );
             t.wall_time.push(num(1));
             for (c, col) in t.values.iter_mut().enumerate() {
                 col.push(num(c + 2));
@@ -265,7 +343,10 @@ impl MetricsTable {
     }
     /// The values of one column.
     pub fn column(&self, name: &str) -> Option<&[f64]> {
-        self.columns.iter().position(|c| c == name).map(|i| self.values[i].as_slice())
+        self.columns
+            .iter()
+            .position(|c| c == name)
+            .map(|i| self.values[i].as_slice())
     }
 }
 
@@ -277,12 +358,21 @@ mod tests {
     fn checkpoints_are_atomic_and_pruned() {
         let dir = tempfile::tempdir().unwrap();
         for step in [10, 20, 30] {
-            save_checkpoint(dir.path(), step, 20, |d| Ok(fs::write(d.join("x"), step.to_string())?)).unwrap();
+            save_checkpoint(dir.path(), step, 20, |d| {
+                Ok(fs::write(d.join("x"), step.to_string())?)
+            })
+            .unwrap();
         }
         let latest = latest_checkpoint(dir.path()).unwrap().unwrap();
         assert_eq!(fs::read_to_string(latest.join("x")).unwrap(), "30");
-        assert!(!dir.path().join("checkpoints/step_000000010").exists(), "non-kept checkpoint pruned");
-        assert!(dir.path().join("checkpoints/step_000000020").exists(), "every-N checkpoint kept");
+        assert!(
+            !dir.path().join("checkpoints/step_000000010").exists(),
+            "non-kept checkpoint pruned"
+        );
+        assert!(
+            dir.path().join("checkpoints/step_000000020").exists(),
+            "every-N checkpoint kept"
+        );
         // a writer that fails leaves the previous checkpoint as latest
         let r = save_checkpoint(dir.path(), 40, 20, |_| anyhow::bail!("disk full"));
         assert!(r.is_err());

@@ -7,13 +7,21 @@ use burn::prelude::*;
 /// # Panics
 /// If `data.len() != rows * cols`.
 pub fn matrix(data: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
-    assert_eq!(data.len(), rows * cols, "matrix: {} values for a {rows}x{cols} tensor", data.len());
+    assert_eq!(
+        data.len(),
+        rows * cols,
+        "matrix: {} values for a {rows}x{cols} tensor",
+        data.len()
+    );
     Tensor::<1>::from_floats(data.as_slice(), device).reshape([rows, cols])
 }
 
 /// A tensor's values as a flat `Vec<f32>`.
 pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 data")
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32 data")
 }
 
 /// A one-element tensor's value.

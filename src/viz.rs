@@ -32,7 +32,11 @@ pub fn viewer_executable() -> Option<PathBuf> {
     if local.is_file() {
         return Some(local);
     }
-    std::env::var_os("PATH").and_then(|paths| std::env::split_paths(&paths).map(|d| d.join("rerun")).find(|p| p.is_file()))
+    std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|d| d.join("rerun"))
+            .find(|p| p.is_file())
+    })
 }
 
 /// An open recording.
@@ -45,15 +49,20 @@ impl Viz {
     /// Opens `rrd` for writing (and a live sink per `live`). `app_id` ties the recording to its
     /// blueprint: the viewer applies a blueprint to recordings of the same application id.
     pub fn create(app_id: &'static str, run_name: &str, rrd: &Path, live: &Live) -> Result<Self> {
-        let file = FileSink::new(rrd).with_context(|| format!("cannot create recording {}", rrd.display()))?;
+        let file = FileSink::new(rrd)
+            .with_context(|| format!("cannot create recording {}", rrd.display()))?;
         let mut sinks: Vec<Box<dyn LogSink>> = vec![Box::new(file)];
         let url = match live {
             Live::Off => None,
             Live::Spawn => {
                 let exe = viewer_executable()
                     .context("--spawn: no rerun viewer found (run scripts/setup.sh, or pip install rerun-sdk==0.36.3)")?;
-                let opts = rerun::SpawnOptions { executable_path: Some(exe.to_string_lossy().into_owned()), ..Default::default() };
-                let info = rerun::spawn(&opts).map_err(|e| anyhow::anyhow!("--spawn: cannot start the viewer: {e}"))?;
+                let opts = rerun::SpawnOptions {
+                    executable_path: Some(exe.to_string_lossy().into_owned()),
+                    ..Default::default()
+                };
+                let info = rerun::spawn(&opts)
+                    .map_err(|e| anyhow::anyhow!("--spawn: cannot start the viewer: {e}"))?;
                 Some(format!("rerun+http://127.0.0.1:{}/proxy", info.port))
             }
             Live::Connect(u) => Some(u.clone()),
@@ -68,7 +77,10 @@ impl Viz {
             .recording_name(run_name)
             .set_sinks(sinks)
             .with_context(|| format!("cannot open the recording stream for {}", rrd.display()))?;
-        Ok(Self { rec, rrd: rrd.to_path_buf() })
+        Ok(Self {
+            rec,
+            rrd: rrd.to_path_buf(),
+        })
     }
 
     /// The underlying stream, for archetypes this module has no helper for.
@@ -78,7 +90,13 @@ impl Viz {
 
     /// Embeds `bp` as the recording's default layout.
     pub fn blueprint(&self, bp: &Blueprint) -> Result<()> {
-        bp.send(&self.rec, BlueprintActivation { make_active: true, make_default: true })?;
+        bp.send(
+            &self.rec,
+            BlueprintActivation {
+                make_active: true,
+                make_default: true,
+            },
+        )?;
         Ok(())
     }
 
@@ -101,33 +119,73 @@ impl Viz {
     }
 
     /// Boxes with centres, half sizes and orientations (quaternions `[x, y, z, w]`).
-    pub fn boxes(&self, path: &str, centers: &[[f32; 3]], half_sizes: &[[f32; 3]], quats_xyzw: &[[f32; 4]], rgba: [u8; 4]) -> Result<()> {
-        let b = rerun::Boxes3D::from_centers_and_half_sizes(centers.iter().copied(), half_sizes.iter().copied())
-            .with_quaternions(quats_xyzw.iter().map(|q| rerun::Quaternion::from_xyzw(*q)))
-            .with_colors([rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])])
-            .with_fill_mode(rerun::FillMode::Solid);
+    pub fn boxes(
+        &self,
+        path: &str,
+        centers: &[[f32; 3]],
+        half_sizes: &[[f32; 3]],
+        quats_xyzw: &[[f32; 4]],
+        rgba: [u8; 4],
+    ) -> Result<()> {
+        let b = rerun::Boxes3D::from_centers_and_half_sizes(
+            centers.iter().copied(),
+            half_sizes.iter().copied(),
+        )
+        .with_quaternions(quats_xyzw.iter().map(|q| rerun::Quaternion::from_xyzw(*q)))
+        .with_colors([rerun::Color::from_unmultiplied_rgba(
+            rgba[0], rgba[1], rgba[2], rgba[3],
+        )])
+        .with_fill_mode(rerun::FillMode::Solid);
         Ok(self.rec.log(path, &b)?)
     }
 
     /// Capsules from segment endpoints and radii.
-    pub fn capsules(&self, path: &str, from: &[[f32; 3]], to: &[[f32; 3]], radii: &[f32], rgba: [u8; 4]) -> Result<()> {
-        let c = rerun::Capsules3D::from_endpoints_and_radii(from.iter().copied(), to.iter().copied(), radii.iter().copied())
-            .with_colors([rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])]);
+    pub fn capsules(
+        &self,
+        path: &str,
+        from: &[[f32; 3]],
+        to: &[[f32; 3]],
+        radii: &[f32],
+        rgba: [u8; 4],
+    ) -> Result<()> {
+        let c = rerun::Capsules3D::from_endpoints_and_radii(
+            from.iter().copied(),
+            to.iter().copied(),
+            radii.iter().copied(),
+        )
+        .with_colors([rerun::Color::from_unmultiplied_rgba(
+            rgba[0], rgba[1], rgba[2], rgba[3],
+        )]);
         Ok(self.rec.log(path, &c)?)
     }
 
     /// Spheres (drawn as points with radii).
-    pub fn spheres(&self, path: &str, centers: &[[f32; 3]], radius: f32, rgba: [u8; 4]) -> Result<()> {
+    pub fn spheres(
+        &self,
+        path: &str,
+        centers: &[[f32; 3]],
+        radius: f32,
+        rgba: [u8; 4],
+    ) -> Result<()> {
         let p = rerun::Points3D::new(centers.iter().copied())
             .with_radii([radius])
-            .with_colors([rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])]);
+            .with_colors([rerun::Color::from_unmultiplied_rgba(
+                rgba[0], rgba[1], rgba[2], rgba[3],
+            )]);
         Ok(self.rec.log(path, &p)?)
     }
 
     /// One polyline.
-    pub fn line_strip(&self, path: &str, points: &[[f32; 3]], rgba: [u8; 4], static_: bool) -> Result<()> {
-        let l = rerun::LineStrips3D::new([points.to_vec()])
-            .with_colors([rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])]);
+    pub fn line_strip(
+        &self,
+        path: &str,
+        points: &[[f32; 3]],
+        rgba: [u8; 4],
+        static_: bool,
+    ) -> Result<()> {
+        let l = rerun::LineStrips3D::new([points.to_vec()]).with_colors([
+            rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3]),
+        ]);
         if static_ {
             Ok(self.rec.log_static(path, &l)?)
         } else {
@@ -138,21 +196,32 @@ impl Viz {
     /// A `height x width` grid (row-major, row 0 at the top) as a viridis-coloured image.
     pub fn heatmap(&self, path: &str, values: &[f32], width: usize, height: usize) -> Result<()> {
         let rgb = heatmap_rgb(values, width, height);
-        Ok(self.rec.log(path, &rerun::Image::from_rgb24(rgb, [width as u32, height as u32]))?)
+        Ok(self.rec.log(
+            path,
+            &rerun::Image::from_rgb24(rgb, [width as u32, height as u32]),
+        )?)
     }
 
     /// Flushes everything to disk (and the live viewer) and returns the `.rrd` path.
     pub fn finish(self) -> Result<PathBuf> {
-        self.rec.flush_blocking().map_err(|e| anyhow::anyhow!("cannot flush {}: {e}", self.rrd.display()))?;
+        self.rec
+            .flush_blocking()
+            .map_err(|e| anyhow::anyhow!("cannot flush {}: {e}", self.rrd.display()))?;
         Ok(self.rrd)
     }
 }
 
 /// Viridis RGB bytes of a grid, scaled to its own min..max (non-finite cells black).
 pub fn heatmap_rgb(values: &[f32], width: usize, height: usize) -> Vec<u8> {
-    assert_eq!(values.len(), width * height, "heatmap: values must be width*height");
+    assert_eq!(
+        values.len(),
+        width * height,
+        "heatmap: values must be width*height"
+    );
     let finite = values.iter().copied().filter(|v| v.is_finite());
-    let (lo, hi) = finite.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = finite.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
     let span = if hi > lo { hi - lo } else { 1.0 };
     let mut out = Vec::with_capacity(values.len() * 3);
     for v in values {
@@ -169,9 +238,18 @@ pub fn heatmap_rgb(values: &[f32], width: usize, height: usize) -> Vec<u8> {
 /// Writes `bp` as a standalone blueprint file (`.rbl`) for `app_id`, loadable on any
 /// recording of that application in the viewer.
 pub fn write_blueprint_file(app_id: &'static str, bp: &Blueprint, path: &Path) -> Result<()> {
-    let rec = rerun::RecordingStreamBuilder::new(app_id).save(path).with_context(|| format!("cannot write {}", path.display()))?;
-    bp.send(&rec, BlueprintActivation { make_active: true, make_default: true })?;
-    rec.flush_blocking().map_err(|e| anyhow::anyhow!("cannot flush {}: {e}", path.display()))?;
+    let rec = rerun::RecordingStreamBuilder::new(app_id)
+        .save(path)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    bp.send(
+        &rec,
+        BlueprintActivation {
+            make_active: true,
+            make_default: true,
+        },
+    )?;
+    rec.flush_blocking()
+        .map_err(|e| anyhow::anyhow!("cannot flush {}: {e}", path.display()))?;
     Ok(())
 }
 
@@ -187,8 +265,16 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: [u8; 4]) -> Resul
     let (mut bc, mut bh, mut bq) = (Vec::new(), Vec::new(), Vec::new());
     for g in 0..m.ngeom as usize {
         // SAFETY: per-geom arrays have ngeom entries (size: 3·ngeom).
-        let (ty, size) =
-            unsafe { (*m.geom_type.add(g) as u32, [*m.geom_size.add(3 * g), *m.geom_size.add(3 * g + 1), *m.geom_size.add(3 * g + 2)]) };
+        let (ty, size) = unsafe {
+            (
+                *m.geom_type.add(g) as u32,
+                [
+                    *m.geom_size.add(3 * g),
+                    *m.geom_size.add(3 * g + 1),
+                    *m.geom_size.add(3 * g + 2),
+                ],
+            )
+        };
         let p = xpos[g];
         let r = xmat[g];
         let z = [r[2], r[5], r[8]];
@@ -221,8 +307,9 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: [u8; 4]) -> Resul
         viz.capsules(&format!("{path}/capsules"), &cf, &ct, &cr, rgba)?;
     }
     if !sc.is_empty() {
-        let pts =
-            rerun::Points3D::new(sc).with_radii(sr).with_colors([rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])]);
+        let pts = rerun::Points3D::new(sc).with_radii(sr).with_colors([
+            rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3]),
+        ]);
         viz.rec().log(format!("{path}/spheres"), &pts)?;
     }
     if !bc.is_empty() {

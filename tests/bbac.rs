@@ -10,7 +10,12 @@ use embodied::tensors::{matrix, to_vec};
 use rand::{rngs::StdRng, SeedableRng};
 
 fn tiny(hidden: Vec<usize>, ensemble: usize) -> AgentConfig {
-    AgentConfig { hidden, ensemble, batch_size: 64, ..AgentConfig::table_a6() }
+    AgentConfig {
+        hidden,
+        ensemble,
+        batch_size: 64,
+        ..AgentConfig::table_a6()
+    }
 }
 
 fn hand_batch(d: &Device) -> Batch {
@@ -30,7 +35,11 @@ fn hand_batch(d: &Device) -> Batch {
 fn critic_gradient_is_eq_3_23() {
     let d = Device::flex().autodiff();
     d.seed(4);
-    let cfg = AgentConfig { prior_scale: 10.0, reg_weight: 0.02, ..tiny(vec![5], 3) };
+    let cfg = AgentConfig {
+        prior_scale: 10.0,
+        reg_weight: 0.02,
+        ..tiny(vec![5], 3)
+    };
     let mut agent = Rpbbac::new(&cfg, 2, 1, true, &d);
     let batch = hand_batch(&d);
     // move ψ off its anchor so the prior term is not zero
@@ -48,12 +57,25 @@ fn critic_gradient_is_eq_3_23() {
     let b_now = to_vec(last.bias.val().inner());
     // anchors are flattened in visiting order: the output bias is the last tensor
     let init_anchor = to_vec(agent.anchor().last().unwrap().clone());
-    assert!(b_now.iter().zip(&init_anchor).any(|(b, a)| (b - a).abs() > 1e-6), "ψ moved off its anchor");
+    assert!(
+        b_now
+            .iter()
+            .zip(&init_anchor)
+            .any(|(b, a)| (b - a).abs() > 1e-6),
+        "ψ moved off its anchor"
+    );
     let s2l = cfg.prior_scale.powi(2) * cfg.reg_weight;
     for l in 0..3 {
-        let td: f64 = (0..3).map(|i| (q_vals[l * 3 + i] - y_vals[l * 3 + i]) as f64).sum::<f64>() / 3.0;
+        let td: f64 = (0..3)
+            .map(|i| (q_vals[l * 3 + i] - y_vals[l * 3 + i]) as f64)
+            .sum::<f64>()
+            / 3.0;
         let want = td + s2l * (b_now[l] - init_anchor[l]) as f64;
-        assert!((gb[l] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()), "member {l}: gradient {} vs eq. 3.23 {want}", gb[l]);
+        assert!(
+            (gb[l] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()),
+            "member {l}: gradient {} vs eq. 3.23 {want}",
+            gb[l]
+        );
         let alpha = 0.1;
         let stepped = b_now[l] as f64 - alpha * gb[l] as f64;
         let by_hand = b_now[l] as f64 - alpha * (td + s2l * (b_now[l] - init_anchor[l]) as f64);
@@ -61,7 +83,10 @@ fn critic_gradient_is_eq_3_23() {
     }
     // the prior term: zero at the anchor (where every critic starts), positive away from it
     let fresh = Rpbbac::new(&cfg, 2, 1, true, &d);
-    assert_eq!(sq_distance(fresh.critic(), fresh.anchor()).into_scalar::<f32>(), 0.0);
+    assert_eq!(
+        sq_distance(fresh.critic(), fresh.anchor()).into_scalar::<f32>(),
+        0.0
+    );
     assert!(sq_distance(agent.critic(), agent.anchor()).into_scalar::<f32>() > 0.0);
     assert_eq!(flat_params(agent.critic()).len(), agent.anchor().len());
 }
@@ -71,9 +96,21 @@ fn critic_gradient_is_eq_3_23() {
 #[test]
 fn every_learner_solves_a_one_step_bandit() {
     let d = Device::flex().autodiff();
-    for algo in [Algo::Sac, Algo::SacStar, Algo::SacIcm, Algo::Rpbbac, Algo::Bac] {
+    for algo in [
+        Algo::Sac,
+        Algo::SacStar,
+        Algo::SacIcm,
+        Algo::Rpbbac,
+        Algo::Bac,
+    ] {
         d.seed(7);
-        let mut cfg = AgentConfig { lr: 3e-3, init_alpha: 0.05, prior_scale: 1.0, reg_weight: 1e-3, ..tiny(vec![32, 32], 4) };
+        let mut cfg = AgentConfig {
+            lr: 3e-3,
+            init_alpha: 0.05,
+            prior_scale: 1.0,
+            reg_weight: 1e-3,
+            ..tiny(vec![32, 32], 4)
+        };
         // curiosity pays for novel (s, a): keep it small next to the bandit's reward
         cfg.icm.eta = 0.01;
         let mut agent = bbac::build(algo, &cfg, 1, 1, &d);
@@ -89,12 +126,19 @@ fn every_learner_solves_a_one_step_bandit() {
             assert!(s.critic_loss.is_finite(), "{algo:?}: loss {s:?}");
         }
         let a = agent.act_greedy(&[0.0])[0];
-        assert!((a - 0.5).abs() < 0.15, "{algo:?}: greedy action {a}, want 0.5");
+        assert!(
+            (a - 0.5).abs() < 0.15,
+            "{algo:?}: greedy action {a}, want 0.5"
+        );
     }
 }
 
 fn tiny_run(out: &std::path::Path, algo: &str, extra: &[&str]) -> std::process::Output {
-    let mut args: Vec<String> = vec!["runs/bbac/cartpole.toml".into(), "--out".into(), out.display().to_string()];
+    let mut args: Vec<String> = vec![
+        "runs/bbac/cartpole.toml".into(),
+        "--out".into(),
+        out.display().to_string(),
+    ];
     for s in [
         format!("algo=\"{algo}\""),
         "seeds=[0, 1]".into(),
@@ -129,8 +173,15 @@ fn bbac_binary_summary_pictures_and_exact_resume() {
     let full = dir.path().join("full");
     let o = tiny_run(&full, "rpbbac", &[]);
     assert!(o.status.success(), "{}", text(&o));
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(full.join("summary.json")).unwrap()).unwrap();
-    for k in ["solved_seeds", "n_seeds", "final_return_mean", "final_return_std", "env_steps"] {
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(full.join("summary.json")).unwrap()).unwrap();
+    for k in [
+        "solved_seeds",
+        "n_seeds",
+        "final_return_mean",
+        "final_return_std",
+        "env_steps",
+    ] {
         assert!(s.get(k).is_some(), "summary.json lacks `{k}`: {s}");
     }
     assert_eq!(s["n_seeds"], 2);
@@ -152,16 +203,26 @@ fn bbac_binary_summary_pictures_and_exact_resume() {
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("resuming from"), "{}", text(&o));
     for seed in ["seed0", "seed1"] {
-        assert_eq!(metrics_without_wall_time(&full.join(seed)), metrics_without_wall_time(&part.join(seed)), "{seed}");
+        assert_eq!(
+            metrics_without_wall_time(&full.join(seed)),
+            metrics_without_wall_time(&part.join(seed)),
+            "{seed}"
+        );
     }
     // the comparison table reads the summaries of several runs
     let sac = dir.path().join("sac");
     let o = tiny_run(&sac, "sac_icm", &[]);
     assert!(o.status.success(), "{}", text(&o));
-    let o = common::run(env!("CARGO_BIN_EXE_embodied"), &["bbac-table", full.to_str().unwrap(), sac.to_str().unwrap()]);
+    let o = common::run(
+        env!("CARGO_BIN_EXE_embodied"),
+        &["bbac-table", full.to_str().unwrap(), sac.to_str().unwrap()],
+    );
     assert!(o.status.success(), "{}", text(&o));
     let t = text(&o);
-    assert!(t.contains("| rpbbac | ") && t.contains("| sac_icm | "), "{t}");
+    assert!(
+        t.contains("| rpbbac | ") && t.contains("| sac_icm | "),
+        "{t}"
+    );
     assert!(full.join("comparison.png").exists());
 }
 

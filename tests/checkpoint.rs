@@ -6,8 +6,17 @@ use embodied::run::{latest_checkpoint, save_checkpoint};
 use embodied::tensors::{matrix, to_vec};
 use models::MlpConfig;
 
-fn step(model: models::Mlp, optim: &mut burn::optim::ModuleOptimizer, device: &Device) -> models::Mlp {
-    let x = matrix((0..40).map(|i| (i as f32 * 0.37).sin()).collect(), 8, 5, device);
+fn step(
+    model: models::Mlp,
+    optim: &mut burn::optim::ModuleOptimizer,
+    device: &Device,
+) -> models::Mlp {
+    let x = matrix(
+        (0..40).map(|i| (i as f32 * 0.37).sin()).collect(),
+        8,
+        5,
+        device,
+    );
     let loss = model.forward(x).square().mean();
     let grads = GradientsParams::from_grads(loss.backward(), &model);
     optim.step(1e-2, model, grads)
@@ -25,8 +34,13 @@ fn module_and_optimizer_round_trip_restores_identical_outputs() {
 
         let dir = tempfile::tempdir().unwrap();
         save_checkpoint(dir.path(), 1, 0, |d| {
-            model.clone().save_file(d.join("m.bpk")).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            optim.save(d.join("o.bpk")).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            model
+                .clone()
+                .save_file(d.join("m.bpk"))
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            optim
+                .save(d.join("o.bpk"))
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
             Ok(())
         })
         .unwrap();
@@ -37,11 +51,19 @@ fn module_and_optimizer_round_trip_restores_identical_outputs() {
         let mut restored = cfg.init(&device).load_file(ck.join("m.bpk"));
         let mut restored_optim = AdamConfig::new().init().load(ck.join("o.bpk")).unwrap();
         let x = matrix((0..20).map(|i| i as f32 / 7.0).collect(), 4, 5, &device);
-        assert_eq!(to_vec(model.forward(x.clone())), to_vec(restored.forward(x.clone())), "{backend:?}: forward differs");
+        assert_eq!(
+            to_vec(model.forward(x.clone())),
+            to_vec(restored.forward(x.clone())),
+            "{backend:?}: forward differs"
+        );
 
         // and the optimiser continues identically (Adam moments and step count restored)
         model = step(model, &mut optim, &device);
         restored = step(restored, &mut restored_optim, &device);
-        assert_eq!(to_vec(model.forward(x.clone())), to_vec(restored.forward(x)), "{backend:?}: next step differs");
+        assert_eq!(
+            to_vec(model.forward(x.clone())),
+            to_vec(restored.forward(x)),
+            "{backend:?}: next step differs"
+        );
     }
 }

@@ -9,40 +9,73 @@ fn resume_after_interruption_reproduces_the_uninterrupted_run() {
     let full = dir.path().join("full");
     let o = tiny_demo(&full, &[]);
     assert!(o.status.success(), "{}", text(&o));
-    for f in ["config.toml", "metrics.csv", "summary.json", "recording.rrd", "checkpoints/latest", "plots/losses_train_mse.png"] {
+    for f in [
+        "config.toml",
+        "metrics.csv",
+        "summary.json",
+        "recording.rrd",
+        "checkpoints/latest",
+        "plots/losses_train_mse.png",
+    ] {
         assert!(full.join(f).exists(), "missing {f}");
     }
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(full.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(full.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["dynamics_model"]["steps_done"], 300);
-    let eval = summary["dynamics_model"]["final_eval_loss"].as_f64().unwrap();
-    let base = summary["dynamics_model"]["zero_change_eval_loss"].as_f64().unwrap();
-    assert!(eval < 0.1 * base, "the fitted model beats predicting no change: {eval} vs {base}");
+    let eval = summary["dynamics_model"]["final_eval_loss"]
+        .as_f64()
+        .unwrap();
+    let base = summary["dynamics_model"]["zero_change_eval_loss"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        eval < 0.1 * base,
+        "the fitted model beats predicting no change: {eval} vs {base}"
+    );
 
     let part = dir.path().join("part");
     let o = tiny_demo(&part, &["--stop-after", "170"]);
     assert_eq!(o.status.code(), Some(130), "{}", text(&o));
-    assert!(!part.join("summary.json").exists(), "an interrupted run writes no summary");
-    assert_eq!(std::fs::read_to_string(part.join("checkpoints/latest")).unwrap(), "step_000000170");
+    assert!(
+        !part.join("summary.json").exists(),
+        "an interrupted run writes no summary"
+    );
+    assert_eq!(
+        std::fs::read_to_string(part.join("checkpoints/latest")).unwrap(),
+        "step_000000170"
+    );
     let o = tiny_demo(&part, &["--resume"]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("resuming from"), "{}", text(&o));
-    assert_eq!(metrics_without_wall_time(&full), metrics_without_wall_time(&part));
+    assert_eq!(
+        metrics_without_wall_time(&full),
+        metrics_without_wall_time(&part)
+    );
 
     // a fresh run into a folder that holds one is refused, not overwritten
     let o = tiny_demo(&full, &[]);
-    assert!(!o.status.success() && text(&o).contains("--resume"), "{}", text(&o));
+    assert!(
+        !o.status.success() && text(&o).contains("--resume"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]
 fn same_seed_same_numbers_and_ndarray_backend_works() {
     let dir = tempfile::tempdir().unwrap();
-    let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
     assert!(tiny_demo(&a, &[]).status.success());
     assert!(tiny_demo(&b, &[]).status.success());
     assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
     let o = tiny_demo(&c, &["--device", "ndarray"]);
     assert!(o.status.success(), "{}", text(&o));
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(c.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(c.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["device"], "ndarray");
 }
 
@@ -51,7 +84,10 @@ fn sigint_writes_a_checkpoint_and_exits_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sig");
     let mut args: Vec<String> = vec!["--out".into(), out.display().to_string()];
-    for s in common::TINY_DEMO.iter().filter(|s| !s.starts_with("model.steps")) {
+    for s in common::TINY_DEMO
+        .iter()
+        .filter(|s| !s.starts_with("model.steps"))
+    {
         args.push("--set".into());
         args.push(s.to_string());
     }
@@ -68,7 +104,10 @@ fn sigint_writes_a_checkpoint_and_exits_cleanly() {
         assert!(t0.elapsed().as_secs() < 120, "no checkpoint within 120 s");
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    let ok = std::process::Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    let ok = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
     assert!(ok.success());
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130), "{}", text(&o));

@@ -9,29 +9,46 @@ use embodied::experiments::track::{self, TrackConfig};
 use envs::motion::{clips_in, Motion};
 
 fn motions() -> Option<PathBuf> {
-    let dir = std::env::var_os("EMBODIED_MOTIONS").map(PathBuf::from).unwrap_or_else(|| common::root().join("../shared/motions/cmu"));
+    let dir = std::env::var_os("EMBODIED_MOTIONS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| common::root().join("../shared/motions/cmu"));
     if dir.is_dir() {
         Some(dir)
     } else {
-        eprintln!("SKIPPED: no motion clips at {} (set EMBODIED_MOTIONS to the CMU keyframe folder)", dir.display());
+        eprintln!(
+            "SKIPPED: no motion clips at {} (set EMBODIED_MOTIONS to the CMU keyframe folder)",
+            dir.display()
+        );
         None
     }
 }
 
 fn config() -> TrackConfig {
-    embodied::config::load(&common::root().join(track::DEFAULT_CONFIG), &[]).unwrap().config
+    embodied::config::load(&common::root().join(track::DEFAULT_CONFIG), &[])
+        .unwrap()
+        .config
 }
 
 #[test]
 fn every_shared_clip_loads_with_its_frame_count() {
     let Some(dir) = motions() else { return };
-    let expected =
-        [("jump", 121), ("spin_kick", 115), ("cartwheel1", 78), ("crouch_flip", 145), ("monkey_flip", 260), ("run", 39), ("walk", 510)];
+    let expected = [
+        ("jump", 121),
+        ("spin_kick", 115),
+        ("cartwheel1", 78),
+        ("crouch_flip", 145),
+        ("monkey_flip", 260),
+        ("run", 39),
+        ("walk", 510),
+    ];
     let clips = clips_in(&dir).unwrap();
     assert_eq!(clips.len(), 7);
     for c in clips {
         let m = Motion::load(&c).unwrap();
-        let (_, n) = expected.iter().find(|(name, _)| *name == m.name).unwrap_or_else(|| panic!("unexpected clip {}", m.name));
+        let (_, n) = expected
+            .iter()
+            .find(|(name, _)| *name == m.name)
+            .unwrap_or_else(|| panic!("unexpected clip {}", m.name));
         assert_eq!(m.len(), *n, "{}", m.name);
         assert_eq!(m.qpos0.as_ref().map(Vec::len), Some(28));
         assert_eq!(m.qvel0.as_ref().map(Vec::len), Some(27));
@@ -56,23 +73,50 @@ fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
     let tmp = tempfile::tempdir().unwrap();
     let walk = dir.join("CMU-CMU-137-137_40_poses.xml");
     let out = tmp.path().join("ilqg");
-    let o = run(env!("CARGO_BIN_EXE_track"), &["--motion", walk.to_str().unwrap(), "--seconds", "0.4", "--out", out.to_str().unwrap()]);
+    let o = run(
+        env!("CARGO_BIN_EXE_track"),
+        &[
+            "--motion",
+            walk.to_str().unwrap(),
+            "--seconds",
+            "0.4",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
     assert!(o.status.success(), "{}", text(&o));
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let walk_s = &s["clips"]["walk"];
     assert_eq!(walk_s["planner"], "ilqg");
     assert!(walk_s["mpjpe_g"].as_f64().unwrap() < 0.08, "{walk_s}");
     assert_eq!(walk_s["success_max_0_5"], true);
-    for f in ["metrics.csv", "recording.rrd", "results.csv", "per_clip_errors.csv", "success_vs_tau.csv", "plots/success_vs_tau.png"] {
+    for f in [
+        "metrics.csv",
+        "recording.rrd",
+        "results.csv",
+        "per_clip_errors.csv",
+        "success_vs_tau.csv",
+        "plots/success_vs_tau.png",
+    ] {
         assert!(out.join(f).exists(), "missing {f}");
     }
     let out = tmp.path().join("sampling");
     let o = run(
         env!("CARGO_BIN_EXE_track"),
-        &["runs/track/sampling.toml", "--motion", "walk", "--seconds", "0.2", "--out", out.to_str().unwrap()],
+        &[
+            "runs/track/sampling.toml",
+            "--motion",
+            "walk",
+            "--seconds",
+            "0.2",
+            "--out",
+            out.to_str().unwrap(),
+        ],
     );
     assert!(o.status.success(), "{}", text(&o));
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["clips"]["walk"]["planner"], "sampling");
 }
 
@@ -82,11 +126,35 @@ fn bad_motion_inputs_are_clear_errors() {
     let bad = tmp.path().join("bad.xml");
     std::fs::write(&bad, "<mujoco><keyframe><key name=\"x_1\" mpos=\"1 2 3\"/><key name=\"x_2\" mpos=\"1 2 3\"/></keyframe></mujoco>")
         .unwrap();
-    let o = run(env!("CARGO_BIN_EXE_track"), &["--motion", bad.to_str().unwrap(), "--out", tmp.path().join("o").to_str().unwrap()]);
+    let o = run(
+        env!("CARGO_BIN_EXE_track"),
+        &[
+            "--motion",
+            bad.to_str().unwrap(),
+            "--out",
+            tmp.path().join("o").to_str().unwrap(),
+        ],
+    );
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(text(&o).contains("bad.xml") && text(&o).contains("expected 48"), "{}", text(&o));
-    let o = run(env!("CARGO_BIN_EXE_track"), &["--motion", "no_such_clip", "--out", tmp.path().join("p").to_str().unwrap()]);
-    assert!(!o.status.success() && text(&o).contains("no_such_clip"), "{}", text(&o));
+    assert!(
+        text(&o).contains("bad.xml") && text(&o).contains("expected 48"),
+        "{}",
+        text(&o)
+    );
+    let o = run(
+        env!("CARGO_BIN_EXE_track"),
+        &[
+            "--motion",
+            "no_such_clip",
+            "--out",
+            tmp.path().join("p").to_str().unwrap(),
+        ],
+    );
+    assert!(
+        !o.status.success() && text(&o).contains("no_such_clip"),
+        "{}",
+        text(&o)
+    );
     assert!(!text(&o).contains("panicked"));
 }
 
@@ -120,7 +188,8 @@ fn async_mode_and_a_custom_site_map_run() {
         ],
     );
     assert!(o.status.success(), "{}", text(&o));
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["mode"], "async");
     assert_eq!(s["config"]["site_map"].as_object().unwrap().len(), 5);
     let w = &s["clips"]["walk"];
@@ -142,7 +211,11 @@ fn async_mode_and_a_custom_site_map_run() {
         ],
     );
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(text(&o).contains("no site named 'no_such_site'"), "{}", text(&o));
+    assert!(
+        text(&o).contains("no site named 'no_such_site'"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]
@@ -152,7 +225,17 @@ fn sync_mode_is_deterministic() {
     let walk = dir.join("CMU-CMU-137-137_40_poses.xml");
     let errors = |name: &str| -> Vec<String> {
         let out = tmp.path().join(name);
-        let o = run(env!("CARGO_BIN_EXE_track"), &["--motion", walk.to_str().unwrap(), "--seconds", "0.2", "--out", out.to_str().unwrap()]);
+        let o = run(
+            env!("CARGO_BIN_EXE_track"),
+            &[
+                "--motion",
+                walk.to_str().unwrap(),
+                "--seconds",
+                "0.2",
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        );
         assert!(o.status.success(), "{}", text(&o));
         // step, errors/mean, errors/max, cost/total (not the wall-time or timing columns)
         std::fs::read_to_string(out.join("metrics.csv"))

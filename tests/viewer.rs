@@ -9,7 +9,9 @@ use common::{text, tiny_demo};
 fn viewer() -> Option<std::path::PathBuf> {
     let v = embodied::viz::viewer_executable();
     if v.is_none() {
-        eprintln!("SKIPPED: no rerun viewer (run scripts/setup.sh or pip install rerun-sdk==0.36.3)");
+        eprintln!(
+            "SKIPPED: no rerun viewer (run scripts/setup.sh or pip install rerun-sdk==0.36.3)"
+        );
     }
     v
 }
@@ -21,27 +23,55 @@ fn recording_and_blueprint_files_verify() {
     let out = dir.path().join("run");
     let o = tiny_demo(&out, &[]);
     assert!(o.status.success(), "{}", text(&o));
-    let v = Command::new(&rerun).args(["rrd", "verify"]).arg(out.join("recording.rrd")).output().unwrap();
+    let v = Command::new(&rerun)
+        .args(["rrd", "verify"])
+        .arg(out.join("recording.rrd"))
+        .output()
+        .unwrap();
     assert!(v.status.success(), "rrd verify: {}", text(&v));
-    let s = Command::new(&rerun).args(["rrd", "stats"]).arg(out.join("recording.rrd")).output().unwrap();
+    let s = Command::new(&rerun)
+        .args(["rrd", "stats"])
+        .arg(out.join("recording.rrd"))
+        .output()
+        .unwrap();
     assert!(s.status.success(), "rrd stats: {}", text(&s));
 
     // the shipped layout file is a valid blueprint, and `embodied blueprints` regenerates it
     let bp = dir.path().join("bp");
-    let o = common::run(env!("CARGO_BIN_EXE_embodied"), &["blueprints", "--out", bp.to_str().unwrap()]);
+    let o = common::run(
+        env!("CARGO_BIN_EXE_embodied"),
+        &["blueprints", "--out", bp.to_str().unwrap()],
+    );
     assert!(o.status.success(), "{}", text(&o));
-    for f in [bp.join("demo.rbl"), common::root().join("rerun_blueprints/demo.rbl")] {
-        let s = Command::new(&rerun).args(["rrd", "stats"]).arg(&f).output().unwrap();
-        assert!(s.status.success(), "rrd stats {}: {}", f.display(), text(&s));
+    for f in [
+        bp.join("demo.rbl"),
+        common::root().join("rerun_blueprints/demo.rbl"),
+    ] {
+        let s = Command::new(&rerun)
+            .args(["rrd", "stats"])
+            .arg(&f)
+            .output()
+            .unwrap();
+        assert!(
+            s.status.success(),
+            "rrd stats {}: {}",
+            f.display(),
+            text(&s)
+        );
     }
 }
 
 #[test]
 fn headless_screenshot_draws_the_recording() {
     let Some(rerun) = viewer() else { return };
-    let vulkan = ["/usr/share/vulkan/icd.d/lvp_icd.x86_64.json", "/usr/share/vulkan/icd.d/lvp_icd.json"];
+    let vulkan = [
+        "/usr/share/vulkan/icd.d/lvp_icd.x86_64.json",
+        "/usr/share/vulkan/icd.d/lvp_icd.json",
+    ];
     if !vulkan.iter().any(|p| std::path::Path::new(p).exists()) {
-        eprintln!("SKIPPED: no Mesa Vulkan driver (apt-get install mesa-vulkan-drivers libvulkan1)");
+        eprintln!(
+            "SKIPPED: no Mesa Vulkan driver (apt-get install mesa-vulkan-drivers libvulkan1)"
+        );
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -61,5 +91,9 @@ fn headless_screenshot_draws_the_recording() {
     let png = std::fs::read(&shot).expect("screenshot written");
     assert_eq!(&png[1..4], b"PNG");
     // a drawn frame is not one flat colour: decode the size from the header and check variety
-    assert!(png.len() > 20_000, "screenshot suspiciously small ({} bytes): nothing drawn?", png.len());
+    assert!(
+        png.len() > 20_000,
+        "screenshot suspiciously small ({} bytes): nothing drawn?",
+        png.len()
+    );
 }

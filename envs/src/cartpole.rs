@@ -42,7 +42,13 @@ pub struct CartpoleConfig {
 
 impl Default for CartpoleConfig {
     fn default() -> Self {
-        Self { reward: CartpoleReward::SparseA30, init_noise: 0.0, max_episode_steps: 1000, frame_skip: 1, model: None }
+        Self {
+            reward: CartpoleReward::SparseA30,
+            init_noise: 0.0,
+            max_episode_steps: 1000,
+            frame_skip: 1,
+            model: None,
+        }
     }
 }
 
@@ -61,7 +67,10 @@ pub struct Cartpole {
 impl Cartpole {
     /// Loads the model and builds the env; call [`Env::reset`] before stepping.
     pub fn new(cfg: CartpoleConfig) -> Result<Self, EnvError> {
-        let path = cfg.model.clone().unwrap_or_else(|| assets::path("cartpole.xml"));
+        let path = cfg
+            .model
+            .clone()
+            .unwrap_or_else(|| assets::path("cartpole.xml"));
         let sim = Sim::from_xml(&path)?;
         let (nq, nv, nu, _) = sim.dims();
         if (nq, nv, nu) != (2, 2, 1) {
@@ -78,7 +87,10 @@ impl Cartpole {
             steps: 0,
             started: false,
             done: false,
-            obs_space: Space::Box(BoxSpace::new(vec![-inf, -1.0, -1.0, -inf, -inf], vec![inf, 1.0, 1.0, inf, inf])),
+            obs_space: Space::Box(BoxSpace::new(
+                vec![-inf, -1.0, -1.0, -inf, -inf],
+                vec![inf, 1.0, 1.0, inf, inf],
+            )),
             act_space: Space::Box(BoxSpace::uniform(1, -1.0, 1.0)),
         })
     }
@@ -91,7 +103,13 @@ impl Cartpole {
     /// `[x, cos θ, sin θ, ẋ, θ̇]` of the current state.
     pub fn observation(&self) -> Vec<f32> {
         let (q, v) = (self.sim.data().qpos(), self.sim.data().qvel());
-        vec![q[0] as f32, q[1].cos() as f32, q[1].sin() as f32, v[0] as f32, v[1] as f32]
+        vec![
+            q[0] as f32,
+            q[1].cos() as f32,
+            q[1].sin() as f32,
+            v[0] as f32,
+            v[1] as f32,
+        ]
     }
 
     /// The reward of the current state after action `u`.
@@ -163,10 +181,17 @@ impl Env for Cartpole {
         self.sim.reset();
         let mut noise = [0.0; 4];
         if self.cfg.init_noise > 0.0 {
-            let n = Normal::new(0.0, self.cfg.init_noise).expect("init_noise is validated as finite and >= 0");
+            let n = Normal::new(0.0, self.cfg.init_noise)
+                .expect("init_noise is validated as finite and >= 0");
             noise = [(); 4].map(|_| n.sample(&mut self.rng));
         }
-        let state = [0.0, noise[0], std::f64::consts::PI + noise[1], noise[2], noise[3]];
+        let state = [
+            0.0,
+            noise[0],
+            std::f64::consts::PI + noise[1],
+            noise[2],
+            noise[3],
+        ];
         self.sim.set_state(&state);
         self.steps = 0;
         self.started = true;
@@ -181,7 +206,13 @@ impl Env for Cartpole {
         let reward = self.reward(u);
         let truncated = self.steps >= self.cfg.max_episode_steps;
         self.done = truncated;
-        Ok(Step { obs: self.observation(), reward, terminated: false, truncated, info: vec![("ctrl_cost", -0.1 * u.abs())] })
+        Ok(Step {
+            obs: self.observation(),
+            reward,
+            terminated: false,
+            truncated,
+            info: vec![("ctrl_cost", -0.1 * u.abs())],
+        })
     }
 }
 
@@ -194,7 +225,10 @@ mod tests {
     fn starts_hanging_down_and_still() {
         let mut env = Cartpole::new(CartpoleConfig::default()).unwrap();
         let o = env.reset(Some(0)).unwrap();
-        assert!((o[1] + 1.0).abs() < 1e-6 && o[2].abs() < 1e-6, "cos θ = -1 at the start: {o:?}");
+        assert!(
+            (o[1] + 1.0).abs() < 1e-6 && o[2].abs() < 1e-6,
+            "cos θ = -1 at the start: {o:?}"
+        );
         assert_eq!((o[0], o[3], o[4]), (0.0, 0.0, 0.0));
         assert_eq!(env.sim().timestep(), 0.01);
     }
@@ -245,8 +279,12 @@ mod tests {
             let e = Vector4::ith(j, h);
             a.set_column(j, &((next(e, 0.0) - next(-e, 0.0)) / (2.0 * h)));
         }
-        let b: Matrix4x1<f64> = (next(Vector4::zeros(), h) - next(Vector4::zeros(), -h)) / (2.0 * h);
-        let (q, r) = (Matrix4::from_diagonal(&Vector4::new(10.0, 10.0, 1.0, 1.0)), Matrix1::new(1.0));
+        let b: Matrix4x1<f64> =
+            (next(Vector4::zeros(), h) - next(Vector4::zeros(), -h)) / (2.0 * h);
+        let (q, r) = (
+            Matrix4::from_diagonal(&Vector4::new(10.0, 10.0, 1.0, 1.0)),
+            Matrix1::new(1.0),
+        );
         let mut p = q;
         for _ in 0..5000 {
             let k = (r + b.transpose() * p * b).try_inverse().unwrap() * b.transpose() * p * a;
@@ -257,9 +295,13 @@ mod tests {
         let (inertia, mgl) = (0.1 / 3.0, 0.1 * 9.81 * 0.5);
         let (mut first, mut paid) = (None, 0);
         for t in 0..1000 {
-            let (qp, qv) = (env.sim.data().qpos().to_vec(), env.sim.data().qvel().to_vec());
+            let (qp, qv) = (
+                env.sim.data().qpos().to_vec(),
+                env.sim.data().qvel().to_vec(),
+            );
             let (x, th, xd, thd) = (qp[0], qp[1], qv[0], qv[1]);
-            let err = (th + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+            let err = (th + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+                - std::f64::consts::PI;
             let u = if err.cos() > 0.8 {
                 -(k * Vector4::new(x, err, xd, thd))[0]
             } else {
@@ -273,13 +315,20 @@ mod tests {
                 first.get_or_insert(t);
             }
         }
-        assert!(paid >= 100, "the bonus was paid on {paid} steps (first at {first:?}); the swing-up failed");
+        assert!(
+            paid >= 100,
+            "the bonus was paid on {paid} steps (first at {first:?}); the swing-up failed"
+        );
         eprintln!("swing-up: bonus from step {first:?}, paid on {paid} of 1000 steps");
     }
 
     #[test]
     fn stays_finite_for_10k_random_steps() {
-        let mut env = Cartpole::new(CartpoleConfig { init_noise: 0.01, ..Default::default() }).unwrap();
+        let mut env = Cartpole::new(CartpoleConfig {
+            init_noise: 0.01,
+            ..Default::default()
+        })
+        .unwrap();
         let mut rng = StdRng::seed_from_u64(1);
         env.reset(Some(1)).unwrap();
         for _ in 0..10_000 {
@@ -287,7 +336,11 @@ mod tests {
             let s = env.step(&a).unwrap();
             assert!(s.obs.iter().all(|v| v.is_finite()));
             // the slider limit is soft (solreflimit 0.08 s): a few cm of overshoot, no more
-            assert!(s.obs[0].abs() <= 1.9, "the slider limit holds the cart: x = {}", s.obs[0]);
+            assert!(
+                s.obs[0].abs() <= 1.9,
+                "the slider limit holds the cart: x = {}",
+                s.obs[0]
+            );
             if s.truncated {
                 env.reset(None).unwrap();
             }

@@ -21,7 +21,9 @@ pub fn check_env(env: &mut dyn Env, episodes: usize, max_steps: usize) -> Result
         let mut rng = StdRng::seed_from_u64(seed);
         let mut out = vec![(env.reset(Some(seed)).map_err(|e| e.to_string())?, 0.0)];
         for _ in 0..50 {
-            let s = env.step(&act_space.sample(&mut rng)).map_err(|e| e.to_string())?;
+            let s = env
+                .step(&act_space.sample(&mut rng))
+                .map_err(|e| e.to_string())?;
             let end = s.terminated || s.truncated;
             out.push((s.obs, s.reward));
             if end {
@@ -36,7 +38,9 @@ pub fn check_env(env: &mut dyn Env, episodes: usize, max_steps: usize) -> Result
 
     let mut rng = StdRng::seed_from_u64(0);
     for ep in 0..episodes {
-        let obs = env.reset(Some(ep as u64)).map_err(|e| format!("{id}: reset failed: {e}"))?;
+        let obs = env
+            .reset(Some(ep as u64))
+            .map_err(|e| format!("{id}: reset failed: {e}"))?;
         if !obs_space.contains(&obs) {
             return fail(format!("reset observation {obs:?} not in {obs_space}"));
         }
@@ -46,9 +50,14 @@ pub fn check_env(env: &mut dyn Env, episodes: usize, max_steps: usize) -> Result
             if !act_space.contains(&a) {
                 return fail(format!("sampled action {a:?} not in {act_space}"));
             }
-            let s = env.step(&a).map_err(|e| format!("{id}: step {t} failed: {e}"))?;
+            let s = env
+                .step(&a)
+                .map_err(|e| format!("{id}: step {t} failed: {e}"))?;
             if !obs_space.contains(&s.obs) {
-                return fail(format!("step {t}: observation {:?} not in {obs_space}", s.obs));
+                return fail(format!(
+                    "step {t}: observation {:?} not in {obs_space}",
+                    s.obs
+                ));
             }
             if !s.reward.is_finite() {
                 return fail(format!("step {t}: reward {} is not finite", s.reward));
@@ -57,30 +66,49 @@ pub fn check_env(env: &mut dyn Env, episodes: usize, max_steps: usize) -> Result
                 return fail(format!("step {t}: terminated and truncated both set"));
             }
             if s.truncated && t != env.max_episode_steps() {
-                return fail(format!("step {t}: truncated before the limit {}", env.max_episode_steps()));
+                return fail(format!(
+                    "step {t}: truncated before the limit {}",
+                    env.max_episode_steps()
+                ));
             }
             if !s.terminated && !s.truncated && t == env.max_episode_steps() {
-                return fail(format!("step {t}: the time limit passed without truncation"));
+                return fail(format!(
+                    "step {t}: the time limit passed without truncation"
+                ));
             }
             if s.terminated || s.truncated {
                 ended = true;
                 break;
             }
         }
-        if ended && !matches!(env.step(&act_space.sample(&mut rng)), Err(EnvError::NeedsReset(_))) {
+        if ended
+            && !matches!(
+                env.step(&act_space.sample(&mut rng)),
+                Err(EnvError::NeedsReset(_))
+            )
+        {
             return fail("step after the episode ended did not ask for a reset".into());
         }
     }
 
     env.reset(Some(0)).map_err(|e| e.to_string())?;
     let bad = match &act_space {
-        Space::Box(b) => b.high.iter().map(|h| if h.is_finite() { h + 1.0 } else { f32::NAN }).collect(),
+        Space::Box(b) => b
+            .high
+            .iter()
+            .map(|h| if h.is_finite() { h + 1.0 } else { f32::NAN })
+            .collect(),
         Space::Discrete(d) => vec![d.n as f32],
     };
     if !matches!(env.step(&bad), Err(EnvError::InvalidAction { .. })) {
-        return fail(format!("action {bad:?} outside {act_space} was not rejected"));
+        return fail(format!(
+            "action {bad:?} outside {act_space} was not rejected"
+        ));
     }
-    if !matches!(env.step(&vec![0.0; act_space.dim() + 1]), Err(EnvError::InvalidAction { .. })) {
+    if !matches!(
+        env.step(&vec![0.0; act_space.dim() + 1]),
+        Err(EnvError::InvalidAction { .. })
+    ) {
         return fail("an action of the wrong length was not rejected".into());
     }
     Ok(())
@@ -94,8 +122,17 @@ mod tests {
     #[test]
     fn every_env_passes_the_checker() {
         check_env(&mut MountainCarContinuous::new(), 3, 1000).unwrap();
-        check_env(&mut Cartpole::new(CartpoleConfig::default()).unwrap(), 2, 1000).unwrap();
-        let noisy = CartpoleConfig { init_noise: 0.01, max_episode_steps: 200, ..Default::default() };
+        check_env(
+            &mut Cartpole::new(CartpoleConfig::default()).unwrap(),
+            2,
+            1000,
+        )
+        .unwrap();
+        let noisy = CartpoleConfig {
+            init_noise: 0.01,
+            max_episode_steps: 200,
+            ..Default::default()
+        };
         check_env(&mut Cartpole::new(noisy).unwrap(), 2, 1000).unwrap();
     }
 

@@ -93,7 +93,12 @@ pub trait Env {
 
 /// The checks every env's `step` starts with: an episode is running (`started` and not
 /// `done`) and `action` lies in `space`.
-pub fn check_step(started: bool, done: bool, space: &Space, action: &[f32]) -> Result<(), EnvError> {
+pub fn check_step(
+    started: bool,
+    done: bool,
+    space: &Space,
+    action: &[f32],
+) -> Result<(), EnvError> {
     if !started {
         return Err(EnvError::NeedsReset("before the first reset"));
     }
@@ -108,6 +113,9 @@ pub fn check_action(space: &Space, action: &[f32]) -> Result<(), EnvError> {
     if space.contains(action) {
         Ok(())
     } else {
-        Err(EnvError::InvalidAction { action: action.to_vec(), space: space.to_string() })
+        Err(EnvError::InvalidAction {
+            action: action.to_vec(),
+            space: space.to_string(),
+        })
     }
 }

@@ -47,7 +47,10 @@ impl MountainCarContinuous {
             done: false,
             started: false,
             rng: StdRng::seed_from_u64(0),
-            obs_space: Space::Box(BoxSpace::new(vec![MIN_POSITION, -MAX_SPEED], vec![MAX_POSITION, MAX_SPEED])),
+            obs_space: Space::Box(BoxSpace::new(
+                vec![MIN_POSITION, -MAX_SPEED],
+                vec![MAX_POSITION, MAX_SPEED],
+            )),
             act_space: Space::Box(BoxSpace::uniform(1, -1.0, 1.0)),
         }
     }
@@ -117,7 +120,10 @@ impl Env for MountainCarContinuous {
             reward,
             terminated,
             truncated,
-            info: vec![("ctrl_cost", ctrl_cost), ("goal", if terminated { 100.0 } else { 0.0 })],
+            info: vec![
+                ("ctrl_cost", ctrl_cost),
+                ("goal", if terminated { 100.0 } else { 0.0 }),
+            ],
         })
     }
 }
@@ -133,7 +139,11 @@ mod tests {
         // x' = -0.5 + 0.00132315700 = -0.49867684300
         let (s, r, t) = MountainCarContinuous::transition([-0.5, 0.0], 1.0);
         assert!((s[1] as f64 - 0.001_323_157).abs() < 1e-8, "v = {}", s[1]);
-        assert!((s[0] as f64 - (-0.498_676_843)).abs() < 1e-7, "x = {}", s[0]);
+        assert!(
+            (s[0] as f64 - (-0.498_676_843)).abs() < 1e-7,
+            "x = {}",
+            s[0]
+        );
         assert!((r - (-0.1)).abs() < 1e-12);
         assert!(!t);
     }
@@ -159,7 +169,10 @@ mod tests {
     fn truncates_at_999_steps_and_rejects_out_of_range_actions() {
         let mut env = MountainCarContinuous::new();
         env.reset(Some(3)).unwrap();
-        assert!(matches!(env.step(&[1.5]), Err(EnvError::InvalidAction { .. })));
+        assert!(matches!(
+            env.step(&[1.5]),
+            Err(EnvError::InvalidAction { .. })
+        ));
         let mut last = None;
         for _ in 0..MAX_EPISODE_STEPS {
             last = Some(env.step(&[0.0]).unwrap());

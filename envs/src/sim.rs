@@ -48,7 +48,11 @@ pub enum SimError {
 }
 
 /// Warnings that make a step's result meaningless (indices of `mjtWarning`).
-const FATAL_WARNINGS: [(usize, &str); 3] = [(4, "mjWARN_BADQPOS"), (5, "mjWARN_BADQVEL"), (6, "mjWARN_BADQACC")];
+const FATAL_WARNINGS: [(usize, &str); 3] = [
+    (4, "mjWARN_BADQPOS"),
+    (5, "mjWARN_BADQVEL"),
+    (6, "mjWARN_BADQACC"),
+];
 
 /// A MuJoCo model with one data instance.
 pub struct Sim {
@@ -63,9 +67,15 @@ impl Sim {
     pub fn from_xml(path: impl AsRef<Path>) -> Result<Self, SimError> {
         let path = path.as_ref();
         if let Err(e) = std::fs::metadata(path) {
-            return Err(SimError::Unreadable { path: path.to_path_buf(), reason: e.to_string() });
+            return Err(SimError::Unreadable {
+                path: path.to_path_buf(),
+                reason: e.to_string(),
+            });
         }
-        let model = MjModel::from_xml(path).map_err(|e| SimError::Load { path: path.to_path_buf(), message: load_message(e) })?;
+        let model = MjModel::from_xml(path).map_err(|e| SimError::Load {
+            path: path.to_path_buf(),
+            message: load_message(e),
+        })?;
         let mut sim = Self::from_model(Arc::new(model));
         sim.name = path.display().to_string();
         Ok(sim)
@@ -73,15 +83,22 @@ impl Sim {
 
     /// Loads MJCF from a string (assets by file name are not available).
     pub fn from_xml_string(xml: &str) -> Result<Self, SimError> {
-        let model =
-            MjModel::from_xml_string(xml).map_err(|e| SimError::Load { path: PathBuf::from("<string>"), message: load_message(e) })?;
+        let model = MjModel::from_xml_string(xml).map_err(|e| SimError::Load {
+            path: PathBuf::from("<string>"),
+            message: load_message(e),
+        })?;
         Ok(Self::from_model(Arc::new(model)))
     }
 
     /// A sim over an already loaded model.
     pub fn from_model(model: Arc<MjModel>) -> Self {
         let data = MjData::new(model.clone());
-        Self { model, data, warnings_seen: [0; 3], name: "<model>".into() }
+        Self {
+            model,
+            data,
+            warnings_seen: [0; 3],
+            name: "<model>".into(),
+        }
     }
 
     /// A new data instance on the same model, with this sim's state copied in.
@@ -124,11 +141,13 @@ impl Sim {
 
     /// Id of a named object, or a [`SimError::MissingName`].
     pub fn id(&self, kind: MjtObjBase, name: &str) -> Result<usize, SimError> {
-        self.model.name_to_id(kind, name).ok_or_else(|| SimError::MissingName {
-            model: self.name.clone(),
-            kind: obj_kind_name(kind),
-            name: name.to_string(),
-        })
+        self.model
+            .name_to_id(kind, name)
+            .ok_or_else(|| SimError::MissingName {
+                model: self.name.clone(),
+                kind: obj_kind_name(kind),
+                name: name.to_string(),
+            })
     }
 
     /// Resets to the model's default state (qpos0, zero velocity, time 0).
@@ -140,7 +159,9 @@ impl Sim {
 
     /// Full physics state: `[time, qpos, qvel, act]`.
     pub fn state(&self) -> Vec<f64> {
-        let mut s = Vec::with_capacity(1 + self.data.qpos().len() + self.data.qvel().len() + self.data.act().len());
+        let mut s = Vec::with_capacity(
+            1 + self.data.qpos().len() + self.data.qvel().len() + self.data.act().len(),
+        );
         s.push(self.time());
         s.extend_from_slice(self.data.qpos());
         s.extend_from_slice(self.data.qvel());
@@ -158,7 +179,9 @@ impl Sim {
         // SAFETY-free path: the wrapper's slices are exactly nq/nv/na long.
         self.data.set_time(state[0]);
         self.data.qpos_mut().copy_from_slice(&state[1..1 + nq]);
-        self.data.qvel_mut().copy_from_slice(&state[1 + nq..1 + nq + nv]);
+        self.data
+            .qvel_mut()
+            .copy_from_slice(&state[1 + nq..1 + nq + nv]);
         self.data.act_mut().copy_from_slice(&state[1 + nq + nv..]);
         self.data.forward();
     }
@@ -178,7 +201,9 @@ impl Sim {
         let (nq, nv, _, _) = self.dims();
         self.data.set_time(state[0]);
         self.data.qpos_mut().copy_from_slice(&state[1..1 + nq]);
-        self.data.qvel_mut().copy_from_slice(&state[1 + nq..1 + nq + nv]);
+        self.data
+            .qvel_mut()
+            .copy_from_slice(&state[1 + nq..1 + nq + nv]);
         self.data.act_mut().copy_from_slice(&state[1 + nq + nv..]);
     }
 
@@ -213,7 +238,18 @@ impl Sim {
     /// Control range `[lo, hi]` of every actuator (`[-inf, inf]` when not limited).
     pub fn ctrl_range(&self) -> Vec<[f64; 2]> {
         let limited = self.model.actuator_ctrllimited();
-        self.model.actuator_ctrlrange().iter().zip(limited).map(|(r, l)| if *l { *r } else { [f64::NEG_INFINITY, f64::INFINITY] }).collect()
+        self.model
+            .actuator_ctrlrange()
+            .iter()
+            .zip(limited)
+            .map(|(r, l)| {
+                if *l {
+                    *r
+                } else {
+                    [f64::NEG_INFINITY, f64::INFINITY]
+                }
+            })
+            .collect()
     }
 
     /// Discrete-time transition Jacobians by finite differences (`mjd_transitionFD`) at the
@@ -222,7 +258,14 @@ impl Sim {
     ///
     /// # Panics
     /// If `a` or `b` has the wrong length.
-    pub fn transition_fd(&mut self, ctrl: &[f64], eps: f64, centered: bool, a: &mut [f64], b: &mut [f64]) {
+    pub fn transition_fd(
+        &mut self,
+        ctrl: &[f64],
+        eps: f64,
+        centered: bool,
+        a: &mut [f64],
+        b: &mut [f64],
+    ) {
         let (_, nv, nu, na) = self.dims();
         let nx = 2 * nv + na;
         assert_eq!(a.len(), nx * nx, "transition_fd: a must be nx*nx");
@@ -254,7 +297,10 @@ impl Sim {
         for (k, (_, name)) in FATAL_WARNINGS.iter().enumerate() {
             if now[k] > self.warnings_seen[k] {
                 self.warnings_seen = now;
-                return Err(SimError::Unstable { time: self.time(), warning: name });
+                return Err(SimError::Unstable {
+                    time: self.time(),
+                    warning: name,
+                });
             }
         }
         Ok(())
@@ -289,12 +335,18 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("embodied-sim-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("bad.xml");
-        std::fs::write(&p, "<mujoco><worldbody><body><geom type='nosuchtype'/></body></worldbody></mujoco>").unwrap();
+        std::fs::write(
+            &p,
+            "<mujoco><worldbody><body><geom type='nosuchtype'/></body></worldbody></mujoco>",
+        )
+        .unwrap();
         let err = Sim::from_xml(&p).err().expect("must fail");
         let msg = err.to_string();
         assert!(matches!(err, SimError::Load { .. }), "{msg}");
         assert!(msg.contains("bad.xml"), "{msg}");
-        let err = Sim::from_xml(dir.join("missing.xml")).err().expect("must fail");
+        let err = Sim::from_xml(dir.join("missing.xml"))
+            .err()
+            .expect("must fail");
         assert!(matches!(err, SimError::Unreadable { .. }));
     }
 
@@ -311,7 +363,11 @@ mod tests {
         let mut other = sim.fork();
         other.step(&[1.0], 5).unwrap();
         sim.step(&[1.0], 5).unwrap();
-        assert_eq!(sim.state(), other.state(), "same state + same controls = same result");
+        assert_eq!(
+            sim.state(),
+            other.state(),
+            "same state + same controls = same result"
+        );
         sim.set_state(&s);
         assert_eq!(sim.state(), s);
     }
@@ -327,7 +383,10 @@ mod tests {
             }
             s.state()
         };
-        let seq: Vec<Vec<f64>> = [-1.0, 0.5].iter().map(|&u| rollout(sim.fork(), u)).collect();
+        let seq: Vec<Vec<f64>> = [-1.0, 0.5]
+            .iter()
+            .map(|&u| rollout(sim.fork(), u))
+            .collect();
         let par: Vec<Vec<f64>> = std::thread::scope(|sc| {
             let hs: Vec<_> = [-1.0, 0.5]
                 .iter()

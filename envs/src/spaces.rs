@@ -17,7 +17,10 @@ impl BoxSpace {
     /// If `low` and `high` differ in length or some `low[i] > high[i]`.
     pub fn new(low: Vec<f32>, high: Vec<f32>) -> Self {
         assert_eq!(low.len(), high.len(), "BoxSpace bounds differ in length");
-        assert!(low.iter().zip(&high).all(|(l, h)| l <= h), "BoxSpace has low > high");
+        assert!(
+            low.iter().zip(&high).all(|(l, h)| l <= h),
+            "BoxSpace has low > high"
+        );
         Self { low, high }
     }
     /// The same bounds `[lo, hi]` in every one of `dim` dimensions.
@@ -30,7 +33,10 @@ impl BoxSpace {
     }
     /// Whether `x` has the right length, is finite, and lies inside the bounds.
     pub fn contains(&self, x: &[f32]) -> bool {
-        x.len() == self.dim() && x.iter().zip(self.low.iter().zip(&self.high)).all(|(v, (l, h))| v.is_finite() && v >= l && v <= h)
+        x.len() == self.dim()
+            && x.iter()
+                .zip(self.low.iter().zip(&self.high))
+                .all(|(v, (l, h))| v.is_finite() && v >= l && v <= h)
     }
     /// Clamps `x` into the box, element-wise.
     pub fn clip(&self, x: &mut [f32]) {
@@ -44,7 +50,11 @@ impl BoxSpace {
             .iter()
             .zip(&self.high)
             .map(|(&l, &h)| {
-                let (l, h) = if l.is_finite() && h.is_finite() { (l, h) } else { (l.max(-1.0), h.min(1.0)) };
+                let (l, h) = if l.is_finite() && h.is_finite() {
+                    (l, h)
+                } else {
+                    (l.max(-1.0), h.min(1.0))
+                };
                 if l == h {
                     l
                 } else {
@@ -76,7 +86,9 @@ impl Space {
     pub fn contains(&self, x: &[f32]) -> bool {
         match self {
             Space::Box(b) => b.contains(x),
-            Space::Discrete(d) => x.len() == 1 && x[0].fract() == 0.0 && x[0] >= 0.0 && (x[0] as usize) < d.n,
+            Space::Discrete(d) => {
+                x.len() == 1 && x[0].fract() == 0.0 && x[0] >= 0.0 && (x[0] as usize) < d.n
+            }
         }
     }
     /// Flat dimension of a member (1 for discrete).

@@ -31,8 +31,12 @@ impl TanhGaussian {
     pub fn log_prob_pre_tanh(&self, u: Tensor<2>) -> Tensor<2> {
         let std = self.log_std.clone().exp();
         let z = (u.clone() - self.mean.clone()) / std;
-        let normal = z.square().mul_scalar(-0.5) - self.log_std.clone() - 0.5 * (2.0 * std::f32::consts::PI).ln();
-        let log_det = (u.clone().neg().add_scalar(std::f32::consts::LN_2) - softplus(u.mul_scalar(-2.0), 1.0)).mul_scalar(2.0);
+        let normal = z.square().mul_scalar(-0.5)
+            - self.log_std.clone()
+            - 0.5 * (2.0 * std::f32::consts::PI).ln();
+        let log_det = (u.clone().neg().add_scalar(std::f32::consts::LN_2)
+            - softplus(u.mul_scalar(-2.0), 1.0))
+        .mul_scalar(2.0);
         (normal - log_det).sum_dim(1)
     }
 
@@ -68,8 +72,14 @@ mod tests {
         let mut integral = 0.0;
         for (a, l) in actions.iter().zip(&lp) {
             let x = a.atanh();
-            let analytic = -0.5 * ((x - mu) / s).powi(2) - s.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln() - (1.0 - a * a).ln();
-            assert!((analytic - *l as f64).abs() < 2e-3 * (1.0 + analytic.abs()), "a = {a}: {l} vs analytic {analytic}");
+            let analytic = -0.5 * ((x - mu) / s).powi(2)
+                - s.ln()
+                - 0.5 * (2.0 * std::f64::consts::PI).ln()
+                - (1.0 - a * a).ln();
+            assert!(
+                (analytic - *l as f64).abs() < 2e-3 * (1.0 + analytic.abs()),
+                "a = {a}: {l} vs analytic {analytic}"
+            );
             integral += (*l as f64).exp() * 2.0 / n as f64;
         }
         assert!((integral - 1.0).abs() < 1e-2, "∫ p(a) da = {integral}");
@@ -78,10 +88,16 @@ mod tests {
     #[test]
     fn samples_lie_in_the_open_box_and_stay_finite_when_saturated() {
         let d = test_device();
-        let dist = TanhGaussian { mean: Tensor::<2>::from_floats([[0.0, 20.0]], &d), log_std: Tensor::<2>::from_floats([[0.0, 0.0]], &d) };
+        let dist = TanhGaussian {
+            mean: Tensor::<2>::from_floats([[0.0, 20.0]], &d),
+            log_std: Tensor::<2>::from_floats([[0.0, 0.0]], &d),
+        };
         let (a, lp) = dist.rsample(Tensor::<2>::from_floats([[0.5, 0.0]], &d));
         let a: Vec<f32> = a.into_data().try_to_vec::<f32>().unwrap();
         assert!(a.iter().all(|v| v.abs() <= 1.0));
-        assert!(lp.into_scalar::<f32>().is_finite(), "tanh saturation must not give -inf log det");
+        assert!(
+            lp.into_scalar::<f32>().is_finite(),
+            "tanh saturation must not give -inf log det"
+        );
     }
 }

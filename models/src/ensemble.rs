@@ -37,7 +37,10 @@ pub struct EnsembleLinear {
 impl EnsembleLinear {
     /// Each member initialised like burn's `LinearConfig` default (Kaiming uniform, gain 1/√3).
     pub fn new(members: usize, d_in: usize, d_out: usize, device: &Device) -> Self {
-        let init = Initializer::KaimingUniform { gain: 1.0 / 3.0f64.sqrt(), fan_out_only: false };
+        let init = Initializer::KaimingUniform {
+            gain: 1.0 / 3.0f64.sqrt(),
+            fan_out_only: false,
+        };
         Self {
             weight: init.init_with([members, d_in, d_out], Some(d_in), Some(d_out), device),
             bias: init.init_with([members, 1, d_out], Some(d_in), Some(d_out), device),
@@ -48,7 +51,13 @@ impl EnsembleLinear {
     /// - `x`: `[members, batch, d_in]` -> `[members, batch, d_out]`
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let [l, d_in, _] = self.weight.dims();
-        assert_eq!((x.dims()[0], x.dims()[2]), (l, d_in), "EnsembleLinear: input {:?}, weight {:?}", x.dims(), self.weight.dims());
+        assert_eq!(
+            (x.dims()[0], x.dims()[2]),
+            (l, d_in),
+            "EnsembleLinear: input {:?}, weight {:?}",
+            x.dims(),
+            self.weight.dims()
+        );
         x.matmul(self.weight.val()) + self.bias.val()
     }
 }
@@ -67,7 +76,10 @@ impl EnsembleMlpConfig {
             .into_iter()
             .map(|(i, o)| EnsembleLinear::new(self.members, i, o, device))
             .collect();
-        EnsembleMlp { layers, activation: self.activation.init(device) }
+        EnsembleMlp {
+            layers,
+            activation: self.activation.init(device),
+        }
     }
 }
 
@@ -124,7 +136,9 @@ mod tests {
         let d = test_device();
         d.seed(5);
         let (l, b) = (4, 7);
-        let ens = EnsembleMlpConfig::new(l, 3, 2).with_hidden(vec![8, 6]).init(&d);
+        let ens = EnsembleMlpConfig::new(l, 3, 2)
+            .with_hidden(vec![8, 6])
+            .init(&d);
         let x = Tensor::<3>::random([l, b, 3], burn::tensor::Distribution::Normal(0.0, 1.0), &d);
         let y = ens.forward(x.clone());
         assert_eq!(y.dims(), [l, b, 2]);
@@ -133,9 +147,20 @@ mod tests {
             let n = ens.layers().len();
             for (i, layer) in ens.layers().iter().enumerate() {
                 let [_, din, dout] = layer.weight.dims();
-                let w = layer.weight.val().slice([m..m + 1, 0..din, 0..dout]).reshape([din, dout]);
-                let bias = layer.bias.val().slice([m..m + 1, 0..1, 0..dout]).reshape([dout]);
-                let lin = Linear { weight: Param::from_tensor(w), bias: Some(Param::from_tensor(bias)) };
+                let w = layer
+                    .weight
+                    .val()
+                    .slice([m..m + 1, 0..din, 0..dout])
+                    .reshape([din, dout]);
+                let bias = layer
+                    .bias
+                    .val()
+                    .slice([m..m + 1, 0..1, 0..dout])
+                    .reshape([dout]);
+                let lin = Linear {
+                    weight: Param::from_tensor(w),
+                    bias: Some(Param::from_tensor(bias)),
+                };
                 h = lin.forward(h);
                 if i + 1 < n {
                     h = burn::tensor::activation::relu(h);
@@ -154,7 +179,9 @@ mod tests {
     #[test]
     fn shared_input_broadcasts_to_every_member() {
         let d = test_device();
-        let ens = EnsembleMlpConfig::new(3, 2, 1).with_hidden(vec![4]).init(&d);
+        let ens = EnsembleMlpConfig::new(3, 2, 1)
+            .with_hidden(vec![4])
+            .init(&d);
         let x = Tensor::<2>::from_floats([[0.1, 0.2], [0.3, -0.4]], &d);
         let a = ens.forward_shared(x.clone());
         let b = ens.forward(x.reshape([1, 2, 2]).repeat_dim(0, 3));

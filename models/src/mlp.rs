@@ -28,9 +28,14 @@ pub struct Mlp {
 impl MlpConfig {
     /// Builds the network on `device` (burn's default Kaiming-uniform weights).
     pub fn init(&self, device: &Device) -> Mlp {
-        let layers =
-            layer_shapes(self.d_in, &self.hidden, self.d_out).into_iter().map(|(i, o)| LinearConfig::new(i, o).init(device)).collect();
-        Mlp { layers, activation: self.activation.init(device) }
+        let layers = layer_shapes(self.d_in, &self.hidden, self.d_out)
+            .into_iter()
+            .map(|(i, o)| LinearConfig::new(i, o).init(device))
+            .collect();
+        Mlp {
+            layers,
+            activation: self.activation.init(device),
+        }
     }
 }
 
@@ -43,7 +48,10 @@ impl Mlp {
 
     /// An MLP from given layers (tests, weight surgery).
     pub fn from_layers(layers: Vec<Linear>, activation: ActivationConfig, device: &Device) -> Self {
-        Mlp { layers, activation: activation.init(device) }
+        Mlp {
+            layers,
+            activation: activation.init(device),
+        }
     }
 
     /// Number of linear layers.
@@ -54,7 +62,10 @@ impl Mlp {
 
 /// `(in, out)` of every layer of a stack `d_in -> hidden... -> d_out`.
 pub(crate) fn layer_shapes(d_in: usize, hidden: &[usize], d_out: usize) -> Vec<(usize, usize)> {
-    let widths: Vec<usize> = std::iter::once(d_in).chain(hidden.iter().copied()).chain(std::iter::once(d_out)).collect();
+    let widths: Vec<usize> = std::iter::once(d_in)
+        .chain(hidden.iter().copied())
+        .chain(std::iter::once(d_out))
+        .collect();
     widths.windows(2).map(|w| (w[0], w[1])).collect()
 }
 
@@ -95,20 +106,30 @@ mod tests {
     fn input_gradient_matches_finite_differences() {
         let d = test_device().autodiff();
         d.seed(3);
-        let m = MlpConfig::new(3, 1).with_hidden(vec![8]).with_activation(ActivationConfig::Tanh).init(&d);
+        let m = MlpConfig::new(3, 1)
+            .with_hidden(vec![8])
+            .with_activation(ActivationConfig::Tanh)
+            .init(&d);
         let x0 = [0.3f32, -0.2, 0.5];
         let x = Tensor::<2>::from_floats([x0], &d).require_grad();
         let y = m.forward(x.clone()).sum();
         let g = y.backward();
         let grad: Vec<f32> = x.grad(&g).unwrap().into_data().try_to_vec::<f32>().unwrap();
-        let f = |v: [f32; 3]| -> f64 { m.forward(Tensor::<2>::from_floats([v], &d)).into_scalar::<f32>() as f64 };
+        let f = |v: [f32; 3]| -> f64 {
+            m.forward(Tensor::<2>::from_floats([v], &d))
+                .into_scalar::<f32>() as f64
+        };
         for i in 0..3 {
             let (mut p, mut q) = (x0, x0);
             let h = 1e-2;
             p[i] += h;
             q[i] -= h;
             let fd = (f(p) - f(q)) / (2.0 * h as f64);
-            assert!((fd - grad[i] as f64).abs() < 1e-3, "dim {i}: fd {fd} vs autodiff {}", grad[i]);
+            assert!(
+                (fd - grad[i] as f64).abs() < 1e-3,
+                "dim {i}: fd {fd} vs autodiff {}",
+                grad[i]
+            );
         }
     }
 }

@@ -40,7 +40,12 @@ impl GaussianActorConfig {
             .with_hidden(self.hidden.clone())
             .with_activation(ActivationConfig::Relu)
             .init(device);
-        GaussianActor { trunk, act_dim: self.act_dim, log_std_min: self.log_std_min, log_std_max: self.log_std_max }
+        GaussianActor {
+            trunk,
+            act_dim: self.act_dim,
+            log_std_min: self.log_std_min,
+            log_std_max: self.log_std_max,
+        }
     }
 }
 
@@ -50,7 +55,12 @@ impl GaussianActor {
     /// # Shapes
     /// - `obs`: `[batch, obs_dim]` -> distribution over `[batch, act_dim]`
     pub fn forward(&self, obs: Tensor<2>) -> TanhGaussian {
-        head(self.trunk.forward(obs), self.act_dim, self.log_std_min, self.log_std_max)
+        head(
+            self.trunk.forward(obs),
+            self.act_dim,
+            self.log_std_min,
+            self.log_std_max,
+        )
     }
 
     /// A reparameterised action and its log-probability from unit-normal noise `eps`.
@@ -67,7 +77,10 @@ fn head(out: Tensor<2>, act_dim: usize, log_std_min: f32, log_std_max: f32) -> T
     let [b, _] = out.dims();
     let mean = out.clone().slice([0..b, 0..act_dim]);
     let raw = out.slice([0..b, act_dim..2 * act_dim]).tanh();
-    let log_std = raw.add_scalar(1.0).mul_scalar(0.5 * (log_std_max - log_std_min)).add_scalar(log_std_min);
+    let log_std = raw
+        .add_scalar(1.0)
+        .mul_scalar(0.5 * (log_std_max - log_std_min))
+        .add_scalar(log_std_min);
     TanhGaussian { mean, log_std }
 }
 
@@ -88,7 +101,12 @@ impl GaussianActorConfig {
             .with_hidden(self.hidden.clone())
             .with_activation(ActivationConfig::Relu)
             .init(device);
-        EnsembleGaussianActor { trunk, act_dim: self.act_dim, log_std_min: self.log_std_min, log_std_max: self.log_std_max }
+        EnsembleGaussianActor {
+            trunk,
+            act_dim: self.act_dim,
+            log_std_min: self.log_std_min,
+            log_std_max: self.log_std_max,
+        }
     }
 }
 
@@ -101,7 +119,12 @@ impl EnsembleGaussianActor {
     pub fn forward_shared(&self, obs: Tensor<2>) -> TanhGaussian {
         let out = self.trunk.forward_shared(obs);
         let [l, b, d] = out.dims();
-        head(out.reshape([l * b, d]), self.act_dim, self.log_std_min, self.log_std_max)
+        head(
+            out.reshape([l * b, d]),
+            self.act_dim,
+            self.log_std_min,
+            self.log_std_max,
+        )
     }
 
     /// Every member on its own observations.
@@ -111,7 +134,12 @@ impl EnsembleGaussianActor {
     pub fn forward(&self, obs: Tensor<3>) -> TanhGaussian {
         let out = self.trunk.forward(obs);
         let [l, b, d] = out.dims();
-        head(out.reshape([l * b, d]), self.act_dim, self.log_std_min, self.log_std_max)
+        head(
+            out.reshape([l * b, d]),
+            self.act_dim,
+            self.log_std_min,
+            self.log_std_max,
+        )
     }
 
     /// Ensemble size.
@@ -134,12 +162,25 @@ mod tests {
     fn log_std_stays_in_bounds_and_actions_in_the_box() {
         let d = test_device();
         d.seed(2);
-        let actor = GaussianActorConfig::new(4, 2).with_hidden(vec![16]).init(&d);
+        let actor = GaussianActorConfig::new(4, 2)
+            .with_hidden(vec![16])
+            .init(&d);
         let obs = Tensor::<2>::random([64, 4], burn::tensor::Distribution::Normal(0.0, 100.0), &d);
         let dist = actor.forward(obs.clone());
-        let ls: Vec<f32> = dist.log_std.clone().into_data().try_to_vec::<f32>().unwrap();
-        assert!(ls.iter().all(|v| (-5.0..=2.0).contains(v)), "log-std outside [-5, 2]");
-        let (a, lp) = actor.sample(obs, Tensor::<2>::random([64, 2], burn::tensor::Distribution::Normal(0.0, 1.0), &d));
+        let ls: Vec<f32> = dist
+            .log_std
+            .clone()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert!(
+            ls.iter().all(|v| (-5.0..=2.0).contains(v)),
+            "log-std outside [-5, 2]"
+        );
+        let (a, lp) = actor.sample(
+            obs,
+            Tensor::<2>::random([64, 2], burn::tensor::Distribution::Normal(0.0, 1.0), &d),
+        );
         assert_eq!((a.dims(), lp.dims()), ([64, 2], [64, 1]));
         let a: Vec<f32> = a.into_data().try_to_vec::<f32>().unwrap();
         assert!(a.iter().all(|v| v.abs() <= 1.0));
@@ -154,7 +195,10 @@ mod tests {
         let (a, lp) = actor.sample(obs, Tensor::<2>::from_floats([[0.7]], &d));
         let grads = (a.sum() + lp.sum()).backward();
         let mut total = 0.0f32;
-        actor.trunk.clone().map(&mut GradSum { grads: &grads, total: &mut total });
+        actor.trunk.clone().map(&mut GradSum {
+            grads: &grads,
+            total: &mut total,
+        });
         assert!(total > 0.0, "no gradient reached the actor");
     }
 
@@ -177,9 +221,19 @@ mod tests {
                     let [_, din, dout] = layer.weight.dims();
                     burn::nn::Linear {
                         weight: burn::module::Param::from_tensor(
-                            layer.weight.val().slice([m..m + 1, 0..din, 0..dout]).reshape([din, dout]),
+                            layer
+                                .weight
+                                .val()
+                                .slice([m..m + 1, 0..din, 0..dout])
+                                .reshape([din, dout]),
                         ),
-                        bias: Some(burn::module::Param::from_tensor(layer.bias.val().slice([m..m + 1, 0..1, 0..dout]).reshape([dout]))),
+                        bias: Some(burn::module::Param::from_tensor(
+                            layer
+                                .bias
+                                .val()
+                                .slice([m..m + 1, 0..1, 0..dout])
+                                .reshape([dout]),
+                        )),
                     }
                 })
                 .collect();
@@ -191,9 +245,18 @@ mod tests {
             };
             let one = single.forward(obs.clone());
             let rows = m * b..(m + 1) * b;
-            let dm = (all.mean.clone().slice([rows.clone(), 0..a]) - one.mean).abs().max().into_scalar::<f32>();
-            let ds = (all.log_std.clone().slice([rows, 0..a]) - one.log_std).abs().max().into_scalar::<f32>();
-            assert!(dm < 1e-5 && ds < 1e-5, "member {m}: mean diff {dm}, log-std diff {ds}");
+            let dm = (all.mean.clone().slice([rows.clone(), 0..a]) - one.mean)
+                .abs()
+                .max()
+                .into_scalar::<f32>();
+            let ds = (all.log_std.clone().slice([rows, 0..a]) - one.log_std)
+                .abs()
+                .max()
+                .into_scalar::<f32>();
+            assert!(
+                dm < 1e-5 && ds < 1e-5,
+                "member {m}: mean diff {dm}, log-std diff {ds}"
+            );
         }
     }
 
@@ -202,7 +265,10 @@ mod tests {
         total: &'a mut f32,
     }
     impl burn::module::ModuleMapper for GradSum<'_> {
-        fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
+        fn map_float<const D: usize>(
+            &mut self,
+            param: burn::module::Param<Tensor<D>>,
+        ) -> burn::module::Param<Tensor<D>> {
             if let Some(g) = param.val().grad(self.grads) {
                 *self.total += g.abs().sum().into_scalar::<f32>();
             }

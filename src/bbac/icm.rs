@@ -22,7 +22,12 @@ pub struct IcmConfig {
 
 impl Default for IcmConfig {
     fn default() -> Self {
-        Self { feature_dim: 32, hidden: vec![256], eta: 1.0, beta: 0.2 }
+        Self {
+            feature_dim: 32,
+            hidden: vec![256],
+            eta: 1.0,
+            beta: 0.2,
+        }
     }
 }
 
@@ -41,9 +46,15 @@ impl Icm {
     pub fn new(cfg: &IcmConfig, obs_dim: usize, act_dim: usize, device: &Device) -> Self {
         let f = cfg.feature_dim;
         Self {
-            encoder: MlpConfig::new(obs_dim, f).with_hidden(cfg.hidden.clone()).init(device),
-            forward_model: MlpConfig::new(f + act_dim, f).with_hidden(cfg.hidden.clone()).init(device),
-            inverse_model: MlpConfig::new(2 * f, act_dim).with_hidden(cfg.hidden.clone()).init(device),
+            encoder: MlpConfig::new(obs_dim, f)
+                .with_hidden(cfg.hidden.clone())
+                .init(device),
+            forward_model: MlpConfig::new(f + act_dim, f)
+                .with_hidden(cfg.hidden.clone())
+                .init(device),
+            inverse_model: MlpConfig::new(2 * f, act_dim)
+                .with_hidden(cfg.hidden.clone())
+                .init(device),
             eta: cfg.eta,
             beta: cfg.beta,
         }
@@ -52,13 +63,27 @@ impl Icm {
     /// `(loss, r_int)`: the ICM training loss and the per-transition intrinsic reward
     /// (`[B, 1]`, no autodiff). The forward loss does not train the encoder (its features
     /// come from the inverse model alone, as in the paper).
-    pub fn loss(&self, obs: Tensor<2>, act: Tensor<2>, next_obs: Tensor<2>) -> (Tensor<1>, Tensor<2>) {
+    pub fn loss(
+        &self,
+        obs: Tensor<2>,
+        act: Tensor<2>,
+        next_obs: Tensor<2>,
+    ) -> (Tensor<1>, Tensor<2>) {
         let (phi, phi2) = (self.encoder.forward(obs), self.encoder.forward(next_obs));
-        let pred = self.forward_model.forward(Tensor::cat(vec![phi.clone().detach(), act.clone()], 1));
-        let err = (pred - phi2.clone().detach()).square().sum_dim(1).mul_scalar(0.5); // [B, 1]
-        let inv = self.inverse_model.forward(Tensor::cat(vec![phi, phi2], 1)).tanh();
+        let pred = self
+            .forward_model
+            .forward(Tensor::cat(vec![phi.clone().detach(), act.clone()], 1));
+        let err = (pred - phi2.clone().detach())
+            .square()
+            .sum_dim(1)
+            .mul_scalar(0.5); // [B, 1]
+        let inv = self
+            .inverse_model
+            .forward(Tensor::cat(vec![phi, phi2], 1))
+            .tanh();
         let inverse_loss = (inv - act).square().sum_dim(1).mean();
-        let loss = inverse_loss.mul_scalar(1.0 - self.beta) + err.clone().mean().mul_scalar(self.beta);
+        let loss =
+            inverse_loss.mul_scalar(1.0 - self.beta) + err.clone().mean().mul_scalar(self.beta);
         (loss, err.inner().mul_scalar(self.eta))
     }
 }

@@ -151,7 +151,13 @@ pub trait Learner {
     fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats;
     /// Each critic's `E_a[Q(s, a)]` at `states` (`[n, obs_dim]` row-major), with `samples`
     /// actions per state from the policy that acts on that critic: `[members][n]`.
-    fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> Vec<Vec<f32>>;
+    fn value_maps(
+        &self,
+        states: &[f32],
+        n: usize,
+        samples: usize,
+        rng: &mut StdRng,
+    ) -> Vec<Vec<f32>>;
     /// Each critic's `Q(s, a)` at given pairs: `[members][n]` (ensemble disagreement).
     fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> Vec<Vec<f32>>;
     /// Writes every module and optimizer state into `dir`.
@@ -161,10 +167,24 @@ pub trait Learner {
 }
 
 /// Builds the learner of `algo`.
-pub fn build(algo: Algo, cfg: &AgentConfig, obs_dim: usize, act_dim: usize, device: &Device) -> Box<dyn Learner + Send> {
+pub fn build(
+    algo: Algo,
+    cfg: &AgentConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    device: &Device,
+) -> Box<dyn Learner + Send> {
     match algo {
-        Algo::Rpbbac | Algo::Bac => Box::new(rpbbac::Rpbbac::new(cfg, obs_dim, act_dim, algo == Algo::Rpbbac, device)),
-        Algo::Sac | Algo::SacStar | Algo::SacIcm => Box::new(sac::Sac::new(cfg, obs_dim, act_dim, algo, device)),
+        Algo::Rpbbac | Algo::Bac => Box::new(rpbbac::Rpbbac::new(
+            cfg,
+            obs_dim,
+            act_dim,
+            algo == Algo::Rpbbac,
+            device,
+        )),
+        Algo::Sac | Algo::SacStar | Algo::SacIcm => {
+            Box::new(sac::Sac::new(cfg, obs_dim, act_dim, algo, device))
+        }
     }
 }
 
@@ -178,7 +198,9 @@ pub struct Temperature {
 impl Temperature {
     /// `α = init` on `device`.
     pub fn new(init: f64, device: &Device) -> Self {
-        Self { log_alpha: Param::from_tensor(Tensor::from_floats([init.ln() as f32], device)) }
+        Self {
+            log_alpha: Param::from_tensor(Tensor::from_floats([init.ln() as f32], device)),
+        }
     }
     /// The current α as a number.
     pub fn alpha(&self) -> f64 {
@@ -222,7 +244,13 @@ pub fn soft_policy_step(
 
 /// Each critic member's `Q(s, a)` at the `n` row-major pairs `(states, actions)`, on the
 /// plain device: `[members][n]` (what [`Learner::q_values`] returns).
-pub fn ensemble_q_values(critic: &models::EnsembleMlp, states: &[f32], actions: &[f32], n: usize, plain: &Device) -> Vec<Vec<f32>> {
+pub fn ensemble_q_values(
+    critic: &models::EnsembleMlp,
+    states: &[f32],
+    actions: &[f32],
+    n: usize,
+    plain: &Device,
+) -> Vec<Vec<f32>> {
     let (obs_dim, act_dim) = (states.len() / n, actions.len() / n);
     let x = critic_input(
         crate::tensors::matrix(states.to_vec(), n, obs_dim, plain),
@@ -234,7 +262,9 @@ pub fn ensemble_q_values(critic: &models::EnsembleMlp, states: &[f32], actions: 
 /// Unit-normal noise `[rows, cols]` from the learner's RNG (reparameterised sampling stays a
 /// function of the run's seed, whichever backend runs it).
 pub fn normal(rng: &mut StdRng, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
-    let v: Vec<f32> = (0..rows * cols).map(|_| StandardNormal.sample(rng)).collect();
+    let v: Vec<f32> = (0..rows * cols)
+        .map(|_| StandardNormal.sample(rng))
+        .collect();
     crate::tensors::matrix(v, rows, cols, device)
 }
 
@@ -242,7 +272,10 @@ pub fn normal(rng: &mut StdRng, rows: usize, cols: usize, device: &Device) -> Te
 /// `[n·times, dim]`, row `i·times + k` is state `i` (for averaging over sampled actions).
 pub fn repeat_rows(states: &[f32], n: usize, times: usize, device: &Device) -> Tensor<2> {
     let dim = states.len() / n;
-    let tiled: Vec<f32> = states.chunks_exact(dim).flat_map(|s| std::iter::repeat_n(s, times).flatten().copied()).collect();
+    let tiled: Vec<f32> = states
+        .chunks_exact(dim)
+        .flat_map(|s| std::iter::repeat_n(s, times).flatten().copied())
+        .collect();
     crate::tensors::matrix(tiled, n * times, dim, device)
 }
 
@@ -266,27 +299,38 @@ pub fn per_member(q: Tensor<3>) -> Vec<Vec<f32>> {
 
 /// Saves a module as `dir/name.bpk`.
 pub fn save_module<M: Module>(m: &M, dir: &Path, name: &str) -> Result<()> {
-    m.clone().save_file(dir.join(format!("{name}.bpk"))).map_err(|e| anyhow::anyhow!("cannot save {name}: {e:?}"))
+    m.clone()
+        .save_file(dir.join(format!("{name}.bpk")))
+        .map_err(|e| anyhow::anyhow!("cannot save {name}: {e:?}"))
 }
 
 /// Loads `dir/name.bpk` into a module of the same structure.
 pub fn load_module<M: Module>(m: M, dir: &Path, name: &str) -> Result<M> {
     let p = dir.join(format!("{name}.bpk"));
-    m.try_load_file(&p).map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", p.display()))
+    m.try_load_file(&p)
+        .map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", p.display()))
 }
 
 /// Saves an optimizer's state as `dir/name.bpk`.
 pub fn save_optim(o: &burn::optim::ModuleOptimizer, dir: &Path, name: &str) -> Result<()> {
-    o.save(dir.join(format!("{name}.bpk"))).map_err(|e| anyhow::anyhow!("cannot save optimizer {name}: {e:?}"))
+    o.save(dir.join(format!("{name}.bpk")))
+        .map_err(|e| anyhow::anyhow!("cannot save optimizer {name}: {e:?}"))
 }
 
 /// Loads an optimizer's state from `dir/name.bpk`.
-pub fn load_optim(o: burn::optim::ModuleOptimizer, dir: &Path, name: &str) -> Result<burn::optim::ModuleOptimizer> {
+pub fn load_optim(
+    o: burn::optim::ModuleOptimizer,
+    dir: &Path,
+    name: &str,
+) -> Result<burn::optim::ModuleOptimizer> {
     let p = dir.join(format!("{name}.bpk"));
-    o.load(&p).map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", p.display()))
+    o.load(&p)
+        .map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", p.display()))
 }
 
 /// Adam as configured.
 pub fn adam(cfg: &AgentConfig) -> burn::optim::ModuleOptimizer {
-    burn::optim::AdamConfig::new().with_epsilon(cfg.adam_eps).init()
+    burn::optim::AdamConfig::new()
+        .with_epsilon(cfg.adam_eps)
+        .init()
 }

@@ -30,8 +30,19 @@ pub fn force_init<M: Module>(module: &M) {
 /// anchor tensors (from [`flat_params`]) carry no gradient.
 pub fn sq_distance<M: Module>(module: &M, anchor: &[Tensor<1>]) -> Tensor<1> {
     let params = flat_params(module);
-    assert_eq!(params.len(), anchor.len(), "anchor has {} tensors, the module {}", anchor.len(), params.len());
-    params.into_iter().zip(anchor).map(|(p, a)| (p - a.clone()).square().sum()).reduce(|a, b| a + b).expect("a module with parameters")
+    assert_eq!(
+        params.len(),
+        anchor.len(),
+        "anchor has {} tensors, the module {}",
+        anchor.len(),
+        params.len()
+    );
+    params
+        .into_iter()
+        .zip(anchor)
+        .map(|(p, a)| (p - a.clone()).square().sum())
+        .reduce(|a, b| a + b)
+        .expect("a module with parameters")
 }
 
 /// Polyak averaging `target ← (1 − τ)·target + τ·online` (eq. 3.24 with β = τ), on the
@@ -43,14 +54,21 @@ pub fn polyak<M: Module>(target: M, online: &M, tau: f64) -> M {
     }
     impl ModuleMapper for Mix {
         fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-            let src = self.src.next().expect("target and online modules have the same parameters");
+            let src = self
+                .src
+                .next()
+                .expect("target and online modules have the same parameters");
             param.map(|t| {
                 let shape = t.shape();
                 t.mul_scalar(1.0 - self.tau) + src.reshape(shape).mul_scalar(self.tau)
             })
         }
     }
-    let src = flat_params(online).into_iter().map(|t| t.inner()).collect::<Vec<_>>().into_iter();
+    let src = flat_params(online)
+        .into_iter()
+        .map(|t| t.inner())
+        .collect::<Vec<_>>()
+        .into_iter();
     target.map(&mut Mix { src, tau })
 }
 
@@ -71,9 +89,16 @@ mod tests {
             let want = x.clone().mul_scalar(0.75) + y.clone().mul_scalar(0.25);
             assert!((want - m.clone()).abs().max().into_scalar::<f32>() < 1e-6);
         }
-        let by_hand: f32 = pa.iter().zip(&pb).map(|(x, y)| (x.clone() - y.clone()).square().sum().into_scalar::<f32>()).sum();
+        let by_hand: f32 = pa
+            .iter()
+            .zip(&pb)
+            .map(|(x, y)| (x.clone() - y.clone()).square().sum().into_scalar::<f32>())
+            .sum();
         let d2 = sq_distance(&a, &pb).into_scalar::<f32>();
-        assert!((d2 - by_hand).abs() < 1e-5 * by_hand.max(1.0), "{d2} vs {by_hand}");
+        assert!(
+            (d2 - by_hand).abs() < 1e-5 * by_hand.max(1.0),
+            "{d2} vs {by_hand}"
+        );
         assert!(sq_distance(&a, &pa).into_scalar::<f32>() == 0.0);
     }
 }

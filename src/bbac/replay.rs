@@ -39,7 +39,14 @@ pub struct ReplayBuffer {
 impl ReplayBuffer {
     /// An empty buffer of `capacity` transitions.
     pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
-        Self { obs_dim, act_dim, capacity, rows: Vec::new(), len: 0, next: 0 }
+        Self {
+            obs_dim,
+            act_dim,
+            capacity,
+            rows: Vec::new(),
+            len: 0,
+            next: 0,
+        }
     }
 
     fn width(&self) -> usize {
@@ -59,12 +66,20 @@ impl ReplayBuffer {
     /// Adds a transition, overwriting the oldest when full.
     pub fn push(&mut self, obs: &[f32], act: &[f32], rew: f64, next_obs: &[f32], terminated: bool) {
         let w = self.width();
-        let row = obs.iter().chain(act).copied().chain([rew as f32, terminated as u8 as f32]).chain(next_obs.iter().copied());
+        let row = obs
+            .iter()
+            .chain(act)
+            .copied()
+            .chain([rew as f32, terminated as u8 as f32])
+            .chain(next_obs.iter().copied());
         if self.len < self.capacity {
             self.rows.extend(row);
             self.len += 1;
         } else {
-            for (slot, v) in self.rows[self.next * w..(self.next + 1) * w].iter_mut().zip(row) {
+            for (slot, v) in self.rows[self.next * w..(self.next + 1) * w]
+                .iter_mut()
+                .zip(row)
+            {
                 *slot = v;
             }
         }
@@ -82,8 +97,13 @@ impl ReplayBuffer {
     pub fn sample(&self, n: usize, rng: &mut StdRng, device: &Device) -> Batch {
         assert!(self.len > 0, "sampling an empty replay buffer");
         let (o, a, w) = (self.obs_dim, self.act_dim, self.width());
-        let (mut obs, mut act, mut rew, mut nd, mut next) =
-            (Vec::with_capacity(n * o), Vec::with_capacity(n * a), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n * o));
+        let (mut obs, mut act, mut rew, mut nd, mut next) = (
+            Vec::with_capacity(n * o),
+            Vec::with_capacity(n * a),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n * o),
+        );
         for _ in 0..n {
             let i = rng.random_range(0..self.len);
             let r = &self.rows[i * w..(i + 1) * w];
@@ -104,8 +124,17 @@ impl ReplayBuffer {
 
     /// Writes the buffer to `path` (little-endian header + rows).
     pub fn save(&self, path: &Path) -> Result<()> {
-        let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?);
-        for v in [self.obs_dim, self.act_dim, self.capacity, self.len, self.next] {
+        let mut f = std::io::BufWriter::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("cannot write {}", path.display()))?,
+        );
+        for v in [
+            self.obs_dim,
+            self.act_dim,
+            self.capacity,
+            self.len,
+            self.next,
+        ] {
             f.write_all(&(v as u64).to_le_bytes())?;
         }
         for v in &self.rows {
@@ -118,20 +147,37 @@ impl ReplayBuffer {
     /// Reads what [`ReplayBuffer::save`] wrote; the dimensions must match.
     pub fn load(path: &Path, obs_dim: usize, act_dim: usize) -> Result<Self> {
         let mut bytes = Vec::new();
-        std::fs::File::open(path).and_then(|mut f| f.read_to_end(&mut bytes)).with_context(|| format!("cannot read {}", path.display()))?;
+        std::fs::File::open(path)
+            .and_then(|mut f| f.read_to_end(&mut bytes))
+            .with_context(|| format!("cannot read {}", path.display()))?;
         if bytes.len() < 40 {
             bail!("{}: truncated replay buffer file", path.display());
         }
-        let h: Vec<usize> = (0..5).map(|i| u64::from_le_bytes(bytes[i * 8..i * 8 + 8].try_into().unwrap()) as usize).collect();
+        let h: Vec<usize> = (0..5)
+            .map(|i| u64::from_le_bytes(bytes[i * 8..i * 8 + 8].try_into().unwrap()) as usize)
+            .collect();
         let mut b = Self::new(h[2], h[0], h[1]);
         if (h[0], h[1]) != (obs_dim, act_dim) {
-            bail!("{}: buffer of obs {} / act {}, the env has {obs_dim} / {act_dim}", path.display(), h[0], h[1]);
+            bail!(
+                "{}: buffer of obs {} / act {}, the env has {obs_dim} / {act_dim}",
+                path.display(),
+                h[0],
+                h[1]
+            );
         }
         let n = h[3] * b.width();
         if bytes.len() != 40 + 4 * n {
-            bail!("{}: expected {} rows of {} floats", path.display(), h[3], b.width());
+            bail!(
+                "{}: expected {} rows of {} floats",
+                path.display(),
+                h[3],
+                b.width()
+            );
         }
-        b.rows = bytes[40..].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
+        b.rows = bytes[40..]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
         b.len = h[3];
         b.next = h[4];
         Ok(b)
@@ -157,7 +203,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         b.save(&dir.path().join("r.bin")).unwrap();
         let c = ReplayBuffer::load(&dir.path().join("r.bin"), 2, 1).unwrap();
-        assert_eq!((c.rows.clone(), c.len, c.next), (b.rows.clone(), b.len, b.next));
+        assert_eq!(
+            (c.rows.clone(), c.len, c.next),
+            (b.rows.clone(), b.len, b.next)
+        );
         assert!(ReplayBuffer::load(&dir.path().join("r.bin"), 3, 1).is_err());
         let d = Device::flex();
         let batch = c.sample(64, &mut StdRng::seed_from_u64(0), &d);
@@ -168,7 +217,11 @@ mod tests {
             crate::tensors::to_vec(batch.next_obs),
         );
         for i in 0..64 {
-            assert_eq!(r[i], o[2 * i], "reward column belongs to the same transition");
+            assert_eq!(
+                r[i],
+                o[2 * i],
+                "reward column belongs to the same transition"
+            );
             assert_eq!(n[2 * i], o[2 * i] + 1.0);
             assert_eq!(nd[i], if o[2 * i] == 4.0 { 0.0 } else { 1.0 });
         }

@@ -32,14 +32,17 @@ use anyhow::Result;
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use models::{EnsembleGaussianActor, EnsembleMlp, EnsembleMlpConfig, GaussianActor, GaussianActorConfig};
+use models::{
+    EnsembleGaussianActor, EnsembleMlp, EnsembleMlpConfig, GaussianActor, GaussianActorConfig,
+};
 use rand::rngs::StdRng;
 use rand::Rng;
 
 use super::params::{flat_params, force_init, polyak, sq_distance};
 use super::{
-    adam, by_member, critic_input, ensemble_q_values, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim,
-    soft_policy_step, AgentConfig, Batch, Learner, Temperature, UpdateStats,
+    adam, by_member, critic_input, ensemble_q_values, load_module, load_optim, normal, per_member,
+    repeat_rows, save_module, save_optim, soft_policy_step, AgentConfig, Batch, Learner,
+    Temperature, UpdateStats,
 };
 use crate::tensors::{matrix, scalar, to_vec};
 
@@ -68,11 +71,19 @@ pub struct Rpbbac {
 impl Rpbbac {
     /// Initialises every network on `device` (an autodiff device); prior anchors are drawn here
     /// (algorithm 1 line 2) from the device's RNG.
-    pub fn new(cfg: &AgentConfig, obs_dim: usize, act_dim: usize, with_target: bool, device: &Device) -> Self {
+    pub fn new(
+        cfg: &AgentConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        with_target: bool,
+        device: &Device,
+    ) -> Self {
         let plain = device.clone().without_autodiff();
         let l = cfg.ensemble;
-        let critic =
-            EnsembleMlpConfig::new(l, obs_dim + act_dim, 1).with_hidden(cfg.hidden.clone()).init(device).scale_output(cfg.prior_scale);
+        let critic = EnsembleMlpConfig::new(l, obs_dim + act_dim, 1)
+            .with_hidden(cfg.hidden.clone())
+            .init(device)
+            .scale_output(cfg.prior_scale);
         let anchor_module = critic.valid();
         let actor_cfg = GaussianActorConfig::new(obs_dim, act_dim).with_hidden(cfg.hidden.clone());
         let (actors, behaviour) = (actor_cfg.init_ensemble(l, device), actor_cfg.init(device));
@@ -103,7 +114,13 @@ impl Rpbbac {
     /// `[L, rows, obs]` copies of `obs` next to each member's actions `[L·rows, act]`.
     fn member_input(obs: Tensor<2>, actions: Tensor<2>, l: usize) -> Tensor<3> {
         let [b, o] = obs.dims();
-        Tensor::cat(vec![obs.reshape([1, b, o]).repeat_dim(0, l), by_member(actions, l)], 2)
+        Tensor::cat(
+            vec![
+                obs.reshape([1, b, o]).repeat_dim(0, l),
+                by_member(actions, l),
+            ],
+            2,
+        )
     }
 
     /// The critic loss of eq. 3.23 on `batch` with bootstrap targets `y` (`[L, B, 1]`, constant).
@@ -119,9 +136,15 @@ impl Rpbbac {
         y: Tensor<3>,
     ) -> (Tensor<1>, Tensor<3>) {
         let q = critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
-        let fit = (q.clone() - y).square().mean_dim(1).sum().reshape([1]).mul_scalar(0.5);
+        let fit = (q.clone() - y)
+            .square()
+            .mean_dim(1)
+            .sum()
+            .reshape([1])
+            .mul_scalar(0.5);
         // eq. 3.23's prior term σ²/σ0² (ψ_l − ε_l − φ0)
-        let reg = sq_distance(critic, anchor).mul_scalar(0.5 * cfg.prior_scale.powi(2) * cfg.reg_weight);
+        let reg =
+            sq_distance(critic, anchor).mul_scalar(0.5 * cfg.prior_scale.powi(2) * cfg.reg_weight);
         (fit + reg, q)
     }
 
@@ -129,13 +152,25 @@ impl Rpbbac {
     pub fn bootstrap_targets(&self, batch: &Batch, rng: &mut StdRng) -> Tensor<3> {
         let b = batch.next_obs.dims()[0];
         let eps = normal(rng, self.cfg.ensemble * b, self.act_dim, &self.plain);
-        let q_net = if self.with_target { self.target.clone() } else { self.critic.valid() };
-        Self::targets_at(&q_net, self.cfg.gamma, batch, Self::target_actions(&self.actors.valid(), batch, eps))
+        let q_net = if self.with_target {
+            self.target.clone()
+        } else {
+            self.critic.valid()
+        };
+        Self::targets_at(
+            &q_net,
+            self.cfg.gamma,
+            batch,
+            Self::target_actions(&self.actors.valid(), batch, eps),
+        )
     }
 
     /// a'_l ~ π_θl(·|s') for every member: `[L·B, act]` on the plain device.
     fn target_actions(actors: &EnsembleGaussianActor, batch: &Batch, eps: Tensor<2>) -> Tensor<2> {
-        actors.forward_shared(batch.next_obs.clone().inner()).rsample(eps).0
+        actors
+            .forward_shared(batch.next_obs.clone().inner())
+            .rsample(eps)
+            .0
     }
 
     /// `r + γ(1 − d)Q̂ω_l(s', a'_l)` for given target actions `a2` (`[L·B, act]`).
@@ -167,7 +202,10 @@ impl Learner for Rpbbac {
     }
 
     fn explore(&self, obs: &[f32], rng: &mut StdRng) -> Vec<f32> {
-        let dist = self.actors.valid().forward_shared(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain));
+        let dist =
+            self.actors
+                .valid()
+                .forward_shared(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain));
         let m = self.member;
         let one = models::TanhGaussian {
             mean: dist.mean.slice([m..m + 1, 0..self.act_dim]),
@@ -177,7 +215,12 @@ impl Learner for Rpbbac {
     }
 
     fn act_greedy(&self, obs: &[f32]) -> Vec<f32> {
-        to_vec(self.behaviour.valid().forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain)).mode())
+        to_vec(
+            self.behaviour
+                .valid()
+                .forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain))
+                .mode(),
+        )
     }
 
     fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats {
@@ -189,7 +232,11 @@ impl Learner for Rpbbac {
         let eps_behaviour = normal(rng, b, self.act_dim, &self.device);
         // the critic side reads the actors, and the actor side the critic, from before this step
         let actors_now = self.actors.valid();
-        let q_net = if self.with_target { self.target.clone() } else { self.critic.valid() };
+        let q_net = if self.with_target {
+            self.target.clone()
+        } else {
+            self.critic.valid()
+        };
         let frozen = self.critic.clone().no_grad();
         let frozen_actors = frozen.clone();
         let alpha = self.temperature.alpha();
@@ -218,7 +265,12 @@ impl Learner for Rpbbac {
         let ((critic_loss, q_mean, actor_loss), ()) = std::thread::scope(|scope| {
             let critic_side = scope.spawn(move || {
                 // the ensemble mean plus entropy, eq. 3.26
-                let ensemble_mean = |obs, a| frozen.forward_shared(critic_input(obs, a)).mean_dim(0).reshape([b, 1]);
+                let ensemble_mean = |obs, a| {
+                    frozen
+                        .forward_shared(critic_input(obs, a))
+                        .mean_dim(0)
+                        .reshape([b, 1])
+                };
                 let behaviour_value = soft_policy_step(
                     behaviour,
                     opt_behaviour,
@@ -230,10 +282,16 @@ impl Learner for Rpbbac {
                     ensemble_mean,
                 );
 
-                let a2 = rx.recv().expect("the actor thread sends the target actions");
+                let a2 = rx
+                    .recv()
+                    .expect("the actor thread sends the target actions");
                 let y = Self::targets_at(&q_net, cfg.gamma, batch, a2);
                 let (loss, q) = Self::critic_loss_of(critic, anchor, cfg, batch, y);
-                let stats = (scalar(loss.clone().inner()) / l as f64, scalar(q.inner().mean()), behaviour_value);
+                let stats = (
+                    scalar(loss.clone().inner()) / l as f64,
+                    scalar(q.inner().mean()),
+                    behaviour_value,
+                );
                 let mut grads = loss.backward();
                 let g = GradientsParams::from_module(&mut grads, &*critic);
                 *critic = opt_critic.step(cfg.lr, critic.clone(), g);
@@ -247,20 +305,50 @@ impl Learner for Rpbbac {
             let _ = tx.send(Self::target_actions(&actors_now, batch, eps_next));
             // exploration actors, eq. 3.25: each on its own critic
             let (a, _) = actors.forward_shared(batch.obs.clone()).rsample(eps_actors);
-            let actors_loss = -frozen_actors.forward(Self::member_input(batch.obs.clone(), a, l)).mean_dim(1).sum().reshape([1]);
+            let actors_loss = -frozen_actors
+                .forward(Self::member_input(batch.obs.clone(), a, l))
+                .mean_dim(1)
+                .sum()
+                .reshape([1]);
             let mut grads = actors_loss.backward();
             let g = GradientsParams::from_module(&mut grads, &*actors);
             *actors = opt_actors.step(cfg.lr, actors.clone(), g);
-            (critic_side.join().expect("the critic update thread panicked"), ())
+            (
+                critic_side
+                    .join()
+                    .expect("the critic update thread panicked"),
+                (),
+            )
         });
-        UpdateStats { critic_loss, actor_loss, alpha, q_mean, intrinsic: f64::NAN }
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+            alpha,
+            q_mean,
+            intrinsic: f64::NAN,
+        }
     }
 
-    fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> Vec<Vec<f32>> {
+    fn value_maps(
+        &self,
+        states: &[f32],
+        n: usize,
+        samples: usize,
+        rng: &mut StdRng,
+    ) -> Vec<Vec<f32>> {
         let l = self.cfg.ensemble;
         let obs = repeat_rows(states, n, samples, &self.plain);
-        let (a, _) = self.actors.valid().forward_shared(obs.clone()).rsample(normal(rng, l * n * samples, self.act_dim, &self.plain));
-        let q = self.critic.valid().forward(Self::member_input(obs, a, l)).reshape([l, n, samples]).mean_dim(2);
+        let (a, _) = self
+            .actors
+            .valid()
+            .forward_shared(obs.clone())
+            .rsample(normal(rng, l * n * samples, self.act_dim, &self.plain));
+        let q = self
+            .critic
+            .valid()
+            .forward(Self::member_input(obs, a, l))
+            .reshape([l, n, samples])
+            .mean_dim(2);
         per_member(q)
     }
 

@@ -20,8 +20,9 @@ use rand::rngs::StdRng;
 use super::icm::Icm;
 use super::params::{force_init, polyak};
 use super::{
-    adam, critic_input, ensemble_q_values, load_module, load_optim, normal, per_member, repeat_rows, save_module, save_optim,
-    soft_policy_step, AgentConfig, Algo, Batch, Learner, Temperature, UpdateStats,
+    adam, critic_input, ensemble_q_values, load_module, load_optim, normal, per_member,
+    repeat_rows, save_module, save_optim, soft_policy_step, AgentConfig, Algo, Batch, Learner,
+    Temperature, UpdateStats,
 };
 use crate::tensors::{matrix, scalar, to_vec};
 
@@ -45,10 +46,20 @@ pub struct Sac {
 
 impl Sac {
     /// Initialises the networks of `algo` (one of `sac`, `sac_star`, `sac_icm`) on `device`.
-    pub fn new(cfg: &AgentConfig, obs_dim: usize, act_dim: usize, algo: Algo, device: &Device) -> Self {
+    pub fn new(
+        cfg: &AgentConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        algo: Algo,
+        device: &Device,
+    ) -> Self {
         let n_q = if algo == Algo::SacStar { 1 } else { 2 };
-        let critic = EnsembleMlpConfig::new(n_q, obs_dim + act_dim, 1).with_hidden(cfg.hidden.clone()).init(device);
-        let actor = GaussianActorConfig::new(obs_dim, act_dim).with_hidden(cfg.hidden.clone()).init(device);
+        let critic = EnsembleMlpConfig::new(n_q, obs_dim + act_dim, 1)
+            .with_hidden(cfg.hidden.clone())
+            .init(device);
+        let actor = GaussianActorConfig::new(obs_dim, act_dim)
+            .with_hidden(cfg.hidden.clone())
+            .init(device);
         let icm = (algo == Algo::SacIcm).then(|| Icm::new(&cfg.icm, obs_dim, act_dim, device));
         force_init(&critic);
         force_init(&actor);
@@ -84,12 +95,20 @@ impl Learner for Sac {
     }
 
     fn explore(&self, obs: &[f32], rng: &mut StdRng) -> Vec<f32> {
-        let dist = self.actor.valid().forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain));
+        let dist = self
+            .actor
+            .valid()
+            .forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain));
         to_vec(dist.rsample(normal(rng, 1, self.act_dim, &self.plain)).0)
     }
 
     fn act_greedy(&self, obs: &[f32]) -> Vec<f32> {
-        to_vec(self.actor.valid().forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain)).mode())
+        to_vec(
+            self.actor
+                .valid()
+                .forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain))
+                .mode(),
+        )
     }
 
     fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats {
@@ -101,7 +120,19 @@ impl Learner for Sac {
         // the critic side reads the actor, and the actor side the critic, from before this step
         let actor_now = self.actor.valid();
         let frozen = self.critic.clone().no_grad();
-        let Self { cfg, critic, target, actor, temperature, icm, opt_critic, opt_actor, opt_temperature, opt_icm, .. } = self;
+        let Self {
+            cfg,
+            critic,
+            target,
+            actor,
+            temperature,
+            icm,
+            opt_critic,
+            opt_actor,
+            opt_temperature,
+            opt_icm,
+            ..
+        } = self;
         let cfg = &*cfg;
         // The two halves of the update share no graph node, so they run on two threads (two
         // autodiff graphs, each behind its own lock): the critic (and ICM) step, and the actor
@@ -114,19 +145,32 @@ impl Learner for Sac {
                 let mut icm_loss = None;
                 let mut intrinsic = f64::NAN;
                 if let Some(icm) = &*icm {
-                    let (loss, r_int) = icm.loss(batch.obs.clone(), batch.act.clone(), batch.next_obs.clone());
+                    let (loss, r_int) =
+                        icm.loss(batch.obs.clone(), batch.act.clone(), batch.next_obs.clone());
                     intrinsic = scalar(r_int.clone().mean());
                     rew = rew + r_int;
                     icm_loss = Some(loss);
                 }
                 let q = critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
-                let (a2, logp2) = rx.recv().expect("the actor thread sends the target actions");
+                let (a2, logp2) = rx
+                    .recv()
+                    .expect("the actor thread sends the target actions");
                 let next = batch.next_obs.clone().inner();
-                let soft_next = Self::min_q(target.forward_shared(critic_input(next, a2))) - logp2.mul_scalar(alpha);
+                let soft_next = Self::min_q(target.forward_shared(critic_input(next, a2)))
+                    - logp2.mul_scalar(alpha);
                 let y = rew + batch.not_done.clone().inner() * soft_next.mul_scalar(cfg.gamma);
                 let n_q = q.dims()[0];
-                let critic_loss = (q.clone() - y.reshape([1, b, 1])).square().mean_dim(1).sum().reshape([1]).mul_scalar(0.5);
-                let stats = (scalar(critic_loss.clone().inner()) / n_q as f64, scalar(q.inner().mean()), intrinsic);
+                let critic_loss = (q.clone() - y.reshape([1, b, 1]))
+                    .square()
+                    .mean_dim(1)
+                    .sum()
+                    .reshape([1])
+                    .mul_scalar(0.5);
+                let stats = (
+                    scalar(critic_loss.clone().inner()) / n_q as f64,
+                    scalar(q.inner().mean()),
+                    intrinsic,
+                );
                 let total = match icm_loss {
                     Some(l) => critic_loss + l,
                     None => critic_loss,
@@ -142,18 +186,53 @@ impl Learner for Sac {
                 stats
             });
             // the receiver lives until the critic thread ends, so this send cannot fail
-            let _ = tx.send(actor_now.forward(batch.next_obs.clone().inner()).rsample(eps_next));
+            let _ = tx.send(
+                actor_now
+                    .forward(batch.next_obs.clone().inner())
+                    .rsample(eps_next),
+            );
             let min_q = |obs, a| Self::min_q(frozen.forward_shared(critic_input(obs, a)));
-            let value = soft_policy_step(actor, opt_actor, temperature, opt_temperature, cfg, batch.obs.clone(), eps_pi, min_q);
-            (critic_side.join().expect("the critic update thread panicked"), value)
+            let value = soft_policy_step(
+                actor,
+                opt_actor,
+                temperature,
+                opt_temperature,
+                cfg,
+                batch.obs.clone(),
+                eps_pi,
+                min_q,
+            );
+            (
+                critic_side
+                    .join()
+                    .expect("the critic update thread panicked"),
+                value,
+            )
         });
         let (critic_loss, q_mean, intrinsic) = critic_side;
-        UpdateStats { critic_loss, actor_loss, alpha, q_mean, intrinsic }
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+            alpha,
+            q_mean,
+            intrinsic,
+        }
     }
 
-    fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> Vec<Vec<f32>> {
+    fn value_maps(
+        &self,
+        states: &[f32],
+        n: usize,
+        samples: usize,
+        rng: &mut StdRng,
+    ) -> Vec<Vec<f32>> {
         let obs = repeat_rows(states, n, samples, &self.plain);
-        let (a, _) = self.actor.valid().forward(obs.clone()).rsample(normal(rng, n * samples, self.act_dim, &self.plain));
+        let (a, _) = self.actor.valid().forward(obs.clone()).rsample(normal(
+            rng,
+            n * samples,
+            self.act_dim,
+            &self.plain,
+        ));
         let q = self.critic.valid().forward_shared(critic_input(obs, a));
         let l = q.dims()[0];
         per_member(q.reshape([l, n, samples]).mean_dim(2))

@@ -37,7 +37,12 @@ pub struct DirectBbo {
 impl DirectBbo {
     /// ω = φ0 = `init`.
     pub fn new(init: ValueNet, s: DirectBboSettings) -> Self {
-        Self { phi0: init.theta().detach(), omega: init, optim: AdamConfig::new().with_epsilon(1e-8).init(), s }
+        Self {
+            phi0: init.theta().detach(),
+            omega: init,
+            optim: AdamConfig::new().with_epsilon(1e-8).init(),
+            s,
+        }
     }
 
     /// The value estimate.
@@ -49,10 +54,21 @@ impl DirectBbo {
     /// the target is held fixed). Returns the loss.
     pub fn update(&mut self, sample: &mut dyn FnMut() -> Batch) -> f64 {
         let b = sample();
-        let y = (b.reward.clone() + b.not_done.clone() * self.omega.forward(b.next_obs.clone()).mul_scalar(self.s.gamma)).detach();
+        let y = (b.reward.clone()
+            + b.not_done.clone()
+                * self
+                    .omega
+                    .forward(b.next_obs.clone())
+                    .mul_scalar(self.s.gamma))
+        .detach();
         let mut loss = (y - self.omega.forward(b.obs.clone())).square().mean();
         if self.s.prior_weight > 0.0 {
-            loss = loss + self.omega.theta().prior_loss(&self.phi0).mul_scalar(self.s.prior_weight);
+            loss = loss
+                + self
+                    .omega
+                    .theta()
+                    .prior_loss(&self.phi0)
+                    .mul_scalar(self.s.prior_weight);
         }
         let value = loss.clone().detach().into_scalar::<f32>() as f64;
         let grads = GradientsParams::from_grads(loss.backward(), &self.omega);
@@ -65,6 +81,7 @@ impl DirectBbo {
 /// `E[δ ∂V̂/∂ω] − (σ²/σ0²)(ω − φ0)` (see [`super::triangle`]).
 pub fn triangle_step(omega: &mut f64, phi0: f64, s: &DirectBboSettings) {
     let f = Features::at(*omega);
-    let d = transitions_mean(|i, j| (s.gamma * f.v[j] - f.v[i]) * f.phi[i]) - s.prior_weight * (*omega - phi0);
+    let d = transitions_mean(|i, j| (s.gamma * f.v[j] - f.v[i]) * f.phi[i])
+        - s.prior_weight * (*omega - phi0);
     *omega += normalised_step(s.lr, d);
 }

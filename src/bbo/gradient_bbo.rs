@@ -57,7 +57,13 @@ impl GradientBbo {
     /// ψ = ω = φ0 = `init`.
     pub fn new(init: ValueNet, s: GradientBboSettings) -> Self {
         let phi0 = init.theta().detach();
-        Self { psi: init.clone(), omega: init, phi0, optim: AdamConfig::new().with_epsilon(1e-8).init(), s }
+        Self {
+            psi: init.clone(),
+            omega: init,
+            phi0,
+            optim: AdamConfig::new().with_epsilon(1e-8).init(),
+            s,
+        }
     }
 
     /// The value estimate V̂_ω (what RMSE is measured on).
@@ -78,8 +84,16 @@ impl GradientBbo {
 
     /// [`GradientBbo::loss`] at operator parameters `psi` (for gradient checks).
     pub fn loss_at(&self, psi: &Theta, b: &Batch) -> Tensor<1> {
-        let y = (b.reward.clone() + b.not_done.clone() * self.omega.forward(b.next_obs.clone()).mul_scalar(self.s.gamma)).detach();
-        let nll = (y - super::value_net::forward(psi, self.psi.is_tanh(), b.obs.clone())).square().mean();
+        let y = (b.reward.clone()
+            + b.not_done.clone()
+                * self
+                    .omega
+                    .forward(b.next_obs.clone())
+                    .mul_scalar(self.s.gamma))
+        .detach();
+        let nll = (y - super::value_net::forward(psi, self.psi.is_tanh(), b.obs.clone()))
+            .square()
+            .mean();
         if self.s.prior_weight > 0.0 {
             nll + psi.prior_loss(&self.phi0).mul_scalar(self.s.prior_weight)
         } else {
@@ -99,7 +113,10 @@ impl GradientBbo {
             self.psi = self.optim.step(self.s.lower_lr, self.psi.clone(), grads);
         }
         // slow: ω ← ω + β(ψ − ω)
-        self.omega = self.omega.clone().lerp_towards(&self.psi.theta(), self.s.upper_lr);
+        self.omega = self
+            .omega
+            .clone()
+            .lerp_towards(&self.psi.theta(), self.s.upper_lr);
         last
     }
 }
@@ -121,7 +138,8 @@ pub fn triangle_step(psi: &mut f64, omega: &mut f64, phi0: f64, s: &GradientBboS
             let fo = Features::at(*omega);
             for _ in 0..s.lower_steps {
                 let fp = Features::at(*psi);
-                let d = transitions_mean(|i, j| (s.gamma * fo.v[j] - fp.v[i]) * fp.phi[i]) - s.prior_weight * (*psi - phi0);
+                let d = transitions_mean(|i, j| (s.gamma * fo.v[j] - fp.v[i]) * fp.phi[i])
+                    - s.prior_weight * (*psi - phi0);
                 *psi += normalised_step(s.lower_lr, d);
             }
         }
@@ -140,7 +158,8 @@ pub fn triangle_loss(psi: f64, omega: f64, phi0: f64, s: &GradientBboSettings) -
 
 fn loss_against(psi: f64, target: &[f64; 3], phi0: f64, s: &GradientBboSettings) -> f64 {
     let vp = spiral(psi).v;
-    0.5 * transitions_mean(|i, j| (target[j] - vp[i]).powi(2)) + 0.5 * s.prior_weight * (psi - phi0).powi(2)
+    0.5 * transitions_mean(|i, j| (target[j] - vp[i]).powi(2))
+        + 0.5 * s.prior_weight * (psi - phi0).powi(2)
 }
 
 /// The global minimiser of [`triangle_loss`] over ψ: a scan at a quarter of a unit (a winding
@@ -151,7 +170,11 @@ pub fn triangle_map(omega: f64, phi0: f64, s: &GradientBboSettings) -> f64 {
     let target = spiral(omega).v.map(|v| s.gamma * v);
     let loss = |p: f64| loss_against(p, &target, phi0, s);
     let span = 2.0 / EPSILON;
-    let (lo, hi) = if s.prior_weight > 0.0 { (omega.min(phi0) - span, omega.max(phi0) + span) } else { (omega - span, omega + span) };
+    let (lo, hi) = if s.prior_weight > 0.0 {
+        (omega.min(phi0) - span, omega.max(phi0) + span)
+    } else {
+        (omega - span, omega + span)
+    };
     let h = 0.25;
     let (mut best, mut best_loss) = (omega, loss(omega));
     let cells = ((hi - lo) / h).ceil() as usize;

@@ -103,7 +103,9 @@ impl MethodConfig {
     /// Required keys of each algorithm.
     fn keys(&self) -> &'static [&'static str] {
         match self.algorithm {
-            Algorithm::GradientBbo if self.lower_level == Some(LowerLevel::ExactMap) => &["upper_lr", "prior_weight"],
+            Algorithm::GradientBbo if self.lower_level == Some(LowerLevel::ExactMap) => {
+                &["upper_lr", "prior_weight"]
+            }
             Algorithm::GradientBbo => &["lower_lr", "upper_lr", "prior_weight", "lower_steps"],
             Algorithm::DirectBbo => &["lr", "prior_weight"],
             Algorithm::Td0 => &["lr"],
@@ -113,7 +115,12 @@ impl MethodConfig {
 
     /// Range checks: every required key present and in range, no key of another algorithm.
     pub fn validate(&self, c: &mut Checks) {
-        c.require(!self.name.trim().is_empty() && self.name.len() <= 64, "name", &self.name, "a non-empty label of at most 64 characters");
+        c.require(
+            !self.name.trim().is_empty() && self.name.len() <= 64,
+            "name",
+            &self.name,
+            "a non-empty label of at most 64 characters",
+        );
         let req = self.keys();
         if self.lower_level.is_some() && self.algorithm != Algorithm::GradientBbo {
             c.require(
@@ -132,14 +139,27 @@ impl MethodConfig {
             ("fast_lr", self.fast_lr),
             ("slow_lr", self.slow_lr),
         ];
-        let mut algo = serde_json::to_value(self.algorithm).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+        let mut algo = serde_json::to_value(self.algorithm)
+            .ok()
+            .and_then(|v| v.as_str().map(String::from))
+            .unwrap_or_default();
         if let Some(LowerLevel::ExactMap) = self.lower_level {
             algo.push_str(" with lower_level = \"exact_map\"");
         }
         for (key, v) in given {
             match (req.contains(&key), v) {
-                (true, None) => c.require(false, key, "(missing)", &format!("a value: `{algo}` needs {}", req.join(", "))),
-                (false, Some(v)) => c.require(false, key, v, &format!("no `{key}`: `{algo}` uses only {}", req.join(", "))),
+                (true, None) => c.require(
+                    false,
+                    key,
+                    "(missing)",
+                    &format!("a value: `{algo}` needs {}", req.join(", ")),
+                ),
+                (false, Some(v)) => c.require(
+                    false,
+                    key,
+                    v,
+                    &format!("no `{key}`: `{algo}` uses only {}", req.join(", ")),
+                ),
                 (true, Some(v)) => match key {
                     "prior_weight" => c.range(key, v, 0.0, 1e3),
                     "lower_steps" => c.range(key, v, 1.0, 1000.0),
@@ -174,8 +194,12 @@ impl Batch {
     /// `size` transitions drawn uniformly with replacement from `data`.
     pub fn sample(data: &Transitions, size: usize, rng: &mut StdRng, device: &Device) -> Batch {
         let d = data.obs_dim;
-        let (mut o, mut r, mut o2, mut nd) =
-            (Vec::with_capacity(size * d), Vec::with_capacity(size), Vec::with_capacity(size * d), Vec::with_capacity(size));
+        let (mut o, mut r, mut o2, mut nd) = (
+            Vec::with_capacity(size * d),
+            Vec::with_capacity(size),
+            Vec::with_capacity(size * d),
+            Vec::with_capacity(size),
+        );
         for _ in 0..size {
             let i = rng.random_range(0..data.len());
             o.extend_from_slice(&data.obs[i * d..(i + 1) * d]);

@@ -58,7 +58,14 @@ impl Tdc {
         let zero = init.theta().detach().scale(0.0);
         let w = init.clone().lerp_towards(&zero, 1.0);
         let adam = || AdamConfig::new().with_epsilon(1e-8).init();
-        Self { theta: init, w, theta_optim: adam(), w_optim: adam(), kind, s }
+        Self {
+            theta: init,
+            w,
+            theta_optim: adam(),
+            w_optim: adam(),
+            kind,
+            s,
+        }
     }
 
     /// The value estimate V̂_θ.
@@ -87,10 +94,19 @@ impl Tdc {
         let objective = (first - gamma_nd * u_sg * v_next - corr.clone() * u).mean();
         let dir_theta = self.theta.grads(objective.backward());
         // w direction: mean (δ − φᵀw) φ, the gradient of mean sg(δ − φᵀw) V̂(s)
-        let dir_w = self.theta.grads((corr * self.theta.forward(b.obs.clone())).mean().backward());
+        let dir_w = self
+            .theta
+            .grads((corr * self.theta.forward(b.obs.clone())).mean().backward());
         let msd = delta.square().mean().into_scalar::<f32>() as f64;
-        self.theta = self.theta.clone().step_along(&mut self.theta_optim, self.s.slow_lr, dir_theta.scale(-1.0));
-        self.w = self.w.clone().step_along(&mut self.w_optim, self.s.fast_lr, dir_w.scale(-1.0));
+        self.theta = self.theta.clone().step_along(
+            &mut self.theta_optim,
+            self.s.slow_lr,
+            dir_theta.scale(-1.0),
+        );
+        self.w = self
+            .w
+            .clone()
+            .step_along(&mut self.w_optim, self.s.fast_lr, dir_w.scale(-1.0));
         msd
     }
 }

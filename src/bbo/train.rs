@@ -57,7 +57,15 @@ pub struct SeedRun {
 
 impl SeedRun {
     fn new(seed: u64) -> Self {
-        Self { seed, curve: vec![], diverged_at_step: None, final_rmse: f64::NAN, steps_done: 0, wall_s: 0.0, interrupted: false }
+        Self {
+            seed,
+            curve: vec![],
+            diverged_at_step: None,
+            final_rmse: f64::NAN,
+            steps_done: 0,
+            wall_s: 0.0,
+            interrupted: false,
+        }
     }
     /// Records an evaluation; returns true when the run must stop (diverged).
     fn record(&mut self, step: u64, rmse: f64, factor: f64) -> bool {
@@ -90,10 +98,18 @@ impl Learner {
     /// The learner of `m`, starting from `init` (validated config: required keys present).
     pub fn new(m: &MethodConfig, init: ValueNet, gamma: f64) -> Self {
         match m.algorithm {
-            Algorithm::GradientBbo => Learner::Gradient(GradientBbo::new(init, gradient_settings(m, gamma))),
-            Algorithm::DirectBbo | Algorithm::Td0 => Learner::Direct(DirectBbo::new(init, direct_settings(m, gamma))),
-            Algorithm::Tdc => Learner::GradTd(Tdc::new(init, GradientTd::Tdc, tdc_settings(m, gamma))),
-            Algorithm::Gtd2 => Learner::GradTd(Tdc::new(init, GradientTd::Gtd2, tdc_settings(m, gamma))),
+            Algorithm::GradientBbo => {
+                Learner::Gradient(GradientBbo::new(init, gradient_settings(m, gamma)))
+            }
+            Algorithm::DirectBbo | Algorithm::Td0 => {
+                Learner::Direct(DirectBbo::new(init, direct_settings(m, gamma)))
+            }
+            Algorithm::Tdc => {
+                Learner::GradTd(Tdc::new(init, GradientTd::Tdc, tdc_settings(m, gamma)))
+            }
+            Algorithm::Gtd2 => {
+                Learner::GradTd(Tdc::new(init, GradientTd::Gtd2, tdc_settings(m, gamma)))
+            }
         }
     }
     /// One training step.
@@ -131,13 +147,21 @@ pub fn direct_settings(m: &MethodConfig, gamma: f64) -> DirectBboSettings {
     DirectBboSettings {
         gamma,
         lr: req(m.lr, "lr"),
-        prior_weight: if m.algorithm == Algorithm::Td0 { 0.0 } else { req(m.prior_weight, "prior_weight") },
+        prior_weight: if m.algorithm == Algorithm::Td0 {
+            0.0
+        } else {
+            req(m.prior_weight, "prior_weight")
+        },
     }
 }
 
 /// TDC's/GTD2's settings from a validated method config.
 pub fn tdc_settings(m: &MethodConfig, gamma: f64) -> TdcSettings {
-    TdcSettings { gamma, fast_lr: req(m.fast_lr, "fast_lr"), slow_lr: req(m.slow_lr, "slow_lr") }
+    TdcSettings {
+        gamma,
+        fast_lr: req(m.fast_lr, "fast_lr"),
+        slow_lr: req(m.slow_lr, "slow_lr"),
+    }
 }
 
 /// `RMSE(V̂, V^π)` on the evaluation states (`obs: [m, d]`, `values: [m, 1]`, inner device).
@@ -161,12 +185,24 @@ pub fn train_network(
 ) -> SeedRun {
     let started = Instant::now();
     device.seed(seed);
-    let act = if m.tanh() { ActivationConfig::Tanh } else { ActivationConfig::Relu };
-    let init = ValueNetConfig::new(data.obs_dim).with_hidden(t.hidden).with_activation(act).init(device);
+    let act = if m.tanh() {
+        ActivationConfig::Tanh
+    } else {
+        ActivationConfig::Relu
+    };
+    let init = ValueNetConfig::new(data.obs_dim)
+        .with_hidden(t.hidden)
+        .with_activation(act)
+        .init(device);
     let mut learner = Learner::new(m, init, t.gamma);
     let inner = device.clone().without_autodiff();
     let eval_obs = matrix(eval.obs.clone(), eval.values.len(), eval.obs_dim, &inner);
-    let eval_v = matrix(eval.values.iter().map(|v| *v as f32).collect(), eval.values.len(), 1, &inner);
+    let eval_v = matrix(
+        eval.values.iter().map(|v| *v as f32).collect(),
+        eval.values.len(),
+        1,
+        &inner,
+    );
     // one RNG per (seed): every method sees the same minibatch stream for a seed
     let mut rng = StdRng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0xb0b0);
     let mut run = SeedRun::new(seed);
@@ -217,16 +253,39 @@ pub fn train_triangle(
     if matches!(m.algorithm, Algorithm::Tdc | Algorithm::Gtd2) {
         aux = 0.0;
     }
-    let estimate = |main: f64, aux: f64| if m.algorithm == Algorithm::GradientBbo { aux } else { main };
+    let estimate = |main: f64, aux: f64| {
+        if m.algorithm == Algorithm::GradientBbo {
+            aux
+        } else {
+            main
+        }
+    };
     let r0 = tsitsiklis::mse(estimate(main, aux)).sqrt();
     on_eval(0, r0);
     run.record(0, r0, t.divergence_factor);
     for step in 1..=t.steps {
         match m.algorithm {
-            Algorithm::GradientBbo => gradient_bbo::triangle_step(&mut main, &mut aux, omega0, &gradient_settings(m, t.gamma)),
-            Algorithm::DirectBbo | Algorithm::Td0 => direct_bbo::triangle_step(&mut main, omega0, &direct_settings(m, t.gamma)),
-            Algorithm::Tdc => tdc::triangle_step(&mut main, &mut aux, GradientTd::Tdc, &tdc_settings(m, t.gamma)),
-            Algorithm::Gtd2 => tdc::triangle_step(&mut main, &mut aux, GradientTd::Gtd2, &tdc_settings(m, t.gamma)),
+            Algorithm::GradientBbo => gradient_bbo::triangle_step(
+                &mut main,
+                &mut aux,
+                omega0,
+                &gradient_settings(m, t.gamma),
+            ),
+            Algorithm::DirectBbo | Algorithm::Td0 => {
+                direct_bbo::triangle_step(&mut main, omega0, &direct_settings(m, t.gamma))
+            }
+            Algorithm::Tdc => tdc::triangle_step(
+                &mut main,
+                &mut aux,
+                GradientTd::Tdc,
+                &tdc_settings(m, t.gamma),
+            ),
+            Algorithm::Gtd2 => tdc::triangle_step(
+                &mut main,
+                &mut aux,
+                GradientTd::Gtd2,
+                &tdc_settings(m, t.gamma),
+            ),
         }
         run.steps_done = step;
         if let Some(pb) = pb {

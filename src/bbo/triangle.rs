@@ -36,7 +36,12 @@ impl Features {
     pub fn at(omega: f64) -> Self {
         let Spiral { v, dv, d2v } = spiral(omega);
         let norm = dv.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-300);
-        Self { v, phi: dv, hess: d2v, norm }
+        Self {
+            v,
+            phi: dv,
+            hess: d2v,
+            norm,
+        }
     }
 }
 

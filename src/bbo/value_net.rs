@@ -48,10 +48,21 @@ impl ValueNetConfig {
     /// # Panics
     /// If the activation is neither ReLU nor tanh (the R-operator needs σ').
     pub fn init(&self, device: &Device) -> ValueNet {
-        assert!(matches!(self.activation, ActivationConfig::Relu | ActivationConfig::Tanh), "ValueNet: ReLU or tanh only");
+        assert!(
+            matches!(
+                self.activation,
+                ActivationConfig::Relu | ActivationConfig::Tanh
+            ),
+            "ValueNet: ReLU or tanh only"
+        );
         let glorot = Initializer::XavierUniform { gain: 1.0 };
         ValueNet {
-            w1: glorot.init_with([self.d_in, self.hidden], Some(self.d_in), Some(self.hidden), device),
+            w1: glorot.init_with(
+                [self.d_in, self.hidden],
+                Some(self.d_in),
+                Some(self.hidden),
+                device,
+            ),
             b1: Param::from_tensor(Tensor::zeros([self.hidden], device)),
             w2: glorot.init_with([self.hidden, 1], Some(self.hidden), Some(1), device),
             b2: Param::from_tensor(Tensor::zeros([1], device)),
@@ -94,7 +105,12 @@ impl Theta {
     }
     /// Every tensor detached from the autodiff graph.
     pub fn detach(&self) -> Theta {
-        Theta { w1: self.w1.clone().detach(), b1: self.b1.clone().detach(), w2: self.w2.clone().detach(), b2: self.b2.clone().detach() }
+        Theta {
+            w1: self.w1.clone().detach(),
+            b1: self.b1.clone().detach(),
+            w2: self.w2.clone().detach(),
+            b2: self.b2.clone().detach(),
+        }
     }
     /// `Σ` over tensors of the mean squared entry of `self − o`: the Gaussian prior's
     /// negative log density up to its weight (per-tensor means, as in the thesis' code).
@@ -118,7 +134,12 @@ impl Theta {
 /// several times faster on burn-flex than its `tanh` kernel at these sizes (measured:
 /// TDC 68 → 34 ms per step in the dev profile on this 2-core machine).
 fn fast_tanh<const D: usize>(z: Tensor<D>) -> Tensor<D> {
-    z.mul_scalar(2.0).exp().add_scalar(1.0).recip().mul_scalar(-2.0).add_scalar(1.0)
+    z.mul_scalar(2.0)
+        .exp()
+        .add_scalar(1.0)
+        .recip()
+        .mul_scalar(-2.0)
+        .add_scalar(1.0)
 }
 
 fn tanh_of(act: &Activation) -> bool {
@@ -131,7 +152,11 @@ fn tanh_of(act: &Activation) -> bool {
 /// - `x`: `[batch, d_in]` -> `[batch, 1]`
 pub fn forward(th: &Theta, tanh: bool, x: Tensor<2>) -> Tensor<2> {
     let z = x.matmul(th.w1.clone()) + th.b1.clone().unsqueeze::<2>();
-    let h = if tanh { fast_tanh(z) } else { burn::tensor::activation::relu(z) };
+    let h = if tanh {
+        fast_tanh(z)
+    } else {
+        burn::tensor::activation::relu(z)
+    };
     h.matmul(th.w2.clone()) + th.b2.clone().unsqueeze::<2>()
 }
 
@@ -147,7 +172,10 @@ pub fn jvp(th: &Theta, d: &Theta, tanh: bool, x: Tensor<2>) -> Tensor<2> {
         let h = fast_tanh(z);
         (h.clone(), h.square().neg().add_scalar(1.0))
     } else {
-        (burn::tensor::activation::relu(z.clone()), z.greater_elem(0.0).float())
+        (
+            burn::tensor::activation::relu(z.clone()),
+            z.greater_elem(0.0).float(),
+        )
     };
     let dz = x.matmul(d.w1.clone()) + d.b1.clone().unsqueeze::<2>();
     h.matmul(d.w2.clone()) + (dh * dz).matmul(th.w2.clone()) + d.b2.clone().unsqueeze::<2>()
@@ -161,7 +189,12 @@ impl ValueNet {
 
     /// The parameters as tensors (tracked by autodiff on an autodiff device).
     pub fn theta(&self) -> Theta {
-        Theta { w1: self.w1.val(), b1: self.b1.val(), w2: self.w2.val(), b2: self.b2.val() }
+        Theta {
+            w1: self.w1.val(),
+            b1: self.b1.val(),
+            w2: self.w2.val(),
+            b2: self.b2.val(),
+        }
     }
 
     /// # Shapes
@@ -229,8 +262,18 @@ mod tests {
     fn net(tanh: bool) -> (ValueNet, Device) {
         let d = Device::flex().autodiff();
         d.seed(5);
-        let act = if tanh { ActivationConfig::Tanh } else { ActivationConfig::Relu };
-        (ValueNetConfig::new(3).with_hidden(16).with_activation(act).init(&d), d)
+        let act = if tanh {
+            ActivationConfig::Tanh
+        } else {
+            ActivationConfig::Relu
+        };
+        (
+            ValueNetConfig::new(3)
+                .with_hidden(16)
+                .with_activation(act)
+                .init(&d),
+            d,
+        )
     }
 
     fn leaf<const D: usize>(t: Tensor<D>) -> Tensor<D> {
@@ -248,11 +291,20 @@ mod tests {
     fn hessian_vector_product_matches_differences_of_gradients() {
         let (n, dev) = net(true);
         let x = Tensor::<2>::from_floats([[0.3, -0.7, 0.5], [-0.2, 0.1, 0.9]], &dev);
-        let d = n.theta().detach().scale(0.0).axpy(1.0, &n.theta().detach().scale(0.7)); // a direction of θ's shape
-        let d = Theta { w2: d.w2.neg(), ..d };
+        let d = n
+            .theta()
+            .detach()
+            .scale(0.0)
+            .axpy(1.0, &n.theta().detach().scale(0.7)); // a direction of θ's shape
+        let d = Theta {
+            w2: d.w2.neg(),
+            ..d
+        };
         // R-operator
         let th = n.theta();
-        let hv = n.grads(jvp(&th, &d, true, x.clone()).sum().backward()).to_vec();
+        let hv = n
+            .grads(jvp(&th, &d, true, x.clone()).sum().backward())
+            .to_vec();
         // central differences of gradients
         let h = 1e-2;
         let shifted = |k: f64| {
@@ -265,12 +317,24 @@ mod tests {
             let fd = (gp[i] - gm[i]) as f64 / (2.0 * h);
             worst = worst.max((fd - hv[i] as f64).abs() / (1e-2 + fd.abs()));
         }
-        assert!(worst < 2e-2, "R-operator vs differences of gradients: worst relative error {worst}");
+        assert!(
+            worst < 2e-2,
+            "R-operator vs differences of gradients: worst relative error {worst}"
+        );
         // the JVP is the directional derivative
-        let u: f32 = jvp(&n.theta().detach(), &d, true, x.clone()).sum().into_scalar::<f32>();
-        let f = |k: f64| forward(&n.theta().detach().axpy(k, &d), true, x.clone()).sum().into_scalar::<f32>() as f64;
+        let u: f32 = jvp(&n.theta().detach(), &d, true, x.clone())
+            .sum()
+            .into_scalar::<f32>();
+        let f = |k: f64| {
+            forward(&n.theta().detach().axpy(k, &d), true, x.clone())
+                .sum()
+                .into_scalar::<f32>() as f64
+        };
         let fd = (f(1e-2) - f(-1e-2)) / 2e-2;
-        assert!((fd - u as f64).abs() < 1e-2 * (1.0 + fd.abs()), "jvp {u} vs {fd}");
+        assert!(
+            (fd - u as f64).abs() < 1e-2 * (1.0 + fd.abs()),
+            "jvp {u} vs {fd}"
+        );
     }
 
     /// A network with parameters `t` (leaves, so burn can differentiate it again).
@@ -291,7 +355,9 @@ mod tests {
         let (n, dev) = net(false);
         let x = Tensor::<2>::from_floats([[0.3, -0.7, 0.5]], &dev);
         let d = n.theta().detach().scale(0.5);
-        let hv = n.grads(jvp(&n.theta(), &d, false, x.clone()).sum().backward()).to_vec();
+        let hv = n
+            .grads(jvp(&n.theta(), &d, false, x.clone()).sum().backward())
+            .to_vec();
         let h = 1e-4;
         let g = |k: f64| {
             let t = n.theta().detach().axpy(k * h, &d);
@@ -300,7 +366,11 @@ mod tests {
         let (gp, gm) = (g(1.0), g(-1.0));
         for i in 0..hv.len() {
             let fd = (gp[i] - gm[i]) as f64 / (2.0 * h);
-            assert!((fd - hv[i] as f64).abs() < 2e-2 * (1.0 + fd.abs()), "param {i}: fd {fd} vs R-op {}", hv[i]);
+            assert!(
+                (fd - hv[i] as f64).abs() < 2e-2 * (1.0 + fd.abs()),
+                "param {i}: fd {fd} vs R-op {}",
+                hv[i]
+            );
         }
     }
 

@@ -22,7 +22,11 @@ struct Args {
 
 fn main() {
     let args = Args::parse();
-    let backends = if args.device.is_empty() { vec![Backend::Flex, Backend::Ndarray] } else { args.device.clone() };
+    let backends = if args.device.is_empty() {
+        vec![Backend::Flex, Backend::Ndarray]
+    } else {
+        args.device.clone()
+    };
     for b in backends {
         let device = b.autodiff();
         device.seed(0);
@@ -32,7 +36,12 @@ fn main() {
             serde_json::json!({"name": "mlp_step", "backend": b.name(), "value": steps, "unit": "steps/s", "batch": args.batch})
         );
         let inference = model.valid();
-        let xi = Tensor::<2>::random([args.batch, 10], burn::tensor::Distribution::Normal(0.0, 1.0), &device).inner();
+        let xi = Tensor::<2>::random(
+            [args.batch, 10],
+            burn::tensor::Distribution::Normal(0.0, 1.0),
+            &device,
+        )
+        .inner();
         let (fwd, _) = rate(args.secs, || {
             let _ = inference.forward(xi.clone()).sum().into_scalar::<f32>();
         });

@@ -24,13 +24,22 @@ struct Args {
 }
 
 fn line(name: &str, value: f64, unit: &str) {
-    println!("{}", serde_json::json!({"name": name, "value": value, "unit": unit}));
+    println!(
+        "{}",
+        serde_json::json!({"name": name, "value": value, "unit": unit})
+    );
 }
 
 fn main() {
     let args = Args::parse();
     exit_on_error(|| {
-        let targs = TrackArgs { motion: None, seconds: Some(args.secs), model: None, site_map: None, eval: None };
+        let targs = TrackArgs {
+            motion: None,
+            seconds: Some(args.secs),
+            model: None,
+            site_map: None,
+            eval: None,
+        };
         let cfg = track::load_config(&args.run, &targs)?;
         // the floor: H transition derivatives from the clip's initial state, on 1 and 2 threads
         let ep = track::episode(&cfg, &cfg.motion)?;

@@ -43,16 +43,28 @@ fn main() {
     let device = args.device.autodiff();
     device.seed(0);
     let (obs, act, batch) = (8, 2, 256);
-    let cfg = bbac::AgentConfig { hidden: args.hidden.clone(), ..bbac::AgentConfig::table_a6() };
+    let cfg = bbac::AgentConfig {
+        hidden: args.hidden.clone(),
+        ..bbac::AgentConfig::table_a6()
+    };
     let mut rng = StdRng::seed_from_u64(0);
     let mut replay = ReplayBuffer::new(10_000, obs, act);
     for _ in 0..10_000 {
         let s: Vec<f32> = (0..obs).map(|_| rng.random_range(-1.0..1.0)).collect();
         let a: Vec<f32> = (0..act).map(|_| rng.random_range(-1.0..1.0)).collect();
         let s2: Vec<f32> = (0..obs).map(|_| rng.random_range(-1.0..1.0)).collect();
-        replay.push(&s, &a, rng.random_range(-1.0..1.0), &s2, rng.random_bool(0.01));
+        replay.push(
+            &s,
+            &a,
+            rng.random_range(-1.0..1.0),
+            &s2,
+            rng.random_bool(0.01),
+        );
     }
-    for (name, algo) in [("sac_update", Algo::Sac), ("rpbbac_l8_update", Algo::Rpbbac)] {
+    for (name, algo) in [
+        ("sac_update", Algo::Sac),
+        ("rpbbac_l8_update", Algo::Rpbbac),
+    ] {
         if !want(name) {
             continue;
         }
@@ -62,8 +74,19 @@ fn main() {
             let s = learner.update(&b, &mut rng);
             assert!(s.critic_loss.is_finite());
         });
-        let ensemble = if algo == Algo::Rpbbac { cfg.ensemble } else { 2 };
-        let gflop = update_flop(algo == Algo::Rpbbac, obs, act, &args.hidden, batch, ensemble) / 1e9;
+        let ensemble = if algo == Algo::Rpbbac {
+            cfg.ensemble
+        } else {
+            2
+        };
+        let gflop = update_flop(
+            algo == Algo::Rpbbac,
+            obs,
+            act,
+            &args.hidden,
+            batch,
+            ensemble,
+        ) / 1e9;
         emit(
             name,
             u,
@@ -88,7 +111,13 @@ fn main() {
         let plain = args.device.device();
         for (n, threads) in [(256, 2), (1024, 1), (1024, 2)] {
             let g = matmul_gflops(&plain, n, threads, args.secs);
-            emit("matmul_peak", g, "GFLOP/s", &args, serde_json::json!({"n": n, "threads": threads}));
+            emit(
+                "matmul_peak",
+                g,
+                "GFLOP/s",
+                &args,
+                serde_json::json!({"n": n, "threads": threads}),
+            );
         }
     }
 }

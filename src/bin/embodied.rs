@@ -49,7 +49,10 @@ fn main() {
                     println!("{}", p.display());
                 }
             }
-            Cmd::BbacTable { runs, out } => println!("{}", embodied::experiments::bbac::compare(&runs, out.as_deref())?),
+            Cmd::BbacTable { runs, out } => println!(
+                "{}",
+                embodied::experiments::bbac::compare(&runs, out.as_deref())?
+            ),
             Cmd::Blueprints { out } => {
                 std::fs::create_dir_all(&out)?;
                 for (name, app, bp) in embodied::experiments::blueprints() {

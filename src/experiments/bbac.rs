@@ -111,12 +111,22 @@ pub struct DiagnosticsConfig {
 
 impl Validate for BbacConfig {
     fn validate(&self, c: &mut Checks) {
-        c.require(!self.seeds.is_empty(), "seeds", format!("{:?}", self.seeds), "a non-empty list of seeds");
+        c.require(
+            !self.seeds.is_empty(),
+            "seeds",
+            format!("{:?}", self.seeds),
+            "a non-empty list of seeds",
+        );
         c.range("threads", self.threads, 1, 64);
         c.section("train", |c| {
             let t = &self.train;
             c.range("total_steps", t.total_steps, 1, 100_000_000);
-            c.range("learning_starts", t.learning_starts, 1, t.total_steps.max(1));
+            c.range(
+                "learning_starts",
+                t.learning_starts,
+                1,
+                t.total_steps.max(1),
+            );
             c.range("updates_per_step", t.updates_per_step, 1, 64);
             c.range("replay_size", t.replay_size, 1000, 100_000_000);
             c.at_least_one("eval_every", t.eval_every as usize);
@@ -152,7 +162,12 @@ impl Validate for BbacConfig {
         });
         if self.env == EnvName::Cartpole {
             c.section("cartpole", |c| {
-                c.range("max_episode_steps", self.cartpole.max_episode_steps, 1, 1_000_000);
+                c.range(
+                    "max_episode_steps",
+                    self.cartpole.max_episode_steps,
+                    1,
+                    1_000_000,
+                );
                 c.range("frame_skip", self.cartpole.frame_skip, 1, 1000);
             });
         }
@@ -168,15 +183,31 @@ pub fn blueprint() -> rerun::blueprint::Blueprint {
 /// visitation (figures 3.7–3.9), all on the `env_step` timeline.
 pub fn blueprint_for(members: usize) -> rerun::blueprint::Blueprint {
     let mut maps: Vec<rerun::blueprint::ContainerLike> = (0..members)
-        .map(|m| Spatial2DView::new(&format!("E_a[Q] critic {m}")).with_origin(format!("maps/seed0/q/member{m}")).into())
+        .map(|m| {
+            Spatial2DView::new(&format!("E_a[Q] critic {m}"))
+                .with_origin(format!("maps/seed0/q/member{m}"))
+                .into()
+        })
         .collect();
-    maps.push(Spatial2DView::new("replay visitation").with_origin("maps/seed0/visitation").into());
+    maps.push(
+        Spatial2DView::new("replay visitation")
+            .with_origin("maps/seed0/visitation")
+            .into(),
+    );
     rerun::blueprint::Blueprint::new(Vertical::new([
         Horizontal::new([
-            TimeSeriesView::new("evaluation return").with_origin("curves/eval_return").into(),
-            TimeSeriesView::new("episode return").with_origin("curves/episode_return").into(),
-            TimeSeriesView::new("ensemble disagreement").with_origin("curves/disagreement").into(),
-            TimeSeriesView::new("losses").with_origin("curves/losses").into(),
+            TimeSeriesView::new("evaluation return")
+                .with_origin("curves/eval_return")
+                .into(),
+            TimeSeriesView::new("episode return")
+                .with_origin("curves/episode_return")
+                .into(),
+            TimeSeriesView::new("ensemble disagreement")
+                .with_origin("curves/disagreement")
+                .into(),
+            TimeSeriesView::new("losses")
+                .with_origin("curves/losses")
+                .into(),
         ])
         .into(),
         Horizontal::new(maps).into(),
@@ -247,8 +278,10 @@ impl StateSlice {
         let mut out = Vec::new();
         for r in 0..n {
             for c in 0..n {
-                let x = self.range[0].0 + (self.range[0].1 - self.range[0].0) * (c as f32 + 0.5) / n as f32;
-                let y = self.range[1].1 - (self.range[1].1 - self.range[1].0) * (r as f32 + 0.5) / n as f32;
+                let x = self.range[0].0
+                    + (self.range[0].1 - self.range[0].0) * (c as f32 + 0.5) / n as f32;
+                let y = self.range[1].1
+                    - (self.range[1].1 - self.range[1].0) * (r as f32 + 0.5) / n as f32;
                 out.extend((self.obs)(x, y));
             }
         }
@@ -260,8 +293,10 @@ impl StateSlice {
         let mut h = vec![0f32; n * n];
         for i in 0..replay.len() {
             let (x, y) = (self.coords)(&scale.invert(replay.state(i)));
-            let c = ((x - self.range[0].0) / (self.range[0].1 - self.range[0].0) * n as f32).floor();
-            let r = ((self.range[1].1 - y) / (self.range[1].1 - self.range[1].0) * n as f32).floor();
+            let c =
+                ((x - self.range[0].0) / (self.range[0].1 - self.range[0].0) * n as f32).floor();
+            let r =
+                ((self.range[1].1 - y) / (self.range[1].1 - self.range[1].0) * n as f32).floor();
             if (0.0..n as f32).contains(&c) && (0.0..n as f32).contains(&r) {
                 h[r as usize * n + c as usize] += 1.0;
             }
@@ -292,26 +327,45 @@ impl ObsScale {
         Self { centre, half }
     }
     fn apply(&self, obs: &[f32]) -> Vec<f32> {
-        obs.iter().zip(self.centre.iter().zip(&self.half)).map(|(o, (c, h))| (o - c) / h).collect()
+        obs.iter()
+            .zip(self.centre.iter().zip(&self.half))
+            .map(|(o, (c, h))| (o - c) / h)
+            .collect()
     }
     fn invert(&self, obs: &[f32]) -> Vec<f32> {
-        obs.iter().zip(self.centre.iter().zip(&self.half)).map(|(o, (c, h))| o * h + c).collect()
+        obs.iter()
+            .zip(self.centre.iter().zip(&self.half))
+            .map(|(o, (c, h))| o * h + c)
+            .collect()
     }
 }
 
 /// The sparse reward was paid on this step (reward net of its control cost).
 fn reached_sparse(step: &envs::Step) -> bool {
-    let ctrl: f64 = step.info.iter().filter(|(k, _)| *k == "ctrl_cost").map(|(_, v)| v).sum();
+    let ctrl: f64 = step
+        .info
+        .iter()
+        .filter(|(k, _)| *k == "ctrl_cost")
+        .map(|(_, v)| v)
+        .sum();
     step.reward - ctrl > 0.5
 }
 
 fn step_rng(seed: u64, step: u64) -> StdRng {
-    StdRng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ step.wrapping_mul(0xD1B5_4A32_D192_ED03))
+    StdRng::seed_from_u64(
+        seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ step.wrapping_mul(0xD1B5_4A32_D192_ED03),
+    )
 }
 
 /// Mean return of `episodes` deterministic episodes of the test-time policy, and whether any
 /// reached the sparse reward.
-fn evaluate(env: &mut dyn Env, learner: &dyn Learner, scale: &ObsScale, seed: u64, episodes: usize) -> Result<(f64, bool)> {
+fn evaluate(
+    env: &mut dyn Env,
+    learner: &dyn Learner,
+    scale: &ObsScale,
+    seed: u64,
+    episodes: usize,
+) -> Result<(f64, bool)> {
     let (mut total, mut reached) = (0.0, false);
     for e in 0..episodes {
         let mut obs = env.reset(Some(seed ^ 0xE7A1 ^ ((e as u64) << 32)))?;
@@ -351,7 +405,11 @@ struct SeedCtx<'a> {
     started: std::time::Instant,
 }
 
-fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<(SeedReport, Vec<MapSnapshot>)> {
+fn train_seed(
+    ctx: &SeedCtx,
+    k: usize,
+    bars: &MultiProgress,
+) -> Result<(SeedReport, Vec<MapSnapshot>)> {
     let cfg = ctx.cfg;
     let seed = cfg.seeds[k];
     let t = &cfg.train;
@@ -369,30 +427,49 @@ fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<(SeedRepo
     };
     std::fs::create_dir_all(&ctx.dir)?;
     let mut replay = ReplayBuffer::new(t.replay_size, obs_dim, act_dim);
-    let mut report = SeedReport { seed, final_return: f64::NAN, ..Default::default() };
+    let mut report = SeedReport {
+        seed,
+        final_return: f64::NAN,
+        ..Default::default()
+    };
     let mut maps: Vec<MapSnapshot> = Vec::new();
-    let mut last =
-        bbac::UpdateStats { critic_loss: f64::NAN, actor_loss: f64::NAN, alpha: f64::NAN, q_mean: f64::NAN, intrinsic: f64::NAN };
+    let mut last = bbac::UpdateStats {
+        critic_loss: f64::NAN,
+        actor_loss: f64::NAN,
+        alpha: f64::NAN,
+        q_mean: f64::NAN,
+        intrinsic: f64::NAN,
+    };
     let (mut last_ep_return, mut last_disagreement) = (f64::NAN, f64::NAN);
     let mut start = 0u64;
     if ctx.resume {
         if let Some(ck) = latest_checkpoint(&ctx.dir)? {
             learner.load(&ck)?;
             replay = ReplayBuffer::load(&ck.join("replay.bin"), obs_dim, act_dim)?;
-            let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(ck.join("state.json"))?)?;
-            report = serde_json::from_value(state["report"].clone()).context("state.json: `report`")?;
+            let state: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(ck.join("state.json"))?)?;
+            report =
+                serde_json::from_value(state["report"].clone()).context("state.json: `report`")?;
             maps = serde_json::from_value(state["maps"].clone()).context("state.json: `maps`")?;
             last = serde_json::from_value(state["last"].clone()).context("state.json: `last`")?;
             last_ep_return = state["last_episode_return"].as_f64().unwrap_or(f64::NAN);
             last_disagreement = state["last_disagreement"].as_f64().unwrap_or(f64::NAN);
-            println!("seed {seed}: resuming from {} (step {})", ck.display(), report.env_steps);
+            println!(
+                "seed {seed}: resuming from {} (step {})",
+                ck.display(),
+                report.env_steps
+            );
             start = report.env_steps;
         }
     }
     let mut metrics = Metrics::open(&ctx.dir, ctx.resume.then_some(start))?;
     let slice = state_slice(cfg.env);
     let scale = ObsScale::new(env.observation_space(), cfg.normalize_obs);
-    let grid_states: Vec<f32> = slice.grid(cfg.diagnostics.grid).chunks(obs_dim).flat_map(|o| scale.apply(o)).collect();
+    let grid_states: Vec<f32> = slice
+        .grid(cfg.diagnostics.grid)
+        .chunks(obs_dim)
+        .flat_map(|o| scale.apply(o))
+        .collect();
     let n_grid = cfg.diagnostics.grid * cfg.diagnostics.grid;
     let tag = format!("seed{k}");
 
@@ -401,12 +478,15 @@ fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<(SeedRepo
     let mut rng0 = step_rng(seed, u64::MAX - report.episodes);
     let mut member = learner.begin_episode(&mut rng0);
     let mut obs = scale.apply(&env.reset(Some(seed ^ (report.episodes << 20)))?);
-    let (mut ep_return, mut ep_states, mut ep_actions) = (0.0, Vec::<f32>::new(), Vec::<f32>::new());
+    let (mut ep_return, mut ep_states, mut ep_actions) =
+        (0.0, Vec::<f32>::new(), Vec::<f32>::new());
     let mut checkpoint_due = false;
     for step in start + 1..=t.total_steps {
         let mut rng = step_rng(seed, step);
         let action: Vec<f32> = if step <= t.learning_starts {
-            (0..act_dim).map(|_| rng.random_range(-1.0f32..1.0)).collect()
+            (0..act_dim)
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect()
         } else {
             learner.explore(&obs, &mut rng)
         };
@@ -436,7 +516,13 @@ fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<(SeedRepo
             checkpoint_due = true;
         }
         if step % t.eval_every == 0 || step == t.total_steps {
-            let (ret, reached) = evaluate(eval_env.as_mut(), learner.as_ref(), &scale, seed ^ step, t.eval_episodes)?;
+            let (ret, reached) = evaluate(
+                eval_env.as_mut(),
+                learner.as_ref(),
+                &scale,
+                seed ^ step,
+                t.eval_episodes,
+            )?;
             report.final_return = ret;
             if reached {
                 report.solved = true;
@@ -459,20 +545,37 @@ fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<(SeedRepo
             )?;
             ctx.viz.set_step("env_step", step as i64);
             ctx.viz.scalar(&format!("curves/eval_return/{tag}"), ret)?;
-            ctx.viz.scalars(&format!("curves/losses/{tag}"), &[("critic", last.critic_loss), ("actor", last.actor_loss)])?;
-            pb.set_message(format!("eval {ret:.1}{} ep {last_ep_return:.1}", if report.solved { " solved" } else { "" }));
+            ctx.viz.scalars(
+                &format!("curves/losses/{tag}"),
+                &[("critic", last.critic_loss), ("actor", last.actor_loss)],
+            )?;
+            pb.set_message(format!(
+                "eval {ret:.1}{} ep {last_ep_return:.1}",
+                if report.solved { " solved" } else { "" }
+            ));
         }
         if cfg.diagnostics.every > 0 && step % cfg.diagnostics.every == 0 {
             let mut mrng = step_rng(seed ^ 0xD1A6, step);
-            let q = learner.value_maps(&grid_states, n_grid, cfg.diagnostics.action_samples, &mut mrng);
+            let q = learner.value_maps(
+                &grid_states,
+                n_grid,
+                cfg.diagnostics.action_samples,
+                &mut mrng,
+            );
             let visitation = slice.visitation(&replay, &scale, cfg.diagnostics.grid);
             ctx.viz.set_step("env_step", step as i64);
             let g = cfg.diagnostics.grid;
             for (m, map) in q.iter().enumerate() {
-                ctx.viz.heatmap(&format!("maps/{tag}/q/member{m}"), map, g, g)?;
+                ctx.viz
+                    .heatmap(&format!("maps/{tag}/q/member{m}"), map, g, g)?;
             }
-            ctx.viz.heatmap(&format!("maps/{tag}/visitation"), &visitation, g, g)?;
-            maps.push(MapSnapshot { step, q, visitation });
+            ctx.viz
+                .heatmap(&format!("maps/{tag}/visitation"), &visitation, g, g)?;
+            maps.push(MapSnapshot {
+                step,
+                q,
+                visitation,
+            });
         }
         if s.terminated || s.truncated {
             // ensemble disagreement: std over critics of Q at the episode's (s, a), averaged
@@ -482,8 +585,10 @@ fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<(SeedRepo
             last_ep_return = ep_return;
             report.episodes += 1;
             ctx.viz.set_step("env_step", step as i64);
-            ctx.viz.scalar(&format!("curves/episode_return/{tag}"), ep_return)?;
-            ctx.viz.scalar(&format!("curves/disagreement/{tag}"), last_disagreement)?;
+            ctx.viz
+                .scalar(&format!("curves/episode_return/{tag}"), ep_return)?;
+            ctx.viz
+                .scalar(&format!("curves/disagreement/{tag}"), last_disagreement)?;
             if let Some(m) = member {
                 ctx.viz.scalar(&format!("curves/member/{tag}"), m as f64)?;
             }
@@ -499,7 +604,11 @@ fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<(SeedRepo
                     std::fs::write(d.join("state.json"), state.to_string())?;
                     Ok(())
                 })?;
-                mark_run_checkpoint(ctx.dir.parent().expect("seed folders live in the run folder"))?;
+                mark_run_checkpoint(
+                    ctx.dir
+                        .parent()
+                        .expect("seed folders live in the run folder"),
+                )?;
                 checkpoint_due = false;
             }
             let mut erng = step_rng(seed, u64::MAX - report.episodes);
@@ -533,7 +642,9 @@ fn disagreement(qs: &[Vec<f32>]) -> f64 {
     if l < 2 || n == 0 {
         return 0.0;
     }
-    let total: f64 = (0..n).map(|i| crate::plot::mean_std(&qs.iter().map(|q| q[i] as f64).collect::<Vec<_>>()).1).sum();
+    let total: f64 = (0..n)
+        .map(|i| crate::plot::mean_std(&qs.iter().map(|q| q[i] as f64).collect::<Vec<_>>()).1)
+        .sum();
     total / n as f64
 }
 
@@ -581,15 +692,27 @@ pub fn run(args: &RunArgs) -> Result<i32> {
             EnvName::MountainCar => "mountaincar",
             EnvName::Cartpole => "cartpole",
         };
-        let run = Run::create(EXPERIMENT, &format!("{env_name}-{}", cfg.algo.name()), cfg.seeds[0], args.out.as_deref())?;
+        let run = Run::create(
+            EXPERIMENT,
+            &format!("{env_name}-{}", cfg.algo.name()),
+            cfg.seeds[0],
+            args.out.as_deref(),
+        )?;
         run.write_config(&config::to_toml(&cfg))?;
         run
     };
     println!("run folder: {}", run.dir.display());
     let per_seed = run.dir.join("checkpoints").join("per_seed");
     std::fs::create_dir_all(&per_seed)?;
-    crate::run::write_atomic(&per_seed.join("README"), b"checkpoints are per seed: see seed<k>/checkpoints/\n")?;
-    let rrd = if args.resume { run.path(&format!("recording.resume-{}.rrd", std::process::id())) } else { run.path("recording.rrd") };
+    crate::run::write_atomic(
+        &per_seed.join("README"),
+        b"checkpoints are per seed: see seed<k>/checkpoints/\n",
+    )?;
+    let rrd = if args.resume {
+        run.path(&format!("recording.resume-{}.rrd", std::process::id()))
+    } else {
+        run.path("recording.rrd")
+    };
     let viz = Viz::create(APP_ID, &run.name, &rrd, &args.live())?;
     let members = match cfg.algo {
         Algo::Rpbbac | Algo::Bac => cfg.agent.ensemble,
@@ -600,7 +723,8 @@ pub fn run(args: &RunArgs) -> Result<i32> {
 
     let bars = MultiProgress::new();
     let next = Mutex::new(0usize);
-    let results: Mutex<Vec<Option<Result<(SeedReport, Vec<MapSnapshot>)>>>> = Mutex::new((0..cfg.seeds.len()).map(|_| None).collect());
+    let results: Mutex<Vec<Option<Result<(SeedReport, Vec<MapSnapshot>)>>>> =
+        Mutex::new((0..cfg.seeds.len()).map(|_| None).collect());
     std::thread::scope(|scope| {
         for _ in 0..cfg.threads.min(cfg.seeds.len()) {
             scope.spawn(|| loop {
@@ -641,7 +765,10 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     let rrd = viz.finish()?;
     println!("recording: {}", rrd.display());
     if reports.len() < cfg.seeds.len() || reports.iter().any(|r| r.interrupted) {
-        println!("interrupted: resume with --resume --out {}", run.dir.display());
+        println!(
+            "interrupted: resume with --resume --out {}",
+            run.dir.display()
+        );
         return Ok(EXIT_INTERRUPTED);
     }
     let finals: Vec<f64> = reports.iter().map(|r| r.final_return).collect();
@@ -658,27 +785,51 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         wall_time_s: run.wall_time(),
     };
     run.write_summary(&summary)?;
-    let seed_dirs: Vec<PathBuf> = cfg.seeds.iter().map(|s| run.dir.join(format!("seed{s}"))).collect();
-    learning_curves(&[(cfg.algo.name().to_string(), seed_dirs)], &run.path("learning_curve.png"), &cfg)?;
+    let seed_dirs: Vec<PathBuf> = cfg
+        .seeds
+        .iter()
+        .map(|s| run.dir.join(format!("seed{s}")))
+        .collect();
+    learning_curves(
+        &[(cfg.algo.name().to_string(), seed_dirs)],
+        &run.path("learning_curve.png"),
+        &cfg,
+    )?;
     let slice = state_slice(cfg.env);
     for (k, maps) in all_maps.iter().enumerate() {
         if !maps.is_empty() {
-            crate::plot::map_panels(&run.path(&format!("value_maps_seed{}.png", cfg.seeds[k])), maps, cfg.diagnostics.grid, slice.axes)?;
+            crate::plot::map_panels(
+                &run.path(&format!("value_maps_seed{}.png", cfg.seeds[k])),
+                maps,
+                cfg.diagnostics.grid,
+                slice.axes,
+            )?;
         }
     }
     println!("{}", table(&[summary_row(&summary)]));
     if let Some(r) = reports.iter().find(|r| r.diverged_at_step.is_some()) {
-        eprintln!("seed {} diverged at step {} (non-finite loss); stopped that seed cleanly", r.seed, r.diverged_at_step.unwrap());
+        eprintln!(
+            "seed {} diverged at step {} (non-finite loss); stopped that seed cleanly",
+            r.seed,
+            r.diverged_at_step.unwrap()
+        );
         return Ok(EXIT_DIVERGED);
     }
     Ok(0)
 }
 
 /// Figure 3.5: mean ± std over seeds of the evaluation return, one curve per algorithm.
-pub fn learning_curves(runs: &[(String, Vec<PathBuf>)], out: &Path, cfg: &BbacConfig) -> Result<()> {
+pub fn learning_curves(
+    runs: &[(String, Vec<PathBuf>)],
+    out: &Path,
+    cfg: &BbacConfig,
+) -> Result<()> {
     let mut curves = Vec::new();
     for (label, dirs) in runs {
-        let tables = dirs.iter().map(|d| MetricsTable::read(d)).collect::<Result<Vec<_>>>()?;
+        let tables = dirs
+            .iter()
+            .map(|d| MetricsTable::read(d))
+            .collect::<Result<Vec<_>>>()?;
         if let Some(c) = crate::plot::aggregate(&tables, "eval/return", label) {
             curves.push(c);
         }
@@ -687,7 +838,14 @@ pub fn learning_curves(runs: &[(String, Vec<PathBuf>)], out: &Path, cfg: &BbacCo
         EnvName::MountainCar => "MountainCarContinuous-v0",
         EnvName::Cartpole => "cart-pole swing-up (eq. A.30)",
     };
-    crate::plot::draw(out, &format!("{env}: evaluation return"), "environment steps", "return", &curves, false)
+    crate::plot::draw(
+        out,
+        &format!("{env}: evaluation return"),
+        "environment steps",
+        "return",
+        &curves,
+        false,
+    )
 }
 
 fn summary_row(s: &Summary) -> String {
@@ -703,7 +861,8 @@ fn summary_row(s: &Summary) -> String {
 }
 
 fn table(rows: &[String]) -> String {
-    let mut t = String::from("| algo | solved seeds | final return | env steps |\n|---|---|---|---|\n");
+    let mut t =
+        String::from("| algo | solved seeds | final return | env steps |\n|---|---|---|---|\n");
     for r in rows {
         t.push_str(r);
         t.push('\n');
@@ -722,16 +881,35 @@ pub fn compare(run_dirs: &[PathBuf], out: Option<&Path>) -> Result<String> {
     let mut cfg0: Option<BbacConfig> = None;
     for d in run_dirs {
         let p = d.join("summary.json");
-        let s: Summary = serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?)
-            .with_context(|| format!("{}: not a bbac summary", p.display()))?;
+        let s: Summary = serde_json::from_str(
+            &std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?,
+        )
+        .with_context(|| format!("{}: not a bbac summary", p.display()))?;
         rows.push(summary_row(&s));
         let cp = d.join("config.toml");
-        let cfg: BbacConfig =
-            config::from_str(&std::fs::read_to_string(&cp).with_context(|| format!("cannot read {}", cp.display()))?, &cp, &[])?.config;
-        curves.push((s.algo.name().to_string(), cfg.seeds.iter().map(|k| d.join(format!("seed{k}"))).collect::<Vec<_>>()));
+        let cfg: BbacConfig = config::from_str(
+            &std::fs::read_to_string(&cp)
+                .with_context(|| format!("cannot read {}", cp.display()))?,
+            &cp,
+            &[],
+        )?
+        .config;
+        curves.push((
+            s.algo.name().to_string(),
+            cfg.seeds
+                .iter()
+                .map(|k| d.join(format!("seed{k}")))
+                .collect::<Vec<_>>(),
+        ));
         cfg0.get_or_insert(cfg);
     }
-    let png = out.map(Path::to_path_buf).unwrap_or_else(|| run_dirs[0].join("comparison.png"));
+    let png = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| run_dirs[0].join("comparison.png"));
     learning_curves(&curves, &png, cfg0.as_ref().expect("one run"))?;
-    Ok(format!("{}\nlearning curves: {}", table(&rows), png.display()))
+    Ok(format!(
+        "{}\nlearning curves: {}",
+        table(&rows),
+        png.display()
+    ))
 }

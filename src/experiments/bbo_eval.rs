@@ -9,7 +9,10 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use envs::policy_eval::{self, lq_pendulum::LqPendulumConfig, mountain_car as mc, EvalSet, LqPendulum, PuddleWorld, Transitions};
+use envs::policy_eval::{
+    self, lq_pendulum::LqPendulumConfig, mountain_car as mc, EvalSet, LqPendulum, PuddleWorld,
+    Transitions,
+};
 use rand::{rngs::StdRng, SeedableRng};
 use rerun::blueprint::{Blueprint, TimeSeriesView, Vertical};
 use serde::{Deserialize, Serialize};
@@ -121,11 +124,21 @@ impl Validate for BboEvalConfig {
             self.divergence_factor,
             "a finite number > 1",
         );
-        c.require(!self.methods.is_empty(), "methods", "[]", "at least one [[methods]] entry");
+        c.require(
+            !self.methods.is_empty(),
+            "methods",
+            "[]",
+            "at least one [[methods]] entry",
+        );
         for (i, m) in self.methods.iter().enumerate() {
             c.section(&format!("methods[{i}]"), |c| m.validate(c));
             if self.methods[..i].iter().any(|o| o.name == m.name) {
-                c.require(false, &format!("methods[{i}].name"), &m.name, "a name no other method has");
+                c.require(
+                    false,
+                    &format!("methods[{i}].name"),
+                    &m.name,
+                    "a name no other method has",
+                );
             }
         }
         if self.task.name != TaskName::Tsitsiklis {
@@ -157,7 +170,10 @@ impl Validate for BboEvalConfig {
             ("pendulum", t.pendulum.is_some()),
             ("omega0", t.omega0.is_some()),
         ];
-        let task = serde_json::to_value(t.name).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+        let task = serde_json::to_value(t.name)
+            .ok()
+            .and_then(|v| v.as_str().map(String::from))
+            .unwrap_or_default();
         c.section("task", |c| {
             for (key, present) in given {
                 if uses.contains(&key) != present {
@@ -166,7 +182,12 @@ impl Validate for BboEvalConfig {
                     } else {
                         format!("a value (task `{task}` needs {})", uses.join(", "))
                     };
-                    c.require(false, key, if present { "(given)" } else { "(missing)" }, &expected);
+                    c.require(
+                        false,
+                        key,
+                        if present { "(given)" } else { "(missing)" },
+                        &expected,
+                    );
                 }
             }
             if let Some(n) = t.transitions {
@@ -209,25 +230,48 @@ impl Validate for BboEvalConfig {
 /// every seed's curve below.
 pub fn blueprint() -> Blueprint {
     Blueprint::new(Vertical::new([
-        TimeSeriesView::new("RMSE(V̂, V^π), mean over seeds").with_origin("rmse_mean").into(),
-        TimeSeriesView::new("RMSE per method and seed").with_origin("rmse").into(),
+        TimeSeriesView::new("RMSE(V̂, V^π), mean over seeds")
+            .with_origin("rmse_mean")
+            .into(),
+        TimeSeriesView::new("RMSE per method and seed")
+            .with_origin("rmse")
+            .into(),
     ]))
 }
 
 /// `name` as an entity-path / CSV-column segment.
 pub fn slug(name: &str) -> String {
-    let s: String = name.chars().map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '_' }).collect();
-    s.split('_').filter(|p| !p.is_empty()).collect::<Vec<_>>().join("_")
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    s.split('_')
+        .filter(|p| !p.is_empty())
+        .collect::<Vec<_>>()
+        .join("_")
 }
 
 /// The ground-truth evaluation set, cached for the Monte Carlo tasks.
 fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
     let t = &cfg.task;
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     match t.name {
-        TaskName::Tsitsiklis => {
-            Ok((EvalSet { obs_dim: 1, obs: vec![], values: vec![0.0; 3] }, serde_json::json!({"source": "exact: V = 0"})))
-        }
+        TaskName::Tsitsiklis => Ok((
+            EvalSet {
+                obs_dim: 1,
+                obs: vec![],
+                values: vec![0.0; 3],
+            },
+            serde_json::json!({"source": "exact: V = 0"}),
+        )),
         TaskName::Pendulum => {
             let p = t.pendulum.clone().expect("validated");
             let sys = LqPendulum::new(p, cfg.gamma).context("LQ pendulum ground truth")?;
@@ -240,13 +284,23 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
             ))
         }
         TaskName::Puddle | TaskName::Mountaincar => {
-            let (grid, rollouts, horizon) =
-                (t.grid.expect("validated"), t.mc_rollouts.expect("validated"), t.mc_horizon.expect("validated"));
+            let (grid, rollouts, horizon) = (
+                t.grid.expect("validated"),
+                t.mc_rollouts.expect("validated"),
+                t.mc_horizon.expect("validated"),
+            );
             let key = match t.name {
                 TaskName::Puddle => {
-                    format!("puddle__grid{grid}_r{rollouts}_h{horizon}_g{}_noise{}", cfg.gamma, t.noise.expect("validated"))
+                    format!(
+                        "puddle__grid{grid}_r{rollouts}_h{horizon}_g{}_noise{}",
+                        cfg.gamma,
+                        t.noise.expect("validated")
+                    )
                 }
-                _ => format!("mountaincar__grid{grid}_r{rollouts}_h{horizon}_g{}", cfg.gamma),
+                _ => format!(
+                    "mountaincar__grid{grid}_r{rollouts}_h{horizon}_g{}",
+                    cfg.gamma
+                ),
             };
             let dir = PathBuf::from(DEFAULT_OUT_ROOT).join("bbo_ground_truth");
             let file = dir.join(format!("{key}.json"));
@@ -254,7 +308,11 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
                 if let Ok(set) = serde_json::from_str::<CachedSet>(&text) {
                     println!("ground truth: cached {}", file.display());
                     return Ok((
-                        EvalSet { obs_dim: 2, obs: set.obs, values: set.values },
+                        EvalSet {
+                            obs_dim: 2,
+                            obs: set.obs,
+                            values: set.values,
+                        },
                         serde_json::json!({"source": "monte carlo (cached)", "cache": file}),
                     ));
                 }
@@ -264,8 +322,11 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
             let started = std::time::Instant::now();
             let (obs, values) = match t.name {
                 TaskName::Puddle => {
-                    let states = policy_eval::grid_states(grid, PuddleWorld::LOW, PuddleWorld::HIGH);
-                    let w = PuddleWorld { noise: t.noise.expect("validated") };
+                    let states =
+                        policy_eval::grid_states(grid, PuddleWorld::LOW, PuddleWorld::HIGH);
+                    let w = PuddleWorld {
+                        noise: t.noise.expect("validated"),
+                    };
                     let v = policy_eval::monte_carlo_values(
                         &states,
                         rollouts,
@@ -276,24 +337,59 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
                         |s, rng| w.step(*s, rng),
                         &on_state,
                     );
-                    (states.iter().flat_map(|s| PuddleWorld::observe(*s)).collect::<Vec<f32>>(), v)
+                    (
+                        states
+                            .iter()
+                            .flat_map(|s| PuddleWorld::observe(*s))
+                            .collect::<Vec<f32>>(),
+                        v,
+                    )
                 }
                 _ => {
-                    let states: Vec<[f32; 2]> =
-                        policy_eval::grid_states(grid, mc::LOW, mc::HIGH).iter().map(|s| [s[0] as f32, s[1] as f32]).collect();
-                    let v =
-                        policy_eval::monte_carlo_values(&states, rollouts, horizon, cfg.gamma, 1, threads, |s, _| mc::step(*s), &on_state);
-                    (states.iter().flat_map(|s| mc::observe(*s)).collect::<Vec<f32>>(), v)
+                    let states: Vec<[f32; 2]> = policy_eval::grid_states(grid, mc::LOW, mc::HIGH)
+                        .iter()
+                        .map(|s| [s[0] as f32, s[1] as f32])
+                        .collect();
+                    let v = policy_eval::monte_carlo_values(
+                        &states,
+                        rollouts,
+                        horizon,
+                        cfg.gamma,
+                        1,
+                        threads,
+                        |s, _| mc::step(*s),
+                        &on_state,
+                    );
+                    (
+                        states
+                            .iter()
+                            .flat_map(|s| mc::observe(*s))
+                            .collect::<Vec<f32>>(),
+                        v,
+                    )
                 }
             };
             pb.finish_and_clear();
             let secs = started.elapsed().as_secs_f64();
-            println!("ground truth: {} states by Monte Carlo in {secs:.1} s on {threads} threads -> {}", grid * grid, file.display());
-            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-            let cached = CachedSet { key: key.clone(), obs: obs.clone(), values: values.clone() };
+            println!(
+                "ground truth: {} states by Monte Carlo in {secs:.1} s on {threads} threads -> {}",
+                grid * grid,
+                file.display()
+            );
+            std::fs::create_dir_all(&dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+            let cached = CachedSet {
+                key: key.clone(),
+                obs: obs.clone(),
+                values: values.clone(),
+            };
             write_atomic(&file, serde_json::to_string(&cached)?.as_bytes())?;
             Ok((
-                EvalSet { obs_dim: 2, obs, values },
+                EvalSet {
+                    obs_dim: 2,
+                    obs,
+                    values,
+                },
                 serde_json::json!({"source": "monte carlo", "cache": file, "seconds": secs, "threads": threads}),
             ))
         }
@@ -314,9 +410,13 @@ fn dataset(cfg: &BboEvalConfig, seed: u64) -> Result<Transitions> {
     let n = t.transitions.unwrap_or(0);
     Ok(match t.name {
         TaskName::Tsitsiklis => Transitions::new(1),
-        TaskName::Puddle => PuddleWorld { noise: t.noise.expect("validated") }.dataset(n, &mut rng),
+        TaskName::Puddle => PuddleWorld {
+            noise: t.noise.expect("validated"),
+        }
+        .dataset(n, &mut rng),
         TaskName::Mountaincar => mc::dataset(n, &mut rng),
-        TaskName::Pendulum => LqPendulum::new(t.pendulum.clone().expect("validated"), cfg.gamma)?.dataset(n, 1000, &mut rng),
+        TaskName::Pendulum => LqPendulum::new(t.pendulum.clone().expect("validated"), cfg.gamma)?
+            .dataset(n, 1000, &mut rng),
     })
 }
 
@@ -346,14 +446,22 @@ pub struct MethodSummary {
 }
 
 fn summarise(m: &MethodConfig, runs: &[SeedRun]) -> MethodSummary {
-    let ok: Vec<f64> = runs.iter().filter(|r| r.diverged_at_step.is_none() && r.final_rmse.is_finite()).map(|r| r.final_rmse).collect();
+    let ok: Vec<f64> = runs
+        .iter()
+        .filter(|r| r.diverged_at_step.is_none() && r.final_rmse.is_finite())
+        .map(|r| r.final_rmse)
+        .collect();
     let (mean, std) = if ok.is_empty() {
         (None, None)
     } else {
         let (m, sd) = crate::plot::mean_std(&ok);
         (Some(m), Some(sd))
     };
-    let per_100k: Vec<f64> = runs.iter().filter(|r| r.steps_done > 0).map(|r| r.wall_s / r.steps_done as f64 * 1e5).collect();
+    let per_100k: Vec<f64> = runs
+        .iter()
+        .filter(|r| r.steps_done > 0)
+        .map(|r| r.wall_s / r.steps_done as f64 * 1e5)
+        .collect();
     MethodSummary {
         algorithm: m.algorithm,
         final_rmse_mean: mean,
@@ -361,19 +469,34 @@ fn summarise(m: &MethodConfig, runs: &[SeedRun]) -> MethodSummary {
         diverged: runs.iter().any(|r| r.diverged_at_step.is_some()),
         diverged_at_step: runs.iter().filter_map(|r| r.diverged_at_step).min(),
         seeds: runs.iter().map(|r| r.seed).collect(),
-        final_rmse_per_seed: runs.iter().map(|r| r.curve.last().map(|c| c.1).filter(|v| v.is_finite())).collect(),
+        final_rmse_per_seed: runs
+            .iter()
+            .map(|r| r.curve.last().map(|c| c.1).filter(|v| v.is_finite()))
+            .collect(),
         diverged_at_step_per_seed: runs.iter().map(|r| r.diverged_at_step).collect(),
         steps_done_per_seed: runs.iter().map(|r| r.steps_done).collect(),
-        wall_s_per_100k_steps: if per_100k.is_empty() { 0.0 } else { per_100k.iter().sum::<f64>() / per_100k.len() as f64 },
+        wall_s_per_100k_steps: if per_100k.is_empty() {
+            0.0
+        } else {
+            per_100k.iter().sum::<f64>() / per_100k.len() as f64
+        },
     }
 }
 
 /// Mean ± std over seeds at every step all seeds evaluated with a finite value.
 fn curve(label: &str, runs: &[SeedRun]) -> Option<Curve> {
     let first = runs.first()?;
-    let mut c = Curve { label: label.into(), x: vec![], mean: vec![], std: vec![] };
+    let mut c = Curve {
+        label: label.into(),
+        x: vec![],
+        mean: vec![],
+        std: vec![],
+    };
     for (i, &(step, _)) in first.curve.iter().enumerate() {
-        let vals: Vec<f64> = runs.iter().filter_map(|r| r.curve.get(i).filter(|p| p.0 == step).map(|p| p.1)).collect();
+        let vals: Vec<f64> = runs
+            .iter()
+            .filter_map(|r| r.curve.get(i).filter(|p| p.0 == step).map(|p| p.1))
+            .collect();
         if vals.len() != runs.len() || vals.iter().any(|v| !v.is_finite()) {
             break;
         }
@@ -396,7 +519,10 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         anyhow::bail!("bbo_eval has no checkpoints to resume from; rerun with a shorter `--set steps=N` instead");
     }
     install_stop_handler();
-    let task = serde_json::to_value(cfg.task.name)?.as_str().unwrap_or("task").to_string();
+    let task = serde_json::to_value(cfg.task.name)?
+        .as_str()
+        .unwrap_or("task")
+        .to_string();
     let run = Run::create(EXPERIMENT, &task, cfg.seed, args.out.as_deref())?;
     run.write_config(&config::to_toml(&cfg))?;
     println!("run folder: {}", run.dir.display());
@@ -414,7 +540,10 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         divergence_factor: cfg.divergence_factor,
     };
     let device = cfg.device.autodiff();
-    let datasets: Vec<Transitions> = seeds.iter().map(|&s| dataset(&cfg, s)).collect::<Result<_>>()?;
+    let datasets: Vec<Transitions> = seeds
+        .iter()
+        .map(|&s| dataset(&cfg, s))
+        .collect::<Result<_>>()?;
     let mut results: Vec<Vec<SeedRun>> = Vec::new();
     let mut interrupted = false;
     'methods: for m in &cfg.methods {
@@ -430,17 +559,38 @@ pub fn run(args: &RunArgs) -> Result<i32> {
             };
             let r = match cfg.task.name {
                 TaskName::Tsitsiklis => {
-                    let mut r = train_triangle(m, &settings, cfg.task.omega0.expect("validated"), Some(&pb), &mut on_eval);
+                    let mut r = train_triangle(
+                        m,
+                        &settings,
+                        cfg.task.omega0.expect("validated"),
+                        Some(&pb),
+                        &mut on_eval,
+                    );
                     r.seed = seed;
                     r
                 }
-                _ => train_network(m, &datasets[k], &eval, &settings, seed, &device, Some(&pb), &mut on_eval),
+                _ => train_network(
+                    m,
+                    &datasets[k],
+                    &eval,
+                    &settings,
+                    seed,
+                    &device,
+                    Some(&pb),
+                    &mut on_eval,
+                ),
             };
             pb.finish_and_clear();
             let fin = r.curve.last().map(|c| c.1).unwrap_or(f64::NAN);
             match r.diverged_at_step {
-                Some(s) => println!("{} seed {seed}: diverged at step {s} (rmse {fin:.4e})", m.name),
-                None => println!("{} seed {seed}: final rmse {fin:.4e} after {} steps ({:.1} s)", m.name, r.steps_done, r.wall_s),
+                Some(s) => println!(
+                    "{} seed {seed}: diverged at step {s} (rmse {fin:.4e})",
+                    m.name
+                ),
+                None => println!(
+                    "{} seed {seed}: final rmse {fin:.4e} after {} steps ({:.1} s)",
+                    m.name, r.steps_done, r.wall_s
+                ),
             }
             let stop = r.interrupted || stop_requested();
             runs.push(r);
@@ -465,14 +615,21 @@ pub fn run(args: &RunArgs) -> Result<i32> {
             curves.push(c);
         }
     }
-    let mut steps: Vec<u64> = results.iter().flatten().flat_map(|r| r.curve.iter().map(|c| c.0)).collect();
+    let mut steps: Vec<u64> = results
+        .iter()
+        .flatten()
+        .flat_map(|r| r.curve.iter().map(|c| c.0))
+        .collect();
     steps.sort_unstable();
     steps.dedup();
     let mut metrics = Metrics::open(&run.dir, None)?;
     let mut names: Vec<String> = Vec::new();
     for (m, runs) in methods.iter().zip(&results) {
         names.push(format!("rmse/{}/mean", slug(&m.name)));
-        names.extend(runs.iter().map(|r| format!("rmse/{}/seed_{}", slug(&m.name), r.seed)));
+        names.extend(
+            runs.iter()
+                .map(|r| format!("rmse/{}/seed_{}", slug(&m.name), r.seed)),
+        );
     }
     for &step in &steps {
         let mut row: Vec<(&str, f64)> = Vec::new();
@@ -481,11 +638,20 @@ pub fn run(args: &RunArgs) -> Result<i32> {
             let mean = curves
                 .iter()
                 .find(|c| c.label == methods[ci].name)
-                .and_then(|c| c.x.iter().position(|x| *x as u64 == step).map(|i| c.mean[i]));
+                .and_then(|c| {
+                    c.x.iter()
+                        .position(|x| *x as u64 == step)
+                        .map(|i| c.mean[i])
+                });
             row.push((names[k].as_str(), mean.unwrap_or(f64::NAN)));
             k += 1;
             for r in runs {
-                let v = r.curve.iter().find(|c| c.0 == step).map(|c| c.1).unwrap_or(f64::NAN);
+                let v = r
+                    .curve
+                    .iter()
+                    .find(|c| c.0 == step)
+                    .map(|c| c.1)
+                    .unwrap_or(f64::NAN);
                 row.push((names[k].as_str(), v));
                 k += 1;
             }
@@ -496,18 +662,29 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     std::fs::create_dir_all(run.path("plots"))?;
     let png = run.path("plots/rmse.png");
     if !curves.is_empty() {
-        let title = format!("{task}: RMSE(V̂, V^π), mean ± std over {} seed(s)", seeds.len());
+        let title = format!(
+            "{task}: RMSE(V̂, V^π), mean ± std over {} seed(s)",
+            seeds.len()
+        );
         // log scale only when the curves span more than a decade (plotters labels no ticks on
         // a log axis narrower than that)
-        let means = curves.iter().flat_map(|c| c.mean.iter().copied()).filter(|v| *v > 0.0);
-        let (lo, hi) = means.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        let means = curves
+            .iter()
+            .flat_map(|c| c.mean.iter().copied())
+            .filter(|v| *v > 0.0);
+        let (lo, hi) = means.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
         draw(&png, &title, "step", "RMSE", &curves, hi > 10.0 * lo)?;
         println!("plot: {}", png.display());
     }
 
     // table + summary
     let mut table = serde_json::Map::new();
-    println!("\n{:<28} {:>24} {:>18} {:>14}", "method", "final RMSE (mean ± std)", "diverged at step", "s / 100k steps");
+    println!(
+        "\n{:<28} {:>24} {:>18} {:>14}",
+        "method", "final RMSE (mean ± std)", "diverged at step", "s / 100k steps"
+    );
     for (m, runs) in methods.iter().zip(&results) {
         let s = summarise(m, runs);
         let rmse = match (s.final_rmse_mean, s.final_rmse_std) {
@@ -515,8 +692,14 @@ pub fn run(args: &RunArgs) -> Result<i32> {
             (Some(a), Some(b)) => format!("{a:.4} ± {b:.4}"),
             _ => "-".into(),
         };
-        let div = s.diverged_at_step.map(|v| v.to_string()).unwrap_or_else(|| "no".into());
-        println!("{:<28} {:>24} {:>18} {:>14.1}", m.name, rmse, div, s.wall_s_per_100k_steps);
+        let div = s
+            .diverged_at_step
+            .map(|v| v.to_string())
+            .unwrap_or_else(|| "no".into());
+        println!(
+            "{:<28} {:>24} {:>18} {:>14.1}",
+            m.name, rmse, div, s.wall_s_per_100k_steps
+        );
         table.insert(m.name.clone(), serde_json::to_value(&s)?);
     }
     let rrd = viz.finish()?;

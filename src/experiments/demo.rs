@@ -89,16 +89,27 @@ impl Validate for DemoConfig {
     fn validate(&self, c: &mut Checks) {
         c.section("rollout", |c| {
             c.range("cartpole_steps", self.rollout.cartpole_steps, 1, 100_000);
-            c.range("mountaincar_steps", self.rollout.mountaincar_steps, 1, 100_000);
+            c.range(
+                "mountaincar_steps",
+                self.rollout.mountaincar_steps,
+                1,
+                100_000,
+            );
             c.at_least_one("draw_every", self.rollout.draw_every);
             c.section("cartpole", |c| {
                 c.require(
-                    self.rollout.cartpole.init_noise >= 0.0 && self.rollout.cartpole.init_noise.is_finite(),
+                    self.rollout.cartpole.init_noise >= 0.0
+                        && self.rollout.cartpole.init_noise.is_finite(),
                     "init_noise",
                     self.rollout.cartpole.init_noise,
                     "a finite number >= 0",
                 );
-                c.range("max_episode_steps", self.rollout.cartpole.max_episode_steps, 1, 1_000_000);
+                c.range(
+                    "max_episode_steps",
+                    self.rollout.cartpole.max_episode_steps,
+                    1,
+                    1_000_000,
+                );
                 c.range("frame_skip", self.rollout.cartpole.frame_skip, 1, 1000);
             });
         });
@@ -120,13 +131,21 @@ impl Validate for DemoConfig {
 pub fn blueprint() -> Blueprint {
     Blueprint::new(Vertical::new([
         Horizontal::new([
-            Spatial3DView::new("cart-pole").with_origin("world/cartpole").into(),
-            Spatial3DView::new("mountain car").with_origin("world/mountaincar").into(),
+            Spatial3DView::new("cart-pole")
+                .with_origin("world/cartpole")
+                .into(),
+            Spatial3DView::new("mountain car")
+                .with_origin("world/mountaincar")
+                .into(),
         ])
         .into(),
         Horizontal::new([
-            TimeSeriesView::new("rollout rewards").with_origin("charts").into(),
-            TimeSeriesView::new("dynamics model losses").with_origin("losses").into(),
+            TimeSeriesView::new("rollout rewards")
+                .with_origin("charts")
+                .into(),
+            TimeSeriesView::new("dynamics model losses")
+                .with_origin("losses")
+                .into(),
         ])
         .into(),
     ]))
@@ -145,14 +164,22 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         let ck = latest_checkpoint(&run.dir)?.expect("open_for_resume checks for a checkpoint");
         (run, Some(ck))
     } else {
-        let run = Run::create(EXPERIMENT, "cartpole+mountaincar", cfg.seed, args.out.as_deref())?;
+        let run = Run::create(
+            EXPERIMENT,
+            "cartpole+mountaincar",
+            cfg.seed,
+            args.out.as_deref(),
+        )?;
         run.write_config(&config::to_toml(&cfg))?;
         (run, None)
     };
     println!("run folder: {}", run.dir.display());
     let rrd = match &resume_from {
         None => run.path("recording.rrd"),
-        Some(ck) => run.path(&format!("recording.resume-{}.rrd", ck.file_name().unwrap().to_string_lossy())),
+        Some(ck) => run.path(&format!(
+            "recording.resume-{}.rrd",
+            ck.file_name().unwrap().to_string_lossy()
+        )),
     };
     let viz = Viz::create(APP_ID, &run.name, &rrd, &args.live())?;
     viz.blueprint(&blueprint())?;
@@ -173,7 +200,10 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     }
     if resume_from.is_none() {
         let rollouts = serde_json::json!({"cartpole": summary["cartpole"], "mountaincar": summary["mountaincar"]});
-        crate::run::write_atomic(&run.path("rollouts.json"), serde_json::to_string_pretty(&rollouts)?.as_bytes())?;
+        crate::run::write_atomic(
+            &run.path("rollouts.json"),
+            serde_json::to_string_pretty(&rollouts)?.as_bytes(),
+        )?;
     }
 
     let fit = fit_dynamics(&cfg, &run, resume_from.as_deref(), &viz, args.stop_after)?;
@@ -182,7 +212,11 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     let rrd = viz.finish()?;
     println!("recording: {}", rrd.display());
     if fit.interrupted {
-        println!("interrupted at step {}: resume with --resume --out {}", fit.steps_done, run.dir.display());
+        println!(
+            "interrupted at step {}: resume with --resume --out {}",
+            fit.steps_done,
+            run.dir.display()
+        );
         return Ok(EXIT_INTERRUPTED);
     }
     run.write_summary(&summary)?;
@@ -200,7 +234,13 @@ pub fn run(args: &RunArgs) -> Result<i32> {
 
 /// Energy-shaping swing-up with a linear balancing law near the top (Åström & Furuta 2000).
 fn swingup_action(obs: &[f32]) -> f32 {
-    let (x, cos, sin, xd, thd) = (obs[0] as f64, obs[1] as f64, obs[2] as f64, obs[3] as f64, obs[4] as f64);
+    let (x, cos, sin, xd, thd) = (
+        obs[0] as f64,
+        obs[1] as f64,
+        obs[2] as f64,
+        obs[3] as f64,
+        obs[4] as f64,
+    );
     let theta = sin.atan2(cos);
     if cos > 0.85 {
         // linear state feedback around the upright (u pushes the cart under the pole)
@@ -209,7 +249,11 @@ fn swingup_action(obs: &[f32]) -> f32 {
     }
     // pole energy relative to upright: I = m l^2 / 3 of a 1 m, 0.1 kg rod; m g l_c = 0.49
     let energy = 0.5 * (0.1 / 3.0) * thd * thd + 0.1 * 9.81 * 0.5 * (cos - 1.0);
-    let pump = if thd.abs() < 1e-3 { 1.0 } else { -(0.0 - energy).signum() * (thd * cos).signum() };
+    let pump = if thd.abs() < 1e-3 {
+        1.0
+    } else {
+        -(0.0 - energy).signum() * (thd * cos).signum()
+    };
     (0.8 * pump - 0.25 * x - 0.15 * xd).clamp(-1.0, 1.0) as f32
 }
 
@@ -231,8 +275,20 @@ fn cartpole_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<serde_json::Value> {
         if t % cfg.rollout.draw_every == 0 {
             viz.set_step("sim_step", t as i64);
             let (x, cos, sin) = (obs[0], obs[1], obs[2]);
-            viz.boxes("world/cartpole/cart", &[[x, 0.0, 1.0]], &[[0.2, 0.15, 0.1]], &[[0.0, 0.0, 0.0, 1.0]], [180, 130, 80, 255])?;
-            viz.capsules("world/cartpole/pole", &[[x, 0.0, 1.0]], &[[x + sin, 0.0, 1.0 + cos]], &[0.045], [200, 150, 90, 255])?;
+            viz.boxes(
+                "world/cartpole/cart",
+                &[[x, 0.0, 1.0]],
+                &[[0.2, 0.15, 0.1]],
+                &[[0.0, 0.0, 0.0, 1.0]],
+                [180, 130, 80, 255],
+            )?;
+            viz.capsules(
+                "world/cartpole/pole",
+                &[[x, 0.0, 1.0]],
+                &[[x + sin, 0.0, 1.0 + cos]],
+                &[0.045],
+                [200, 150, 90, 255],
+            )?;
             viz.scalar("charts/cartpole_reward", s.reward)?;
             viz.scalar("charts/cartpole_cos_theta", cos as f64)?;
         }
@@ -245,8 +301,12 @@ fn cartpole_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<serde_json::Value> {
         }
     }
     pb.finish_and_clear();
-    println!("cart-pole: return {ret:.3} over {steps} steps, upright (cos θ > 0.95) for {upright} steps");
-    Ok(serde_json::json!({"return": ret, "steps": steps, "upright_steps": upright, "max_cos_theta": max_cos}))
+    println!(
+        "cart-pole: return {ret:.3} over {steps} steps, upright (cos θ > 0.95) for {upright} steps"
+    );
+    Ok(
+        serde_json::json!({"return": ret, "steps": steps, "upright_steps": upright, "max_cos_theta": max_cos}),
+    )
 }
 
 fn hill_height(x: f32) -> f32 {
@@ -256,9 +316,17 @@ fn hill_height(x: f32) -> f32 {
 fn mountaincar_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<serde_json::Value> {
     let mut env = MountainCarContinuous::new();
     let mut obs = env.reset(Some(cfg.seed))?;
-    let hill: Vec<[f32; 3]> = (0..=100).map(|i| -1.2 + 1.8 * i as f32 / 100.0).map(|x| [x, 0.0, hill_height(x)]).collect();
+    let hill: Vec<[f32; 3]> = (0..=100)
+        .map(|i| -1.2 + 1.8 * i as f32 / 100.0)
+        .map(|x| [x, 0.0, hill_height(x)])
+        .collect();
     viz.line_strip("world/mountaincar/hill", &hill, [120, 120, 120, 255], true)?;
-    viz.spheres("world/mountaincar/flag", &[[0.45, 0.0, hill_height(0.45) + 0.05]], 0.03, [40, 200, 40, 255])?;
+    viz.spheres(
+        "world/mountaincar/flag",
+        &[[0.45, 0.0, hill_height(0.45) + 0.05]],
+        0.03,
+        [40, 200, 40, 255],
+    )?;
     let (mut ret, mut reached, mut steps) = (0.0, false, 0);
     let pb = bar(cfg.rollout.mountaincar_steps as u64, "mountaincar");
     for t in 0..cfg.rollout.mountaincar_steps {
@@ -270,7 +338,12 @@ fn mountaincar_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<serde_json::Value>
         steps = t + 1;
         if t % cfg.rollout.draw_every == 0 || s.terminated {
             viz.set_step("sim_step", t as i64);
-            viz.spheres("world/mountaincar/car", &[[obs[0], 0.0, hill_height(obs[0]) + 0.03]], 0.04, [220, 60, 60, 255])?;
+            viz.spheres(
+                "world/mountaincar/car",
+                &[[obs[0], 0.0, hill_height(obs[0]) + 0.03]],
+                0.04,
+                [220, 60, 60, 255],
+            )?;
             viz.scalar("charts/mountaincar_position", obs[0] as f64)?;
         }
         pb.inc(1);
@@ -310,7 +383,10 @@ fn dataset(seed: u64, n: usize) -> (Vec<f32>, Vec<f32>) {
     let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_da7a);
     let (mut x, mut y) = (Vec::with_capacity(n * 3), Vec::with_capacity(n * 2));
     for _ in 0..n {
-        let s = [rng.random_range(-1.1f32..0.5), rng.random_range(-0.07f32..0.07)];
+        let s = [
+            rng.random_range(-1.1f32..0.5),
+            rng.random_range(-0.07f32..0.07),
+        ];
         let a: f32 = rng.random_range(-1.0..1.0);
         let (s2, _, _) = MountainCarContinuous::transition(s, a);
         x.extend_from_slice(&[(s[0] + 0.3) / 0.9, s[1] / 0.07, a]);
@@ -319,18 +395,34 @@ fn dataset(seed: u64, n: usize) -> (Vec<f32>, Vec<f32>) {
     (x, y)
 }
 
-fn fit_dynamics(cfg: &DemoConfig, run: &Run, resume: Option<&Path>, viz: &Viz, stop_after: Option<u64>) -> Result<FitReport> {
+fn fit_dynamics(
+    cfg: &DemoConfig,
+    run: &Run,
+    resume: Option<&Path>,
+    viz: &Viz,
+    stop_after: Option<u64>,
+) -> Result<FitReport> {
     let m = &cfg.model;
     let device = cfg.device.autodiff();
     device.seed(cfg.seed);
-    let mut model: Mlp = MlpConfig::new(3, 2).with_hidden(m.hidden.clone()).with_activation(ActivationConfig::Relu).init(&device);
+    let mut model: Mlp = MlpConfig::new(3, 2)
+        .with_hidden(m.hidden.clone())
+        .with_activation(ActivationConfig::Relu)
+        .init(&device);
     let mut optim: ModuleOptimizer = AdamConfig::new().with_epsilon(m.adam_eps).init();
     let mut start = 0u64;
     if let Some(ck) = resume {
-        model = model.try_load_file(ck.join("model.bpk")).with_context(|| format!("cannot load {}", ck.join("model.bpk").display()))?;
-        optim = optim.load(ck.join("optim.bpk")).with_context(|| format!("cannot load {}", ck.join("optim.bpk").display()))?;
-        let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(ck.join("state.json"))?)?;
-        start = state["step"].as_u64().context("state.json: `step` missing")?;
+        model = model
+            .try_load_file(ck.join("model.bpk"))
+            .with_context(|| format!("cannot load {}", ck.join("model.bpk").display()))?;
+        optim = optim
+            .load(ck.join("optim.bpk"))
+            .with_context(|| format!("cannot load {}", ck.join("optim.bpk").display()))?;
+        let state: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(ck.join("state.json"))?)?;
+        start = state["step"]
+            .as_u64()
+            .context("state.json: `step` missing")?;
         println!("resuming from {} (step {start})", ck.display());
     }
     let mut metrics = Metrics::open(&run.dir, resume.map(|_| start))?;
@@ -378,9 +470,17 @@ fn fit_dynamics(cfg: &DemoConfig, run: &Run, resume: Option<&Path>, viz: &Viz, s
         pb.inc(1);
 
         if step % m.eval_every == 0 || step == m.steps {
-            let eval = scalar((model.valid().forward(xe.clone()) - ye.clone()).square().mean());
+            let eval = scalar(
+                (model.valid().forward(xe.clone()) - ye.clone())
+                    .square()
+                    .mean(),
+            );
             report.final_eval_loss = eval;
-            metrics.row(step, run.wall_time(), &[("losses/train_mse", loss_value), ("losses/eval_mse", eval)])?;
+            metrics.row(
+                step,
+                run.wall_time(),
+                &[("losses/train_mse", loss_value), ("losses/eval_mse", eval)],
+            )?;
             viz.set_step("global_step", step as i64);
             viz.scalars("losses", &[("train_mse", loss_value), ("eval_mse", eval)])?;
             pb.set_message(format!("loss {loss_value:.2e} eval {eval:.2e}"));
@@ -389,9 +489,17 @@ fn fit_dynamics(cfg: &DemoConfig, run: &Run, resume: Option<&Path>, viz: &Viz, s
         if step % m.checkpoint_every == 0 || step == m.steps || interrupted {
             metrics.flush()?;
             save_checkpoint(&run.dir, step, m.keep_every, |d| {
-                model.clone().save_file(d.join("model.bpk")).map_err(|e| anyhow::anyhow!("cannot save model: {e:?}"))?;
-                optim.save(d.join("optim.bpk")).map_err(|e| anyhow::anyhow!("cannot save optimizer: {e:?}"))?;
-                std::fs::write(d.join("state.json"), serde_json::json!({"step": step, "wall_time_s": run.wall_time()}).to_string())?;
+                model
+                    .clone()
+                    .save_file(d.join("model.bpk"))
+                    .map_err(|e| anyhow::anyhow!("cannot save model: {e:?}"))?;
+                optim
+                    .save(d.join("optim.bpk"))
+                    .map_err(|e| anyhow::anyhow!("cannot save optimizer: {e:?}"))?;
+                std::fs::write(
+                    d.join("state.json"),
+                    serde_json::json!({"step": step, "wall_time_s": run.wall_time()}).to_string(),
+                )?;
                 Ok(())
             })?;
         }

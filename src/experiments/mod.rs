@@ -12,6 +12,10 @@ pub fn blueprints() -> Vec<(&'static str, &'static str, rerun::blueprint::Bluepr
         (demo::EXPERIMENT, demo::APP_ID, demo::blueprint()),
         (track::EXPERIMENT, track::APP_ID, track::blueprint()),
         (bbac::EXPERIMENT, bbac::APP_ID, bbac::blueprint()),
-        (bbo_eval::EXPERIMENT, bbo_eval::APP_ID, bbo_eval::blueprint()),
+        (
+            bbo_eval::EXPERIMENT,
+            bbo_eval::APP_ID,
+            bbo_eval::blueprint(),
+        ),
     ]
 }

@@ -81,20 +81,36 @@ pub struct TrackConfig {
 
 impl Validate for TrackConfig {
     fn validate(&self, c: &mut Checks) {
-        c.require(self.seconds >= 0.0 && self.seconds.is_finite(), "seconds", self.seconds, "a finite number >= 0 (0 = whole clip)");
+        c.require(
+            self.seconds >= 0.0 && self.seconds.is_finite(),
+            "seconds",
+            self.seconds,
+            "a finite number >= 0 (0 = whole clip)",
+        );
         c.range("horizon_s", self.horizon_s, 0.02, 10.0);
         c.range("iterations_per_step", self.iterations_per_step, 1, 100);
         c.range("slowdown", self.slowdown, 0.01, 1000.0);
         c.at_least_one("draw_every", self.draw_every);
-        c.require(!self.site_map.is_empty(), "site_map", "{}", "at least one marker = site pair");
+        c.require(
+            !self.site_map.is_empty(),
+            "site_map",
+            "{}",
+            "at least one marker = site pair",
+        );
         c.positive("ik_damping", self.ik_damping);
         c.section("cost", |c| {
-            for (k, v) in [("sites", self.cost.sites), ("ctrl", self.cost.ctrl), ("act_dot", self.cost.act_dot)] {
+            for (k, v) in [
+                ("sites", self.cost.sites),
+                ("ctrl", self.cost.ctrl),
+                ("act_dot", self.cost.act_dot),
+            ] {
                 c.require(v >= 0.0 && v.is_finite(), k, v, "a finite weight >= 0");
             }
-            for (k, v) in
-                [("alpha_sites", self.cost.alpha_sites), ("alpha_ctrl", self.cost.alpha_ctrl), ("alpha_act_dot", self.cost.alpha_act_dot)]
-            {
+            for (k, v) in [
+                ("alpha_sites", self.cost.alpha_sites),
+                ("alpha_ctrl", self.cost.alpha_ctrl),
+                ("alpha_act_dot", self.cost.alpha_act_dot),
+            ] {
                 c.positive(k, v);
             }
         });
@@ -110,9 +126,15 @@ pub fn blueprint() -> Blueprint {
     Blueprint::new(Horizontal::new([
         Spatial3DView::new("humanoid").with_origin("world").into(),
         Vertical::new([
-            TimeSeriesView::new("site errors (m)").with_origin("errors").into(),
-            TimeSeriesView::new("planner cost").with_origin("cost").into(),
-            TimeSeriesView::new("planner time (s)").with_origin("planner").into(),
+            TimeSeriesView::new("site errors (m)")
+                .with_origin("errors")
+                .into(),
+            TimeSeriesView::new("planner cost")
+                .with_origin("cost")
+                .into(),
+            TimeSeriesView::new("planner time (s)")
+                .with_origin("planner")
+                .into(),
         ])
         .into(),
     ]))
@@ -158,11 +180,16 @@ pub fn resolve_motion(arg: &str, dir: &Path) -> Result<PathBuf> {
             return Ok(c.clone());
         }
     }
-    bail!("motion `{arg}`: no such file, and no clip of that name in {}", dir.display())
+    bail!(
+        "motion `{arg}`: no such file, and no clip of that name in {}",
+        dir.display()
+    )
 }
 
 fn motions_dir(cfg: &TrackConfig) -> PathBuf {
-    std::env::var_os("EMBODIED_MOTIONS").map(PathBuf::from).unwrap_or_else(|| cfg.motions_dir.clone())
+    std::env::var_os("EMBODIED_MOTIONS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| cfg.motions_dir.clone())
 }
 
 /// A loaded character + clip, ready to track.
@@ -187,11 +214,21 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
         motion = motion.truncate(cfg.seconds);
     }
     if motion.len() < 2 {
-        bail!("motion file {}: needs at least two frames", motion_path.display());
+        bail!(
+            "motion file {}: needs at least two frames",
+            motion_path.display()
+        );
     }
-    let site_map: Vec<(String, String)> = cfg.site_map.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    let site_map: Vec<(String, String)> = cfg
+        .site_map
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
     let task = TrackingTask::new(&sim, motion.clone(), &site_map, &cfg.cost)?;
-    let root = site_map.iter().position(|(k, _)| k == "pelvis").unwrap_or(0);
+    let root = site_map
+        .iter()
+        .position(|(k, _)| k == "pelvis")
+        .unwrap_or(0);
     let sites: Vec<usize> = task.sites().iter().map(|s| s.0).collect();
     let cols: Vec<usize> = task.sites().iter().map(|s| s.1).collect();
     let f0: Vec<[f64; 3]> = cols.iter().map(|&c| motion.frames[0][c]).collect();
@@ -204,8 +241,19 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
         let p = f0[root];
         init[adr..adr + 3].copy_from_slice(&p);
     }
-    let settings = IkSettings { damping: cfg.ik_damping, ..Default::default() };
-    let (r0, v0) = ik::initial_state(&mut sim, &sites, &f0, &f1, 1.0 / motion.fps, &init, &settings)?;
+    let settings = IkSettings {
+        damping: cfg.ik_damping,
+        ..Default::default()
+    };
+    let (r0, v0) = ik::initial_state(
+        &mut sim,
+        &sites,
+        &f0,
+        &f1,
+        1.0 / motion.fps,
+        &init,
+        &settings,
+    )?;
     let (_, nv, _, na) = sim.dims();
     let mut state = vec![0.0];
     state.extend(&r0.qpos);
@@ -225,7 +273,13 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
     }
     sim.set_state(&st);
     let steps = (motion.duration() / sim.timestep()).floor() as usize;
-    Ok(Episode { sim, task: Arc::new(task), root, ik_error: (r0.mean_error, r0.max_error), steps })
+    Ok(Episode {
+        sim,
+        task: Arc::new(task),
+        root,
+        ik_error: (r0.mean_error, r0.max_error),
+        steps,
+    })
 }
 
 /// Controls whose position targets equal the current joint angles (inverts section C.3's
@@ -293,20 +347,31 @@ pub fn track_clip(
     if let Some(v) = viz {
         v.rec().log_static(
             "world/ground",
-            &rerun::Boxes3D::from_centers_and_half_sizes([[0.0f32, 0.0, -0.01]], [[5.0f32, 5.0, 0.01]])
-                .with_colors([rerun::Color::from_rgb(60, 70, 90)]),
+            &rerun::Boxes3D::from_centers_and_half_sizes(
+                [[0.0f32, 0.0, -0.01]],
+                [[5.0f32, 5.0, 0.01]],
+            )
+            .with_colors([rerun::Color::from_rgb(60, 70, 90)]),
         )?;
     }
     let pb = bar(ep.steps as u64, &task.motion().name);
     let mut timing = planners::IterStats::default();
     let mut iterations = 0usize;
     let t_start = Instant::now();
-    let (stop, shared_state, shared_policy) =
-        (Arc::new(AtomicBool::new(false)), Arc::new(Mutex::new(ep.sim.state())), Arc::new(Mutex::new(planner.policy())));
+    let (stop, shared_state, shared_policy) = (
+        Arc::new(AtomicBool::new(false)),
+        Arc::new(Mutex::new(ep.sim.state())),
+        Arc::new(Mutex::new(planner.policy())),
+    );
     let (planner_thread, mut sync_planner) = match cfg.mode {
         Mode::Sync => (None, Some(planner)),
         Mode::Async => {
-            let (stop, st, pol, task) = (stop.clone(), shared_state.clone(), shared_policy.clone(), task.clone());
+            let (stop, st, pol, task) = (
+                stop.clone(),
+                shared_state.clone(),
+                shared_policy.clone(),
+                task.clone(),
+            );
             let mut p = planner;
             let handle = std::thread::spawn(move || -> Result<(usize, planners::IterStats)> {
                 let mut acc = planners::IterStats::default();
@@ -332,7 +397,14 @@ pub fn track_clip(
         let mut last = None;
         match sync_planner.as_mut() {
             Some(p) => {
-                for it in control_tick(p.as_mut(), task.as_ref(), &state, &mut ctrl, horizon, cfg.iterations_per_step)? {
+                for it in control_tick(
+                    p.as_mut(),
+                    task.as_ref(),
+                    &state,
+                    &mut ctrl,
+                    horizon,
+                    cfg.iterations_per_step,
+                )? {
                     accumulate(&mut timing, &it);
                     iterations += 1;
                     last = Some(it);
@@ -346,12 +418,19 @@ pub fn track_clip(
                     std::thread::sleep(std::time::Duration::from_secs_f64(target - el));
                 }
                 *shared_state.lock().expect("state lock") = state.clone();
-                shared_policy.lock().expect("policy lock").action(&mut ctrl, Some(&state), state[0]);
+                shared_policy.lock().expect("policy lock").action(
+                    &mut ctrl,
+                    Some(&state),
+                    state[0],
+                );
             }
         }
         if let Err(e) = ep.sim.step(&ctrl, 1) {
             pb.finish_and_clear();
-            eprintln!("{}: simulation unstable at step {step}: {e}", task.motion().name);
+            eprintln!(
+                "{}: simulation unstable at step {step}: {e}",
+                task.motion().name
+            );
             break;
         }
         ep.sim.kinematics();
@@ -361,21 +440,36 @@ pub fn track_clip(
         let errs = errors.push(&m, &m_hat);
         pb.inc(1);
         if step % 10 == 0 {
-            pb.set_message(format!("mean err {:.3} m", errors.step_mean.last().copied().unwrap_or(0.0)));
+            pb.set_message(format!(
+                "mean err {:.3} m",
+                errors.step_mean.last().copied().unwrap_or(0.0)
+            ));
         }
         if let Some(mt) = metrics.as_deref_mut() {
-            let mut row: Vec<(&str, f64)> =
-                vec![("errors/mean", *errors.step_mean.last().expect("pushed")), ("errors/max", *errors.step_max.last().expect("pushed"))];
+            let mut row: Vec<(&str, f64)> = vec![
+                ("errors/mean", *errors.step_mean.last().expect("pushed")),
+                ("errors/max", *errors.step_max.last().expect("pushed")),
+            ];
             if let Some(it) = &last {
-                row.extend([("cost/total", it.cost_after), ("planner/iteration_s", it.total_s)]);
+                row.extend([
+                    ("cost/total", it.cost_after),
+                    ("planner/iteration_s", it.total_s),
+                ]);
             }
-            mt.row(step as u64 + 1, wall_offset + t_start.elapsed().as_secs_f64(), &row)?;
+            mt.row(
+                step as u64 + 1,
+                wall_offset + t_start.elapsed().as_secs_f64(),
+                &row,
+            )?;
         }
         if let Some(v) = viz {
             if step % cfg.draw_every == 0 {
                 v.set_step("sim_step", step as i64);
                 log_geoms(v, &ep.sim, "world/humanoid", [200, 150, 100, 255])?;
-                let refs: Vec<[f32; 3]> = m_hat.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]).collect();
+                let refs: Vec<[f32; 3]> = m_hat
+                    .iter()
+                    .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+                    .collect();
                 v.spheres("world/reference", &refs, 0.03, [40, 220, 40, 255])?;
                 for (name, e) in names.iter().zip(&errs) {
                     v.scalar(&format!("errors/{name}"), *e)?;
@@ -391,19 +485,30 @@ pub fn track_clip(
     let wall = t_start.elapsed().as_secs_f64();
     stop.store(true, Ordering::Relaxed);
     if let Some(h) = planner_thread {
-        let (n, acc) = h.join().map_err(|_| anyhow::anyhow!("planner thread panicked"))??;
+        let (n, acc) = h
+            .join()
+            .map_err(|_| anyhow::anyhow!("planner thread panicked"))??;
         iterations = n;
         timing = acc;
     }
     let n = iterations.max(1) as f64;
-    for v in
-        [&mut timing.derivatives_s, &mut timing.cost_derivatives_s, &mut timing.backward_s, &mut timing.rollouts_s, &mut timing.total_s]
-    {
+    for v in [
+        &mut timing.derivatives_s,
+        &mut timing.cost_derivatives_s,
+        &mut timing.backward_s,
+        &mut timing.rollouts_s,
+        &mut timing.total_s,
+    ] {
         *v /= n;
     }
     let simulated = errors.step_mean.len() as f64 * ep.sim.timestep();
     let rtf = if wall > 0.0 { simulated / wall } else { 0.0 };
-    Ok(TrackResult { summary: errors.summary(&task.motion().name, rtf, cfg.planner_name()), timing, iterations, ik_error: ep.ik_error })
+    Ok(TrackResult {
+        summary: errors.summary(&task.motion().name, rtf, cfg.planner_name()),
+        timing,
+        iterations,
+        ik_error: ep.ik_error,
+    })
 }
 
 fn accumulate(acc: &mut planners::IterStats, it: &planners::IterStats) {
@@ -438,11 +543,19 @@ pub fn load_config(args: &RunArgs, targs: &TrackArgs) -> Result<TrackConfig> {
         cfg.model = m.clone();
     }
     if let Some(p) = &targs.site_map {
-        let text = std::fs::read_to_string(p).with_context(|| format!("--site-map {}: cannot be read", p.display()))?;
-        cfg.site_map = toml::from_str(&text)
-            .map_err(|e| anyhow::anyhow!("--site-map {}: expected `marker = \"site name\"` lines: {e}", p.display()))?;
+        let text = std::fs::read_to_string(p)
+            .with_context(|| format!("--site-map {}: cannot be read", p.display()))?;
+        cfg.site_map = toml::from_str(&text).map_err(|e| {
+            anyhow::anyhow!(
+                "--site-map {}: expected `marker = \"site name\"` lines: {e}",
+                p.display()
+            )
+        })?;
     }
-    let motion = targs.motion.clone().unwrap_or_else(|| cfg.motion.display().to_string());
+    let motion = targs
+        .motion
+        .clone()
+        .unwrap_or_else(|| cfg.motion.display().to_string());
     cfg.motion = resolve_motion(&motion, &motions_dir(&cfg))?;
     Ok(cfg)
 }
@@ -458,7 +571,10 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
         Some(dir) => {
             let c = clips_in(dir)?;
             if c.is_empty() {
-                bail!("--eval {}: no .xml or .csv clips in the folder", dir.display());
+                bail!(
+                    "--eval {}: no .xml or .csv clips in the folder",
+                    dir.display()
+                );
             }
             c
         }
@@ -467,7 +583,10 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
     let name = if targs.eval.is_some() {
         "eval".to_string()
     } else {
-        cfg.motion.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+        cfg.motion
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default()
     };
     let run = Run::create(EXPERIMENT, &name, cfg.seed, args.out.as_deref())?;
     run.write_config(&config::to_toml(&cfg))?;
@@ -477,7 +596,17 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
     let mut metrics = Metrics::open(&run.dir, None)?;
     let mut results = Vec::new();
     for clip in &clips {
-        let r = track_clip(&cfg, clip, Some(&viz), if clips.len() == 1 { Some(&mut metrics) } else { None }, run.wall_time())?;
+        let r = track_clip(
+            &cfg,
+            clip,
+            Some(&viz),
+            if clips.len() == 1 {
+                Some(&mut metrics)
+            } else {
+                None
+            },
+            run.wall_time(),
+        )?;
         let s = &r.summary;
         println!(
             "{:<14} frames {:>4}  MPJPE-g {:.4} m  MPJPE-l {:.4} m  success T^max_0.5 {}  T^mean_0.5 {}  real-time factor {:.3}  (IK: mean {:.3} m, max {:.3} m)",
@@ -492,7 +621,10 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
     let taus: Vec<f64> = (0..=40).map(|i| i as f64 * 0.025).collect();
     let worst_max: Vec<f64> = results.iter().map(|r| r.summary.worst_max_error).collect();
     let worst_mean: Vec<f64> = results.iter().map(|r| r.summary.worst_mean_error).collect();
-    let (sr_max, sr_mean) = (success_curve(&worst_max, &taus), success_curve(&worst_mean, &taus));
+    let (sr_max, sr_mean) = (
+        success_curve(&worst_max, &taus),
+        success_curve(&worst_mean, &taus),
+    );
     write_tables(&run, &results, &taus, &sr_max, &sr_mean)?;
     let timing = &results[0].timing;
     let summary = serde_json::json!({
@@ -509,28 +641,53 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
     run.write_summary(&summary)?;
     let rrd = viz.finish()?;
     println!("recording: {}", rrd.display());
-    Ok(if stop_requested() { crate::cli::EXIT_INTERRUPTED } else { 0 })
+    Ok(if stop_requested() {
+        crate::cli::EXIT_INTERRUPTED
+    } else {
+        0
+    })
 }
 
 /// `results.csv`, `success_vs_tau.csv` and their PNGs (figures 5.4 and 5.5).
-fn write_tables(run: &Run, results: &[TrackResult], taus: &[f64], sr_max: &[f64], sr_mean: &[f64]) -> Result<()> {
-    let mut csv = String::from("clip,frames,mpjpe_g,mpjpe_l,success_max_0_5,success_mean_0_5,realtime_factor\n");
+fn write_tables(
+    run: &Run,
+    results: &[TrackResult],
+    taus: &[f64],
+    sr_max: &[f64],
+    sr_mean: &[f64],
+) -> Result<()> {
+    let mut csv = String::from(
+        "clip,frames,mpjpe_g,mpjpe_l,success_max_0_5,success_mean_0_5,realtime_factor\n",
+    );
     for r in results {
         let s = &r.summary;
         csv.push_str(&format!(
             "{},{},{:.5},{:.5},{},{},{:.4}\n",
-            s.clip, s.frames, s.mpjpe_g, s.mpjpe_l, s.success_max_0_5, s.success_mean_0_5, s.realtime_factor
+            s.clip,
+            s.frames,
+            s.mpjpe_g,
+            s.mpjpe_l,
+            s.success_max_0_5,
+            s.success_mean_0_5,
+            s.realtime_factor
         ));
     }
     crate::run::write_atomic(&run.path("results.csv"), csv.as_bytes())?;
     let mut sr = String::from("tau,success_max,success_mean\n");
     for i in 0..taus.len() {
-        sr.push_str(&format!("{:.3},{:.4},{:.4}\n", taus[i], sr_max[i], sr_mean[i]));
+        sr.push_str(&format!(
+            "{:.3},{:.4},{:.4}\n",
+            taus[i], sr_max[i], sr_mean[i]
+        ));
     }
     crate::run::write_atomic(&run.path("success_vs_tau.csv"), sr.as_bytes())?;
     std::fs::create_dir_all(run.path("plots"))?;
-    let curve =
-        |label: &str, y: &[f64]| crate::plot::Curve { label: label.into(), x: taus.to_vec(), mean: y.to_vec(), std: vec![0.0; y.len()] };
+    let curve = |label: &str, y: &[f64]| crate::plot::Curve {
+        label: label.into(),
+        x: taus.to_vec(),
+        mean: y.to_vec(),
+        std: vec![0.0; y.len()],
+    };
     crate::plot::draw(
         &run.path("plots/success_vs_tau.png"),
         "success rate vs termination threshold",
@@ -544,14 +701,32 @@ fn write_tables(run: &Run, results: &[TrackResult], taus: &[f64], sr_max: &[f64]
     by_error.sort_by(|a, b| a.mpjpe_l.total_cmp(&b.mpjpe_l));
     let mut per_clip = String::from("rank,clip,mpjpe_l,mpjpe_g\n");
     for (i, c) in by_error.iter().enumerate() {
-        per_clip.push_str(&format!("{},{},{:.5},{:.5}\n", i + 1, c.clip, c.mpjpe_l, c.mpjpe_g));
+        per_clip.push_str(&format!(
+            "{},{},{:.5},{:.5}\n",
+            i + 1,
+            c.clip,
+            c.mpjpe_l,
+            c.mpjpe_g
+        ));
     }
     crate::run::write_atomic(&run.path("per_clip_errors.csv"), per_clip.as_bytes())?;
     let sorted: Vec<f64> = by_error.iter().map(|c| c.mpjpe_l).collect();
     let xs: Vec<f64> = (0..sorted.len()).map(|i| i as f64).collect();
-    let c = crate::plot::Curve { label: "MPJPE-l".into(), x: xs, mean: sorted, std: vec![0.0; results.len()] };
+    let c = crate::plot::Curve {
+        label: "MPJPE-l".into(),
+        x: xs,
+        mean: sorted,
+        std: vec![0.0; results.len()],
+    };
     if results.len() > 1 {
-        crate::plot::draw(&run.path("plots/per_clip_errors.png"), "per-clip tracking error (sorted)", "clip", "MPJPE-l (m)", &[c], false)?;
+        crate::plot::draw(
+            &run.path("plots/per_clip_errors.png"),
+            "per-clip tracking error (sorted)",
+            "clip",
+            "MPJPE-l (m)",
+            &[c],
+            false,
+        )?;
     }
     Ok(())
 }

@@ -33,12 +33,23 @@ fn groups(terms: &[Term]) -> Vec<Group> {
             Norm::SmoothL2 { alpha } => (false, alpha as f32),
         };
         match out.last_mut() {
-            Some(g) if g.dim == t.dim && g.quadratic == quadratic && g.offset + g.dim * g.count == off => {
+            Some(g)
+                if g.dim == t.dim
+                    && g.quadratic == quadratic
+                    && g.offset + g.dim * g.count == off =>
+            {
                 g.count += 1;
                 g.weights.push(t.weight as f32);
                 g.alphas.push(alpha);
             }
-            _ => out.push(Group { offset: off, dim: t.dim, count: 1, quadratic, weights: vec![t.weight as f32], alphas: vec![alpha] }),
+            _ => out.push(Group {
+                offset: off,
+                dim: t.dim,
+                count: 1,
+                quadratic,
+                weights: vec![t.weight as f32],
+                alphas: vec![alpha],
+            }),
         }
         off += t.dim;
     }
@@ -55,8 +66,14 @@ pub fn total_cost(terms: &[Term], r: Tensor<2>) -> Tensor<1> {
     let device = r.device();
     let mut total: Option<Tensor<1>> = None;
     for g in groups(terms) {
-        assert!(g.offset + g.dim * g.count <= nr, "residual has {nr} columns, terms need more");
-        let x = r.clone().slice([0..h, g.offset..g.offset + g.dim * g.count]).reshape([h, g.count, g.dim]);
+        assert!(
+            g.offset + g.dim * g.count <= nr,
+            "residual has {nr} columns, terms need more"
+        );
+        let x = r
+            .clone()
+            .slice([0..h, g.offset..g.offset + g.dim * g.count])
+            .reshape([h, g.count, g.dim]);
         let sq = x.square().sum_dim(2).reshape([h, g.count]);
         let w = Tensor::<1>::from_floats(g.weights.as_slice(), &device).reshape([1, g.count]);
         let c = if g.quadratic {
@@ -76,14 +93,23 @@ pub fn total_cost(terms: &[Term], r: Tensor<2>) -> Tensor<1> {
 
 /// `∂cost/∂r` for every knot by burn autodiff: `residuals` is `horizon` rows of `dim_r`.
 /// `device` must have autodiff enabled.
-pub fn residual_gradients(terms: &[Term], residuals: &[Vec<f64>], device: &Device) -> Vec<Vec<f64>> {
+pub fn residual_gradients(
+    terms: &[Term],
+    residuals: &[Vec<f64>],
+    device: &Device,
+) -> Vec<Vec<f64>> {
     let h = residuals.len();
     let nr = residuals.first().map_or(0, |r| r.len());
-    let flat: Vec<f32> = residuals.iter().flat_map(|r| r.iter().map(|v| *v as f32)).collect();
+    let flat: Vec<f32> = residuals
+        .iter()
+        .flat_map(|r| r.iter().map(|v| *v as f32))
+        .collect();
     let r = matrix(flat, h, nr, device).require_grad();
     let grads = total_cost(terms, r.clone()).backward();
     let g = to_vec(r.grad(&grads).expect("r requires grad"));
-    g.chunks(nr).map(|c| c.iter().map(|v| *v as f64).collect()).collect()
+    g.chunks(nr)
+        .map(|c| c.iter().map(|v| *v as f64).collect())
+        .collect()
 }
 
 /// Closed-form Hessian of one weighted norm block at `x`.
@@ -117,14 +143,26 @@ pub struct KnotCost {
 /// Chains the residual gradient `g` and the blocks' Hessians through the residual Jacobians
 /// `jx` (`dim_r × nx`) and `ju` (`dim_r × nu`), both row-major. Only the columns a block
 /// touches are multiplied (site blocks touch `dq`, the control block `u`, ...).
-pub fn knot_cost(terms: &[Term], r: &[f64], g: &[f64], jx: &[f64], ju: &[f64], nx: usize, nu: usize) -> KnotCost {
+pub fn knot_cost(
+    terms: &[Term],
+    r: &[f64],
+    g: &[f64],
+    jx: &[f64],
+    ju: &[f64],
+    nx: usize,
+    nu: usize,
+) -> KnotCost {
     let nr = r.len();
     let jxm = DMatrix::from_row_slice(nr, nx, jx);
     let jum = DMatrix::from_row_slice(nr, nu, ju);
     let gv = DVector::from_column_slice(g);
     let lx = jxm.transpose() * &gv;
     let lu = jum.transpose() * &gv;
-    let (mut lxx, mut luu, mut lux) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nu, nu), DMatrix::zeros(nu, nx));
+    let (mut lxx, mut luu, mut lux) = (
+        DMatrix::zeros(nx, nx),
+        DMatrix::zeros(nu, nu),
+        DMatrix::zeros(nu, nx),
+    );
     let mut off = 0;
     for t in terms {
         let rows = off..off + t.dim;
@@ -133,8 +171,12 @@ pub fn knot_cost(terms: &[Term], r: &[f64], g: &[f64], jx: &[f64], ju: &[f64], n
             continue;
         }
         let h = norm_hessian(t.norm, t.weight, &r[rows.clone()]);
-        let cx: Vec<usize> = (0..nx).filter(|&c| rows.clone().any(|i| jxm[(i, c)] != 0.0)).collect();
-        let cu: Vec<usize> = (0..nu).filter(|&c| rows.clone().any(|i| jum[(i, c)] != 0.0)).collect();
+        let cx: Vec<usize> = (0..nx)
+            .filter(|&c| rows.clone().any(|i| jxm[(i, c)] != 0.0))
+            .collect();
+        let cu: Vec<usize> = (0..nu)
+            .filter(|&c| rows.clone().any(|i| jum[(i, c)] != 0.0))
+            .collect();
         let jxb = DMatrix::from_fn(t.dim, cx.len(), |i, j| jxm[(rows.start + i, cx[j])]);
         let jub = DMatrix::from_fn(t.dim, cu.len(), |i, j| jum[(rows.start + i, cu[j])]);
         let hjx = &h * &jxb;
@@ -156,7 +198,13 @@ pub fn knot_cost(terms: &[Term], r: &[f64], g: &[f64], jx: &[f64], ju: &[f64], n
             }
         }
     }
-    KnotCost { lx, lu, lxx, luu, lux }
+    KnotCost {
+        lx,
+        lu,
+        lxx,
+        luu,
+        lux,
+    }
 }
 
 #[cfg(test)]
@@ -165,9 +213,24 @@ mod tests {
 
     fn terms() -> Vec<Term> {
         vec![
-            Term { name: "a".into(), dim: 3, weight: 2.0, norm: Norm::SmoothL2 { alpha: 0.1 } },
-            Term { name: "b".into(), dim: 3, weight: 0.5, norm: Norm::SmoothL2 { alpha: 0.3 } },
-            Term { name: "u".into(), dim: 2, weight: 0.1, norm: Norm::Quadratic },
+            Term {
+                name: "a".into(),
+                dim: 3,
+                weight: 2.0,
+                norm: Norm::SmoothL2 { alpha: 0.1 },
+            },
+            Term {
+                name: "b".into(),
+                dim: 3,
+                weight: 0.5,
+                norm: Norm::SmoothL2 { alpha: 0.3 },
+            },
+            Term {
+                name: "u".into(),
+                dim: 2,
+                weight: 0.1,
+                norm: Norm::Quadratic,
+            },
         ]
     }
 
@@ -194,8 +257,19 @@ mod tests {
     fn autodiff_gradient_and_hessian_match_finite_differences() {
         let device = crate::Backend::Flex.autodiff();
         let t = terms();
-        let r = vec![vec![0.05, -0.2, 0.3, 1.0, -0.5, 0.02, 0.4, -0.7], vec![0.0, 0.01, -0.02, 0.0, 0.0, 0.0, 1.0, 2.0]];
-        let total = crate::tensors::scalar(total_cost(&t, matrix(r.iter().flatten().map(|v| *v as f32).collect(), 2, 8, &device)));
+        let r = vec![
+            vec![0.05, -0.2, 0.3, 1.0, -0.5, 0.02, 0.4, -0.7],
+            vec![0.0, 0.01, -0.02, 0.0, 0.0, 0.0, 1.0, 2.0],
+        ];
+        let total = crate::tensors::scalar(total_cost(
+            &t,
+            matrix(
+                r.iter().flatten().map(|v| *v as f32).collect(),
+                2,
+                8,
+                &device,
+            ),
+        ));
         assert!((total - (cost(&t, &r[0]) + cost(&t, &r[1]))).abs() < 1e-5);
         let g = residual_gradients(&t, &r, &device);
         let h = 1e-5;
@@ -205,7 +279,11 @@ mod tests {
                 p[i] += h;
                 m[i] -= h;
                 let fd = (cost(&t, &p) - cost(&t, &m)) / (2.0 * h);
-                assert!((fd - g[k][i]).abs() < 2e-4 * (1.0 + fd.abs()), "knot {k} entry {i}: fd {fd} vs autodiff {}", g[k][i]);
+                assert!(
+                    (fd - g[k][i]).abs() < 2e-4 * (1.0 + fd.abs()),
+                    "knot {k} entry {i}: fd {fd} vs autodiff {}",
+                    g[k][i]
+                );
             }
         }
         // Hessian of each block against finite differences of the analytic gradient w x / s
@@ -222,7 +300,11 @@ mod tests {
             let (gp, gm) = (grad(&p), grad(&m));
             for i in 0..3 {
                 let fd = (gp[i] - gm[i]) / (2.0 * h);
-                assert!((fd - hm[(i, j)]).abs() < 1e-5, "H[{i},{j}]: fd {fd} vs {}", hm[(i, j)]);
+                assert!(
+                    (fd - hm[(i, j)]).abs() < 1e-5,
+                    "H[{i},{j}]: fd {fd} vs {}",
+                    hm[(i, j)]
+                );
             }
         }
     }
@@ -233,11 +315,18 @@ mod tests {
     fn knot_cost_chains_through_the_jacobians() {
         let t = terms();
         let (nx, nu) = (4, 2);
-        let jx: Vec<f64> = (0..8 * nx).map(|i| ((i * 7 % 11) as f64 - 5.0) / 10.0).collect();
-        let ju: Vec<f64> = (0..8 * nu).map(|i| ((i * 3 % 5) as f64 - 2.0) / 4.0).collect();
+        let jx: Vec<f64> = (0..8 * nx)
+            .map(|i| ((i * 7 % 11) as f64 - 5.0) / 10.0)
+            .collect();
+        let ju: Vec<f64> = (0..8 * nu)
+            .map(|i| ((i * 3 % 5) as f64 - 2.0) / 4.0)
+            .collect();
         let res = |x: &[f64], u: &[f64]| -> Vec<f64> {
             (0..8)
-                .map(|i| (0..nx).map(|c| jx[i * nx + c] * x[c]).sum::<f64>() + (0..nu).map(|c| ju[i * nu + c] * u[c]).sum::<f64>())
+                .map(|i| {
+                    (0..nx).map(|c| jx[i * nx + c] * x[c]).sum::<f64>()
+                        + (0..nu).map(|c| ju[i * nu + c] * u[c]).sum::<f64>()
+                })
                 .collect()
         };
         let (x0, u0) = (vec![0.1, -0.3, 0.2, 0.05], vec![0.4, -0.1]);
@@ -250,14 +339,22 @@ mod tests {
             p[i] += h;
             m[i] -= h;
             let fd = (cost(&t, &res(&p, &u0)) - cost(&t, &res(&m, &u0))) / (2.0 * h);
-            assert!((fd - kc.lx[i]).abs() < 1e-3, "lx[{i}]: fd {fd} vs {}", kc.lx[i]);
+            assert!(
+                (fd - kc.lx[i]).abs() < 1e-3,
+                "lx[{i}]: fd {fd} vs {}",
+                kc.lx[i]
+            );
         }
         for i in 0..nu {
             let (mut p, mut m) = (u0.clone(), u0.clone());
             p[i] += h;
             m[i] -= h;
             let fd = (cost(&t, &res(&x0, &p)) - cost(&t, &res(&x0, &m))) / (2.0 * h);
-            assert!((fd - kc.lu[i]).abs() < 1e-3, "lu[{i}]: fd {fd} vs {}", kc.lu[i]);
+            assert!(
+                (fd - kc.lu[i]).abs() < 1e-3,
+                "lu[{i}]: fd {fd} vs {}",
+                kc.lu[i]
+            );
         }
         // the residual map is linear, so the Gauss-Newton Hessian is the exact Hessian
         let e = 1e-4;
@@ -270,7 +367,11 @@ mod tests {
                     cost(&t, &res(&x, &u0))
                 };
                 let fd = (f(e, e) - f(e, -e) - f(-e, e) + f(-e, -e)) / (4.0 * e * e);
-                assert!((fd - kc.lxx[(i, j)]).abs() < 1e-2 * (1.0 + fd.abs()), "lxx[{i},{j}]: fd {fd} vs {}", kc.lxx[(i, j)]);
+                assert!(
+                    (fd - kc.lxx[(i, j)]).abs() < 1e-2 * (1.0 + fd.abs()),
+                    "lxx[{i},{j}]: fd {fd} vs {}",
+                    kc.lxx[(i, j)]
+                );
             }
         }
     }

@@ -90,7 +90,9 @@ pub fn worker_count(requested: usize) -> usize {
     if requested > 0 {
         requested
     } else {
-        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
     }
 }
 
@@ -107,7 +109,9 @@ pub fn control_tick(
         bail!("control_tick: at least one planner iteration per step");
     }
     p.set_state(state);
-    let stats = (0..iterations).map(|_| p.optimize_policy(task, horizon)).collect::<Result<Vec<_>>>()?;
+    let stats = (0..iterations)
+        .map(|_| p.optimize_policy(task, horizon))
+        .collect::<Result<Vec<_>>>()?;
     p.action_from_policy(ctrl, Some(state), state[0]);
     Ok(stats)
 }

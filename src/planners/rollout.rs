@@ -125,16 +125,22 @@ pub fn on_workers<T: Send>(
         let handles: Vec<_> = workers
             .iter_mut()
             .zip(chunks)
-            .map(|(sim, chunk)| scope.spawn(move || chunk.into_iter().try_for_each(|it| f(sim, it))))
+            .map(|(sim, chunk)| {
+                scope.spawn(move || chunk.into_iter().try_for_each(|it| f(sim, it)))
+            })
             .collect();
-        handles.into_iter().try_for_each(|h| h.join().expect("planner worker panicked"))
+        handles
+            .into_iter()
+            .try_for_each(|h| h.join().expect("planner worker panicked"))
     })
 }
 
 /// The error a planner returns for a horizon it was not allocated for.
 pub fn check_horizon(planner: &str, horizon: usize, allocated: usize) -> Result<()> {
     if horizon < 2 || horizon > allocated {
-        anyhow::bail!("{planner}: horizon {horizon} outside [2, {allocated}] (allocate a longer one)");
+        anyhow::bail!(
+            "{planner}: horizon {horizon} outside [2, {allocated}] (allocate a longer one)"
+        );
     }
     Ok(())
 }

@@ -32,7 +32,13 @@ pub struct SamplingSettings {
 
 impl Default for SamplingSettings {
     fn default() -> Self {
-        Self { num_samples: 32, spline_points: 16, noise_std: 0.15, seed: 0, workers: 0 }
+        Self {
+            num_samples: 32,
+            spline_points: 16,
+            noise_std: 0.15,
+            seed: 0,
+            workers: 0,
+        }
     }
 }
 
@@ -41,7 +47,12 @@ impl SamplingSettings {
     pub fn validate(&self, c: &mut Checks) {
         c.range("num_samples", self.num_samples, 1, 4096);
         c.range("spline_points", self.spline_points, 2, 1024);
-        c.require(self.noise_std >= 0.0 && self.noise_std.is_finite(), "noise_std", self.noise_std, "a finite number >= 0");
+        c.require(
+            self.noise_std >= 0.0 && self.noise_std.is_finite(),
+            "noise_std",
+            self.noise_std,
+            "a finite number >= 0",
+        );
         c.range("workers", self.workers, 0, 256);
     }
 }
@@ -63,7 +74,11 @@ impl Policy for SplinePolicy {
             action.fill(0.0);
             return;
         }
-        let dt = if self.times.len() > 1 { self.times[1] - self.times[0] } else { 1.0 };
+        let dt = if self.times.len() > 1 {
+            self.times[1] - self.times[0]
+        } else {
+            1.0
+        };
         interpolate(&self.values, self.times[0], dt, time, action);
         for (a, r) in action.iter_mut().zip(&self.ctrl_range) {
             *a = a.clamp(r[0], r[1]);
@@ -103,7 +118,9 @@ impl Sampling {
     fn knot_times(&self, horizon: usize) -> Vec<f64> {
         let p = self.settings.spline_points;
         let span = (horizon - 1) as f64 * self.dt;
-        (0..p).map(|i| self.state[0] + span * i as f64 / (p - 1) as f64).collect()
+        (0..p)
+            .map(|i| self.state[0] + span * i as f64 / (p - 1) as f64)
+            .collect()
     }
 }
 
@@ -116,13 +133,21 @@ impl Planner for Sampling {
         let (nq, nv, nu, na) = sim.dims();
         let sd = 1 + nq + nv + na;
         self.dt = sim.timestep();
-        self.workers = (0..worker_count(self.settings.workers)).map(|_| sim.fork()).collect();
+        self.workers = (0..worker_count(self.settings.workers))
+            .map(|_| sim.fork())
+            .collect();
         self.state = vec![0.0; sd];
         let p = self.settings.spline_points;
         let range = sim.ctrl_range();
-        self.nominal = SplinePolicy { times: vec![0.0; p], values: vec![vec![0.0; nu]; p], ctrl_range: range };
+        self.nominal = SplinePolicy {
+            times: vec![0.0; p],
+            values: vec![vec![0.0; nu]; p],
+            ctrl_range: range,
+        };
         let traj = Trajectory::allocate(max_horizon, sd, nu, task.residual_dim());
-        self.candidates = (0..self.settings.num_samples).map(|_| (self.nominal.clone(), traj.clone())).collect();
+        self.candidates = (0..self.settings.num_samples)
+            .map(|_| (self.nominal.clone(), traj.clone()))
+            .collect();
         self.best = traj;
     }
 
@@ -156,20 +181,36 @@ impl Planner for Sampling {
                 v.copy_from_slice(base);
                 if i > 0 {
                     for (x, r) in v.iter_mut().zip(&pol.ctrl_range) {
-                        let width = if (r[1] - r[0]).is_finite() { r[1] - r[0] } else { 2.0 };
-                        *x = (*x + self.settings.noise_std * width * normal.sample(&mut self.rng)).clamp(r[0], r[1]);
+                        let width = if (r[1] - r[0]).is_finite() {
+                            r[1] - r[0]
+                        } else {
+                            2.0
+                        };
+                        *x = (*x + self.settings.noise_std * width * normal.sample(&mut self.rng))
+                            .clamp(r[0], r[1]);
                     }
                 }
             }
         }
         let (state, dt) = (self.state.clone(), self.dt);
-        on_workers(&mut self.workers, self.candidates.iter_mut(), |sim, (pol, traj)| {
-            traj.horizon = horizon;
-            let range = pol.ctrl_range.clone();
-            rollout(sim, task, &state, &range, traj, |t, _, u| pol.action(u, None, state[0] + t as f64 * dt))
-        })?;
+        on_workers(
+            &mut self.workers,
+            self.candidates.iter_mut(),
+            |sim, (pol, traj)| {
+                traj.horizon = horizon;
+                let range = pol.ctrl_range.clone();
+                rollout(sim, task, &state, &range, traj, |t, _, u| {
+                    pol.action(u, None, state[0] + t as f64 * dt)
+                })
+            },
+        )?;
         let best = (0..self.candidates.len())
-            .min_by(|&i, &j| self.candidates[i].1.total.total_cmp(&self.candidates[j].1.total))
+            .min_by(|&i, &j| {
+                self.candidates[i]
+                    .1
+                    .total
+                    .total_cmp(&self.candidates[j].1.total)
+            })
             .expect(">= 1 sample");
         let stats = IterStats {
             cost_before: self.candidates[0].1.total,

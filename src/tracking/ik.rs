@@ -19,7 +19,11 @@ pub struct IkSettings {
 
 impl Default for IkSettings {
     fn default() -> Self {
-        Self { damping: 0.03, max_iters: 200, tol: 1e-4 }
+        Self {
+            damping: 0.03,
+            max_iters: 200,
+            tol: 1e-4,
+        }
     }
 }
 
@@ -52,10 +56,21 @@ fn site_errors(sim: &Sim, sites: &[usize], targets: &[[f64; 3]]) -> (Vec<f64>, f
 
 /// Solves for `qpos` placing `sites` at `targets`, starting from `init` (`nq`), keeping hinge
 /// and slide joints inside their ranges. Leaves `sim` at the solution (velocities zeroed).
-pub fn solve(sim: &mut Sim, sites: &[usize], targets: &[[f64; 3]], init: &[f64], s: &IkSettings) -> Result<IkResult> {
+pub fn solve(
+    sim: &mut Sim,
+    sites: &[usize],
+    targets: &[[f64; 3]],
+    init: &[f64],
+    s: &IkSettings,
+) -> Result<IkResult> {
     let (nq, nv, _, _) = sim.dims();
     if init.len() != nq || sites.len() != targets.len() || sites.is_empty() {
-        bail!("ik: init has {} values for nq = {nq}, {} sites for {} targets", init.len(), sites.len(), targets.len());
+        bail!(
+            "ik: init has {} values for nq = {nq}, {} sites for {} targets",
+            init.len(),
+            sites.len(),
+            targets.len()
+        );
     }
     let m = sim.model().clone();
     sim.data_mut().qpos_mut().copy_from_slice(init);
@@ -67,7 +82,12 @@ pub fn solve(sim: &mut Sim, sites: &[usize], targets: &[[f64; 3]], init: &[f64],
         sim.data_mut().com_pos();
         let (e, mean, max) = site_errors(sim, sites, targets);
         if mean < s.tol || iters >= s.max_iters {
-            return Ok(IkResult { qpos: sim.data().qpos().to_vec(), mean_error: mean, max_error: max, iters });
+            return Ok(IkResult {
+                qpos: sim.data().qpos().to_vec(),
+                mean_error: mean,
+                max_error: max,
+                iters,
+            });
         }
         let mut jac = DMatrix::<f64>::zeros(3 * sites.len(), nv);
         for (k, &site) in sites.iter().enumerate() {
@@ -79,8 +99,11 @@ pub fn solve(sim: &mut Sim, sites: &[usize], targets: &[[f64; 3]], init: &[f64],
             }
         }
         let e = DVector::from_vec(e);
-        let jjt = &jac * jac.transpose() + DMatrix::<f64>::identity(3 * sites.len(), 3 * sites.len()) * lambda2;
-        let Some(y) = jjt.cholesky().map(|c| c.solve(&e)) else { bail!("ik: J Jᵀ + λ² I is not positive definite") };
+        let jjt = &jac * jac.transpose()
+            + DMatrix::<f64>::identity(3 * sites.len(), 3 * sites.len()) * lambda2;
+        let Some(y) = jjt.cholesky().map(|c| c.solve(&e)) else {
+            bail!("ik: J Jᵀ + λ² I is not positive definite")
+        };
         let dq = jac.transpose() * y;
         let mut qpos = sim.data().qpos().to_vec();
         m.integrate_pos(&mut qpos, dq.as_slice(), 1.0);
@@ -104,7 +127,8 @@ pub fn clamp_to_ranges(sim: &Sim, qpos: &mut [f64]) {
                 *m.jnt_range.add(2 * j + 1),
             )
         };
-        let hinge_or_slide = ty as u32 == MjtJoint::mjJNT_HINGE as u32 || ty as u32 == MjtJoint::mjJNT_SLIDE as u32;
+        let hinge_or_slide =
+            ty as u32 == MjtJoint::mjJNT_HINGE as u32 || ty as u32 == MjtJoint::mjJNT_SLIDE as u32;
         if hinge_or_slide && limited {
             qpos[adr] = qpos[adr].clamp(lo, hi);
         }
@@ -126,6 +150,7 @@ pub fn initial_state(
     let r1 = solve(sim, sites, frame1, &r0.qpos, s)?;
     let (_, nv, _, _) = sim.dims();
     let mut v0 = vec![0.0; nv];
-    sim.model().differentiate_pos_into(dt, &r0.qpos, &r1.qpos, &mut v0);
+    sim.model()
+        .differentiate_pos_into(dt, &r0.qpos, &r1.qpos, &mut v0);
     Ok((r0, v0))
 }

@@ -50,13 +50,18 @@ pub struct ClipSummary {
 impl TrackingErrors {
     /// Statistics with `root` as the pelvis site index.
     pub fn new(root: usize) -> Self {
-        Self { root, ..Default::default() }
+        Self {
+            root,
+            ..Default::default()
+        }
     }
 
     /// Adds one step: model sites `m` and reference sites `m_hat` (same order). Returns the
     /// per-site global errors.
     pub fn push(&mut self, m: &[[f64; 3]], m_hat: &[[f64; 3]]) -> Vec<f64> {
-        let d = |a: [f64; 3], b: [f64; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+        let d = |a: [f64; 3], b: [f64; 3]| {
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
         let errs: Vec<f64> = m.iter().zip(m_hat).map(|(a, b)| d(*a, *b)).collect();
         let (r, rh) = (m[self.root], m_hat[self.root]);
         for (j, (a, b)) in m.iter().zip(m_hat).enumerate() {
@@ -69,7 +74,8 @@ impl TrackingErrors {
                 self.n_l += 1;
             }
         }
-        self.step_mean.push(errs.iter().sum::<f64>() / errs.len() as f64);
+        self.step_mean
+            .push(errs.iter().sum::<f64>() / errs.len() as f64);
         self.step_max.push(errs.iter().copied().fold(0.0, f64::max));
         errs
     }
@@ -113,7 +119,9 @@ impl TrackingErrors {
 /// Success rate versus τ (figure 5.5): for each τ, the fraction of clips whose worst error
 /// (mean or max criterion) stays ≤ τ.
 pub fn success_curve(worst: &[f64], taus: &[f64]) -> Vec<f64> {
-    taus.iter().map(|t| worst.iter().filter(|w| **w <= *t).count() as f64 / worst.len().max(1) as f64).collect()
+    taus.iter()
+        .map(|t| worst.iter().filter(|w| **w <= *t).count() as f64 / worst.len().max(1) as f64)
+        .collect()
 }
 
 #[cfg(test)]
@@ -125,9 +133,15 @@ mod tests {
     fn mpjpe_and_failures_match_hand_computation() {
         let mut e = TrackingErrors::new(0);
         // step 0: root exact, site 1 off by 0.3 along x -> global errors [0, 0.3], local [0.3]
-        e.push(&[[0.0, 0.0, 1.0], [0.3, 0.0, 1.0]], &[[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]);
+        e.push(
+            &[[0.0, 0.0, 1.0], [0.3, 0.0, 1.0]],
+            &[[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]],
+        );
         // step 1: everything shifted by 0.6 in z -> global [0.6, 0.6], local [0]
-        e.push(&[[0.0, 0.0, 1.6], [0.0, 0.0, 1.6]], &[[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]);
+        e.push(
+            &[[0.0, 0.0, 1.6], [0.0, 0.0, 1.6]],
+            &[[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]],
+        );
         assert!((e.mpjpe_g() - 1.5 / 4.0).abs() < 1e-12);
         assert!((e.mpjpe_l() - 0.15).abs() < 1e-12);
         assert_eq!(e.fail_step_max(0.5), Some(1));
@@ -136,6 +150,9 @@ mod tests {
         assert!((e.step_mean[0] - 0.15).abs() < 1e-12 && (e.step_mean[1] - 0.6).abs() < 1e-12);
         let s = e.summary("x", 1.0, "ilqg");
         assert!(!s.success_max_0_5 && (s.worst_max_error - 0.6).abs() < 1e-12);
-        assert_eq!(success_curve(&[0.2, 0.6], &[0.1, 0.5, 1.0]), vec![0.0, 0.5, 1.0]);
+        assert_eq!(
+            success_curve(&[0.2, 0.6], &[0.1, 0.5, 1.0]),
+            vec![0.0, 0.5, 1.0]
+        );
     }
 }

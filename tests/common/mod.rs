@@ -23,7 +23,11 @@ pub const TINY_DEMO: &[&str] = &[
 
 /// Runs `bin` (a `CARGO_BIN_EXE_*` path) with `args` from the repository root.
 pub fn run(bin: &str, args: &[&str]) -> Output {
-    Command::new(bin).args(args).current_dir(root()).output().expect("binary starts")
+    Command::new(bin)
+        .args(args)
+        .current_dir(root())
+        .output()
+        .expect("binary starts")
 }
 
 /// The demo binary with the tiny overrides, writing into `out`, plus `extra` arguments.
@@ -40,7 +44,11 @@ pub fn tiny_demo(out: &Path, extra: &[&str]) -> Output {
 
 /// stdout + stderr as text.
 pub fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
 }
 
 /// metrics.csv without the wall-time column (which legitimately differs between runs).

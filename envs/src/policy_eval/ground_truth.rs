@@ -8,13 +8,25 @@ use rand::{rngs::StdRng, SeedableRng};
 /// `n × n` evenly spaced points of `[lo0, hi0] × [lo1, hi1]`, row-major over the first
 /// coordinate (both ends included).
 pub fn grid_states(n: usize, lo: [f64; 2], hi: [f64; 2]) -> Vec<[f64; 2]> {
-    let at = |k: usize, d: usize| if n == 1 { 0.5 * (lo[d] + hi[d]) } else { lo[d] + (hi[d] - lo[d]) * k as f64 / (n - 1) as f64 };
-    (0..n).flat_map(|i| (0..n).map(move |j| [at(i, 0), at(j, 1)])).collect()
+    let at = |k: usize, d: usize| {
+        if n == 1 {
+            0.5 * (lo[d] + hi[d])
+        } else {
+            lo[d] + (hi[d] - lo[d]) * k as f64 / (n - 1) as f64
+        }
+    };
+    (0..n)
+        .flat_map(|i| (0..n).map(move |j| [at(i, 0), at(j, 1)]))
+        .collect()
 }
 
 /// The RNG of evaluation state `i`: a function of `(seed, i)` only.
 pub fn state_rng(seed: u64, i: usize) -> StdRng {
-    StdRng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (i as u64).wrapping_mul(0xD1B5_4A32_D192_ED03) ^ 0x6d63)
+    StdRng::seed_from_u64(
+        seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ (i as u64).wrapping_mul(0xD1B5_4A32_D192_ED03)
+            ^ 0x6d63,
+    )
 }
 
 /// Discounted Monte Carlo values of `states` under a policy folded into `step`
@@ -88,11 +100,16 @@ mod tests {
     #[test]
     fn returns_are_discounted_and_thread_independent() {
         let states: Vec<f64> = (0..7).map(|i| i as f64).collect();
-        let step = |s: &f64, rng: &mut StdRng| (*s, 1.0 + 0.1 * rng.random_range(-1.0..1.0) + 0.0 * s, false);
+        let step = |s: &f64, rng: &mut StdRng| {
+            (*s, 1.0 + 0.1 * rng.random_range(-1.0..1.0) + 0.0 * s, false)
+        };
         let one = monte_carlo_values(&states, 20, 10, 0.9, 3, 1, step, &|| {});
         let two = monte_carlo_values(&states, 20, 10, 0.9, 3, 3, step, &|| {});
         assert_eq!(one, two);
         let exact = (1.0 - 0.9f64.powi(10)) / 0.1;
-        assert!(one.iter().all(|v| (v - exact).abs() < 0.2), "{one:?} vs {exact}");
+        assert!(
+            one.iter().all(|v| (v - exact).abs() < 0.2),
+            "{one:?} vs {exact}"
+        );
     }
 }

@@ -36,7 +36,15 @@ pub struct LqPendulumConfig {
 
 impl Default for LqPendulumConfig {
     fn default() -> Self {
-        Self { links: 100, mass: 0.5, length: 0.6, dt: 0.1, noise: 1.0, penalty: 0.01, action_penalty: 0.0 }
+        Self {
+            links: 100,
+            mass: 0.5,
+            length: 0.6,
+            dt: 0.1,
+            noise: 1.0,
+            penalty: 0.01,
+            action_penalty: 0.0,
+        }
     }
 }
 
@@ -78,7 +86,11 @@ pub struct LqPendulum {
 
 /// `Σ_k γ^k (A_kᵀ)^k X A^k` by doubling (Smith's method): the solution of
 /// `P = X + γ Aᵀ P A`. Errors when `√γ A` is not stable.
-pub fn discounted_lyapunov(a: &DMatrix<f64>, x: &DMatrix<f64>, gamma: f64) -> Result<DMatrix<f64>, LqError> {
+pub fn discounted_lyapunov(
+    a: &DMatrix<f64>,
+    x: &DMatrix<f64>,
+    gamma: f64,
+) -> Result<DMatrix<f64>, LqError> {
     let mut m = a * gamma.sqrt();
     let mut p = x.clone();
     for _ in 0..200 {
@@ -86,7 +98,9 @@ pub fn discounted_lyapunov(a: &DMatrix<f64>, x: &DMatrix<f64>, gamma: f64) -> Re
         let done = inc.norm() <= 1e-14 * p.norm();
         p += inc;
         if !p.iter().all(|v| v.is_finite()) {
-            return Err(LqError::NoConvergence("Lyapunov doubling (closed loop unstable)"));
+            return Err(LqError::NoConvergence(
+                "Lyapunov doubling (closed loop unstable)",
+            ));
         }
         if done {
             return Ok(p);
@@ -105,7 +119,10 @@ impl LqPendulum {
         // m_i: the mass carried by joint i (this link and all above it)
         let m: Vec<f64> = (0..n).map(|i| (n - i) as f64 * config.mass).collect();
         let mm = DMatrix::from_fn(n, n, |i, j| config.length * config.length * m[i].min(m[j]));
-        let minv = mm.clone().try_inverse().ok_or(LqError::Singular("the mass matrix"))?;
+        let minv = mm
+            .clone()
+            .try_inverse()
+            .ok_or(LqError::Singular("the mass matrix"))?;
         let upp: Vec<f64> = m.iter().map(|mi| -9.81 * config.length * mi).collect();
         let mut a = DMatrix::identity(2 * n, 2 * n);
         let mut b = DMatrix::zeros(2 * n, n);
@@ -121,8 +138,18 @@ impl LqPendulum {
             q[(i, i)] = config.penalty;
         }
         let r = DMatrix::identity(n, n) * config.action_penalty;
-        let mut sys =
-            Self { config, gamma, a, b, q, r, k: DMatrix::zeros(n, 2 * n), a_k: DMatrix::zeros(0, 0), p: DMatrix::zeros(0, 0), c: 0.0 };
+        let mut sys = Self {
+            config,
+            gamma,
+            a,
+            b,
+            q,
+            r,
+            k: DMatrix::zeros(n, 2 * n),
+            a_k: DMatrix::zeros(0, 0),
+            p: DMatrix::zeros(0, 0),
+            c: 0.0,
+        };
         sys.solve()?;
         Ok(sys)
     }
@@ -131,7 +158,11 @@ impl LqPendulum {
     fn gain(&self, p: &DMatrix<f64>) -> Result<DMatrix<f64>, LqError> {
         let g = &self.r + self.b.transpose() * p * &self.b * self.gamma;
         let rhs = self.b.transpose() * p * &self.a * self.gamma;
-        g.clone().cholesky().map(|c| c.solve(&rhs)).or_else(|| g.lu().solve(&rhs)).ok_or(LqError::Singular("R + γBᵀPB"))
+        g.clone()
+            .cholesky()
+            .map(|c| c.solve(&rhs))
+            .or_else(|| g.lu().solve(&rhs))
+            .ok_or(LqError::Singular("R + γBᵀPB"))
     }
 
     /// Value iteration on the Riccati equation until the greedy gain stabilises the
@@ -153,7 +184,9 @@ impl LqPendulum {
             for _ in 0..20 {
                 // Riccati value iteration: P ← Q + KᵀRK + γ A_Kᵀ P A_K with the greedy K
                 let a_k = &self.a - &self.b * &k;
-                p = &self.q + k.transpose() * &self.r * &k + a_k.transpose() * &p * &a_k * self.gamma;
+                p = &self.q
+                    + k.transpose() * &self.r * &k
+                    + a_k.transpose() * &p * &a_k * self.gamma;
                 k = self.gain(&p)?;
             }
         }
@@ -218,7 +251,11 @@ impl LqPendulum {
         for _ in 0..burn_in {
             s = self.step(&s, rng).0;
         }
-        let mut set = EvalSet { obs_dim: self.dim(), obs: Vec::with_capacity(m * self.dim()), values: Vec::with_capacity(m) };
+        let mut set = EvalSet {
+            obs_dim: self.dim(),
+            obs: Vec::with_capacity(m * self.dim()),
+            values: Vec::with_capacity(m),
+        };
         for _ in 0..m {
             for _ in 0..every.max(1) {
                 s = self.step(&s, rng).0;
@@ -235,7 +272,14 @@ mod tests {
     use super::*;
 
     fn small() -> LqPendulum {
-        LqPendulum::new(LqPendulumConfig { links: 3, ..Default::default() }, 0.98).unwrap()
+        LqPendulum::new(
+            LqPendulumConfig {
+                links: 3,
+                ..Default::default()
+            },
+            0.98,
+        )
+        .unwrap()
     }
 
     /// The solution satisfies the Riccati fixed point and the closed loop is stable.
@@ -244,10 +288,21 @@ mod tests {
         let s = small();
         let k = s.gain(&s.p).unwrap();
         assert!((&k - &s.k).norm() < 1e-8 * s.k.norm());
-        let resid = &s.q + s.k.transpose() * &s.r * &s.k + s.a_k.transpose() * &s.p * &s.a_k * s.gamma - &s.p;
+        let resid =
+            &s.q + s.k.transpose() * &s.r * &s.k + s.a_k.transpose() * &s.p * &s.a_k * s.gamma
+                - &s.p;
         assert!(resid.norm() < 1e-8 * s.p.norm(), "{}", resid.norm());
-        let rho = s.a_k.clone().complex_eigenvalues().iter().map(|e| e.norm()).fold(0.0, f64::max);
-        assert!(rho * s.gamma.sqrt() < 1.0, "closed loop spectral radius {rho}");
+        let rho = s
+            .a_k
+            .clone()
+            .complex_eigenvalues()
+            .iter()
+            .map(|e| e.norm())
+            .fold(0.0, f64::max);
+        assert!(
+            rho * s.gamma.sqrt() < 1.0,
+            "closed loop spectral radius {rho}"
+        );
     }
 }
 
@@ -261,8 +316,16 @@ mod hundred_links {
     fn hundred_links_solve() {
         let t = std::time::Instant::now();
         let s = LqPendulum::new(LqPendulumConfig::default(), 0.98).unwrap();
-        let rho = s.a_k.clone().complex_eigenvalues().iter().map(|e| e.norm()).fold(0.0, f64::max);
-        let resid = &s.q + s.k.transpose() * &s.r * &s.k + s.a_k.transpose() * &s.p * &s.a_k * s.gamma - &s.p;
+        let rho = s
+            .a_k
+            .clone()
+            .complex_eigenvalues()
+            .iter()
+            .map(|e| e.norm())
+            .fold(0.0, f64::max);
+        let resid =
+            &s.q + s.k.transpose() * &s.r * &s.k + s.a_k.transpose() * &s.p * &s.a_k * s.gamma
+                - &s.p;
         let mut rng = rand::SeedableRng::seed_from_u64(0);
         let set = s.eval_set(5, 1000, 10, &mut rng);
         eprintln!(

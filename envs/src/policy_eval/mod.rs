@@ -38,7 +38,10 @@ pub struct Transitions {
 impl Transitions {
     /// An empty dataset of `obs_dim`-dimensional observations.
     pub fn new(obs_dim: usize) -> Self {
-        Self { obs_dim, ..Default::default() }
+        Self {
+            obs_dim,
+            ..Default::default()
+        }
     }
     /// Number of transitions.
     pub fn len(&self) -> usize {

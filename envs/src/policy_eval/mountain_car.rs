@@ -28,14 +28,20 @@ pub fn step(s: [f32; 2]) -> ([f32; 2], f64, bool) {
 
 /// The observation the learner sees: position and velocity scaled to `[-1, 1]`.
 pub fn observe(s: [f32; 2]) -> [f32; 2] {
-    [normalise(s[0] as f64, LOW[0], HIGH[0]), normalise(s[1] as f64, LOW[1], HIGH[1])]
+    [
+        normalise(s[0] as f64, LOW[0], HIGH[0]),
+        normalise(s[1] as f64, LOW[1], HIGH[1]),
+    ]
 }
 
 /// `n` on-policy transitions, each from a state drawn uniformly at random (A.2.2).
 pub fn dataset(n: usize, rng: &mut StdRng) -> Transitions {
     let mut d = Transitions::new(2);
     for _ in 0..n {
-        let s = [rng.random_range(LOW[0] as f32..=HIGH[0] as f32), rng.random_range(LOW[1] as f32..=HIGH[1] as f32)];
+        let s = [
+            rng.random_range(LOW[0] as f32..=HIGH[0] as f32),
+            rng.random_range(LOW[1] as f32..=HIGH[1] as f32),
+        ];
         let (s2, r, term) = step(s);
         d.push(&observe(s), r, &observe(s2), term);
     }

@@ -45,7 +45,12 @@ impl PuddleWorld {
 
     /// The puddle penalty at `p` (≤ 0).
     pub fn puddle_penalty(p: [f64; 2]) -> f64 {
-        PUDDLES.iter().map(|s| segment_distance(p, s[0], s[1])).filter(|d| *d < RADIUS).map(|d| -400.0 * (RADIUS - d)).sum()
+        PUDDLES
+            .iter()
+            .map(|s| segment_distance(p, s[0], s[1]))
+            .filter(|d| *d < RADIUS)
+            .map(|d| -400.0 * (RADIUS - d))
+            .sum()
     }
 
     /// In the goal corner.
@@ -58,14 +63,24 @@ impl PuddleWorld {
     pub fn step(&self, s: [f64; 2], rng: &mut StdRng) -> ([f64; 2], f64, bool) {
         let dy = if rng.random_bool(0.5) { STEP } else { -STEP };
         let n = Normal::new(0.0, self.noise.max(1e-300)).expect("finite std");
-        let (ex, ey) = if self.noise > 0.0 { (n.sample(rng), n.sample(rng)) } else { (0.0, 0.0) };
-        let next = [(s[0] + ex).clamp(0.0, 1.0), (s[1] + dy + ey).clamp(0.0, 1.0)];
+        let (ex, ey) = if self.noise > 0.0 {
+            (n.sample(rng), n.sample(rng))
+        } else {
+            (0.0, 0.0)
+        };
+        let next = [
+            (s[0] + ex).clamp(0.0, 1.0),
+            (s[1] + dy + ey).clamp(0.0, 1.0),
+        ];
         (next, -1.0 + Self::puddle_penalty(next), Self::is_goal(next))
     }
 
     /// The observation the learner sees: the state scaled to `[-1, 1]²`.
     pub fn observe(s: [f64; 2]) -> [f32; 2] {
-        [normalise(s[0], Self::LOW[0], Self::HIGH[0]), normalise(s[1], Self::LOW[1], Self::HIGH[1])]
+        [
+            normalise(s[0], Self::LOW[0], Self::HIGH[0]),
+            normalise(s[1], Self::LOW[1], Self::HIGH[1]),
+        ]
     }
 
     /// `n` on-policy transitions, each from a state drawn uniformly at random (A.2.2).
@@ -104,6 +119,10 @@ mod tests {
         }
         let d = w.dataset(50, &mut rng);
         assert_eq!(d.len(), 50);
-        assert!(d.obs.iter().chain(&d.next_obs).all(|x| (-1.0..=1.0).contains(x)));
+        assert!(d
+            .obs
+            .iter()
+            .chain(&d.next_obs)
+            .all(|x| (-1.0..=1.0).contains(x)));
     }
 }

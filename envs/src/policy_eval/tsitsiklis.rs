@@ -47,7 +47,11 @@ pub fn spiral(omega: f64) -> Spiral {
     let (l, e) = (lambda(), EPSILON);
     let (s, c) = (l * omega).sin_cos();
     let g = (e * omega).exp();
-    let mut out = Spiral { v: [0.0; 3], dv: [0.0; 3], d2v: [0.0; 3] };
+    let mut out = Spiral {
+        v: [0.0; 3],
+        dv: [0.0; 3],
+        d2v: [0.0; 3],
+    };
     for i in 0..3 {
         // f = a cos − b sin; f' = −λ(a sin + b cos); f'' = −λ² f
         let f = A[i] * c - B[i] * s;
@@ -76,7 +80,11 @@ mod tests {
             let s = spiral(omega);
             for i in 0..3 {
                 let rhs: f64 = (0..3).map(|j| Q[i][j] * s.v[j]).sum::<f64>() + EPSILON * s.v[i];
-                assert!((s.dv[i] - rhs).abs() < 1e-3 * (1.0 + rhs.abs()), "ω={omega} state {i}: {} vs {rhs}", s.dv[i]);
+                assert!(
+                    (s.dv[i] - rhs).abs() < 1e-3 * (1.0 + rhs.abs()),
+                    "ω={omega} state {i}: {} vs {rhs}",
+                    s.dv[i]
+                );
             }
         }
     }

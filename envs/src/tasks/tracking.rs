@@ -54,25 +54,49 @@ pub struct TrackingTask {
 impl TrackingTask {
     /// Builds the task. `site_map`: (motion marker, model site name) pairs; every marker named
     /// must be in the motion and every site in the model.
-    pub fn new(sim: &Sim, motion: Motion, site_map: &[(String, String)], w: &TrackingWeights) -> Result<Self, SimError> {
+    pub fn new(
+        sim: &Sim,
+        motion: Motion,
+        site_map: &[(String, String)],
+        w: &TrackingWeights,
+    ) -> Result<Self, SimError> {
         let (_, nv, nu, na) = sim.dims();
         let mut sites = Vec::new();
         let mut terms = Vec::new();
         for (marker, site) in site_map {
-            let col = motion.sites.iter().position(|s| s == marker).ok_or_else(|| SimError::MissingName {
-                model: format!("motion {}", motion.name),
-                kind: "marker",
-                name: marker.clone(),
-            })?;
+            let col = motion
+                .sites
+                .iter()
+                .position(|s| s == marker)
+                .ok_or_else(|| SimError::MissingName {
+                    model: format!("motion {}", motion.name),
+                    kind: "marker",
+                    name: marker.clone(),
+                })?;
             sites.push((sim.id(MjtObjBase::mjOBJ_SITE, site)?, col));
-            terms.push(Term { name: format!("site_{marker}"), dim: 3, weight: w.sites, norm: Norm::SmoothL2 { alpha: w.alpha_sites } });
+            terms.push(Term {
+                name: format!("site_{marker}"),
+                dim: 3,
+                weight: w.sites,
+                norm: Norm::SmoothL2 {
+                    alpha: w.alpha_sites,
+                },
+            });
         }
-        terms.push(Term { name: "ctrl".into(), dim: nu, weight: w.ctrl, norm: Norm::SmoothL2 { alpha: w.alpha_ctrl } });
+        terms.push(Term {
+            name: "ctrl".into(),
+            dim: nu,
+            weight: w.ctrl,
+            norm: Norm::SmoothL2 {
+                alpha: w.alpha_ctrl,
+            },
+        });
         let m = sim.model().ffi();
         let mut acts = Vec::new();
         for i in 0..nu {
             // SAFETY: the model arrays have nu entries (dyntype) and nu*mjNDYN (dynprm).
-            let (dyntype, tau) = unsafe { (*m.actuator_dyntype.add(i), *m.actuator_dynprm.add(i * 10)) };
+            let (dyntype, tau) =
+                unsafe { (*m.actuator_dyntype.add(i), *m.actuator_dynprm.add(i * 10)) };
             let d = match dyntype as u32 {
                 0 => continue, // mjDYN_NONE: no activation
                 1 => ActDyn::Integrator,
@@ -93,9 +117,23 @@ impl TrackingTask {
             });
         }
         if na > 0 {
-            terms.push(Term { name: "act_dot".into(), dim: na, weight: w.act_dot, norm: Norm::SmoothL2 { alpha: w.alpha_act_dot } });
+            terms.push(Term {
+                name: "act_dot".into(),
+                dim: na,
+                weight: w.act_dot,
+                norm: Norm::SmoothL2 {
+                    alpha: w.alpha_act_dot,
+                },
+            });
         }
-        Ok(Self { motion, sites, terms, acts, nv, nu })
+        Ok(Self {
+            motion,
+            sites,
+            terms,
+            acts,
+            nv,
+            nu,
+        })
     }
 
     /// The reference motion.
@@ -150,7 +188,8 @@ impl Task for TrackingTask {
         for (k, &(s, _)) in self.sites.iter().enumerate() {
             let (jacp, _) = sim.data().jac_site(true, false, s);
             for i in 0..3 {
-                jx[(3 * k + i) * nx..(3 * k + i) * nx + nv].copy_from_slice(&jacp[i * nv..(i + 1) * nv]);
+                jx[(3 * k + i) * nx..(3 * k + i) * nx + nv]
+                    .copy_from_slice(&jacp[i * nv..(i + 1) * nv]);
             }
         }
         let off = 3 * self.sites.len();
@@ -181,7 +220,13 @@ mod tests {
     fn residual_jacobians_match_finite_differences() {
         let mut sim = Sim::from_xml(crate::assets::path("simple_humanoid.xml")).unwrap();
         let (nq, nv, nu, na) = sim.dims();
-        let frames = vec![CMU_SITES.iter().map(|_| [0.1, -0.2, 0.9]).collect::<Vec<_>>(); 2];
+        let frames = vec![
+            CMU_SITES
+                .iter()
+                .map(|_| [0.1, -0.2, 0.9])
+                .collect::<Vec<_>>();
+            2
+        ];
         let motion = Motion {
             name: "m".into(),
             fps: 30.0,
@@ -190,8 +235,18 @@ mod tests {
             qpos0: None,
             qvel0: None,
         };
-        let map: Vec<(String, String)> = CMU_SITES.iter().map(|s| (s.to_string(), format!("tracking[{s}]"))).collect();
-        let w = TrackingWeights { sites: 1.0, alpha_sites: 0.1, ctrl: 0.1, alpha_ctrl: 0.3, act_dot: 0.01, alpha_act_dot: 1.0 };
+        let map: Vec<(String, String)> = CMU_SITES
+            .iter()
+            .map(|s| (s.to_string(), format!("tracking[{s}]")))
+            .collect();
+        let w = TrackingWeights {
+            sites: 1.0,
+            alpha_sites: 0.1,
+            ctrl: 0.1,
+            alpha_ctrl: 0.3,
+            act_dot: 0.01,
+            alpha_act_dot: 1.0,
+        };
         let task = TrackingTask::new(&sim, motion, &map, &w).unwrap();
         let nr = task.residual_dim();
         assert_eq!(nr, 48 + nu + na);
@@ -232,20 +287,34 @@ mod tests {
                 sp[1 + nq + nv + c - 2 * nv] += eps;
                 sm[1 + nq + nv + c - 2 * nv] -= eps;
             }
-            let (rp, rm) = (residual_at(&mut sim, &sp, &ctrl), residual_at(&mut sim, &sm, &ctrl));
+            let (rp, rm) = (
+                residual_at(&mut sim, &sp, &ctrl),
+                residual_at(&mut sim, &sm, &ctrl),
+            );
             for i in 0..nr {
                 let fd = (rp[i] - rm[i]) / (2.0 * eps);
-                assert!((fd - jx[i * nx + c]).abs() < 1e-5 * (1.0 + fd.abs()), "d r[{i}] / d x[{c}]: fd {fd} vs {}", jx[i * nx + c]);
+                assert!(
+                    (fd - jx[i * nx + c]).abs() < 1e-5 * (1.0 + fd.abs()),
+                    "d r[{i}] / d x[{c}]: fd {fd} vs {}",
+                    jx[i * nx + c]
+                );
             }
         }
         for c in 0..nu {
             let (mut up, mut um) = (ctrl.clone(), ctrl.clone());
             up[c] += eps;
             um[c] -= eps;
-            let (rp, rm) = (residual_at(&mut sim, &state, &up), residual_at(&mut sim, &state, &um));
+            let (rp, rm) = (
+                residual_at(&mut sim, &state, &up),
+                residual_at(&mut sim, &state, &um),
+            );
             for i in 0..nr {
                 let fd = (rp[i] - rm[i]) / (2.0 * eps);
-                assert!((fd - ju[i * nu + c]).abs() < 1e-5 * (1.0 + fd.abs()), "d r[{i}] / d u[{c}]: fd {fd} vs {}", ju[i * nu + c]);
+                assert!(
+                    (fd - ju[i * nu + c]).abs() < 1e-5 * (1.0 + fd.abs()),
+                    "d r[{i}] / d u[{c}]: fd {fd} vs {}",
+                    ju[i * nu + c]
+                );
             }
         }
     }

@@ -20,13 +20,27 @@ pub struct Gains {
 /// Runs the recursion with regularisation `mu` added to `Q_uu`. `a[t]`, `b[t]` are the
 /// dynamics Jacobians of knot `t < H-1`; `costs[t]` the cost model of every knot.
 /// Returns `None` when some `Q_uu + μI` is not positive definite (raise `μ` and retry).
-pub fn backward_pass(a: &[DMatrix<f64>], b: &[DMatrix<f64>], costs: &[KnotCost], mu: f64) -> Option<Gains> {
+pub fn backward_pass(
+    a: &[DMatrix<f64>],
+    b: &[DMatrix<f64>],
+    costs: &[KnotCost],
+    mu: f64,
+) -> Option<Gains> {
     let h = costs.len();
-    assert!(h >= 2 && a.len() >= h - 1 && b.len() >= h - 1, "backward_pass: horizon {h}, {} A, {} B", a.len(), b.len());
+    assert!(
+        h >= 2 && a.len() >= h - 1 && b.len() >= h - 1,
+        "backward_pass: horizon {h}, {} A, {} B",
+        a.len(),
+        b.len()
+    );
     let nu = costs[0].lu.len();
     let mut vx = costs[h - 1].lx.clone();
     let mut vxx = costs[h - 1].lxx.clone();
-    let mut gains = Gains { k: vec![DVector::zeros(nu); h - 1], big_k: vec![DMatrix::zeros(0, 0); h - 1], dv: [0.0; 2] };
+    let mut gains = Gains {
+        k: vec![DVector::zeros(nu); h - 1],
+        big_k: vec![DMatrix::zeros(0, 0); h - 1],
+        dv: [0.0; 2],
+    };
     for t in (0..h - 1).rev() {
         let (at, bt, c) = (&a[t], &b[t], &costs[t]);
         // tr_mul (Aᵀ·M) avoids materialising transposes; V_xx·A and V_xx·B are shared
@@ -70,23 +84,43 @@ mod tests {
         let h = 30;
         // nominal: x = 0, u = 0, so the cost gradients vanish and k must be 0
         let mut costs: Vec<KnotCost> = (0..h)
-            .map(|_| KnotCost { lx: DVector::zeros(2), lu: DVector::zeros(1), lxx: q.clone(), luu: r.clone(), lux: DMatrix::zeros(1, 2) })
+            .map(|_| KnotCost {
+                lx: DVector::zeros(2),
+                lu: DVector::zeros(1),
+                lxx: q.clone(),
+                luu: r.clone(),
+                lux: DMatrix::zeros(1, 2),
+            })
             .collect();
         costs[h - 1].lxx = qf.clone();
-        let gains = backward_pass(&vec![a.clone(); h - 1], &vec![b.clone(); h - 1], &costs, 0.0).unwrap();
+        let gains = backward_pass(
+            &vec![a.clone(); h - 1],
+            &vec![b.clone(); h - 1],
+            &costs,
+            0.0,
+        )
+        .unwrap();
         // independent textbook recursion: P_T = Qf; K_t = -(R + BᵀPB)⁻¹ BᵀPA; P = Q + AᵀPA + AᵀPB K
         let mut p = qf.clone();
         for t in (0..h - 1).rev() {
             let s = &r + b.transpose() * &p * &b;
             let kk = -s.clone().try_inverse().unwrap() * b.transpose() * &p * &a;
             p = &q + a.transpose() * &p * &a + a.transpose() * &p * &b * &kk;
-            assert!((&gains.big_k[t] - &kk).abs().max() < 1e-9, "t = {t}: {} vs {}", gains.big_k[t], kk);
+            assert!(
+                (&gains.big_k[t] - &kk).abs().max() < 1e-9,
+                "t = {t}: {} vs {}",
+                gains.big_k[t],
+                kk
+            );
             assert!(gains.k[t].norm() < 1e-12);
         }
         // the steady-state gain stabilises the system
         let closed = &a + &b * &gains.big_k[0];
         let eig = closed.complex_eigenvalues();
-        assert!(eig.iter().all(|e| e.norm() < 1.0), "closed loop eigenvalues {eig}");
+        assert!(
+            eig.iter().all(|e| e.norm() < 1.0),
+            "closed loop eigenvalues {eig}"
+        );
     }
 
     /// With a non-zero gradient, `k` is the exact minimiser of the one-step quadratic model.
@@ -117,7 +151,13 @@ mod tests {
             backward_pass(
                 &[DMatrix::identity(1, 1)],
                 &[DMatrix::zeros(1, 1)],
-                &[KnotCost { luu: DMatrix::from_row_slice(1, 1, &[-1.0]), ..costs[0].clone() }, costs[1].clone()],
+                &[
+                    KnotCost {
+                        luu: DMatrix::from_row_slice(1, 1, &[-1.0]),
+                        ..costs[0].clone()
+                    },
+                    costs[1].clone()
+                ],
                 0.0
             )
             .is_none(),

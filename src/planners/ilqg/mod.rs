@@ -85,11 +85,19 @@ impl Ilqg {
     fn decrease_mu(&mut self) {
         let d0 = self.settings.regularization_factor;
         self.delta = (self.delta / d0).min(1.0 / d0);
-        self.mu = if self.mu * self.delta > self.settings.regularization_min { self.mu * self.delta } else { 0.0 };
+        self.mu = if self.mu * self.delta > self.settings.regularization_min {
+            self.mu * self.delta
+        } else {
+            0.0
+        };
     }
 
     /// Dynamics derivatives and residual Jacobians of every knot, split across the workers.
-    fn derivatives(&mut self, task: &dyn Task, horizon: usize) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
+    fn derivatives(
+        &mut self,
+        task: &dyn Task,
+        horizon: usize,
+    ) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
         let (nx, nu, nr) = (self.nx(), self.dims.2, self.dims.4);
         let (eps, centered) = (self.settings.fd_eps, self.settings.fd_centered);
         let nominal = &self.nominal;
@@ -98,21 +106,25 @@ impl Ilqg {
         let exact = |t: usize| t % step == 0 || t + 2 == horizon;
         // per knot: (A, B, residual Jacobian wrt x, wrt u); A and B stay empty where interpolated
         let mut out: Vec<[Vec<f64>; 4]> = vec![Default::default(); horizon];
-        on_workers(&mut self.workers, out.iter_mut().enumerate(), |sim, (t, slot)| {
-            let (mut jx, mut ju) = (vec![0.0; nr * nx], vec![0.0; nr * nu]);
-            sim.load_state(&nominal.states[t]);
-            sim.kinematics();
-            task.residual_jacobians(sim, nominal.states[t][0], &mut jx, &mut ju);
-            let (mut a, mut b) = (Vec::new(), Vec::new());
-            if t + 1 < horizon && exact(t) {
-                a = vec![0.0; nx * nx];
-                b = vec![0.0; nx * nu];
+        on_workers(
+            &mut self.workers,
+            out.iter_mut().enumerate(),
+            |sim, (t, slot)| {
+                let (mut jx, mut ju) = (vec![0.0; nr * nx], vec![0.0; nr * nu]);
                 sim.load_state(&nominal.states[t]);
-                sim.transition_fd(&nominal.actions[t], eps, centered, &mut a, &mut b);
-            }
-            *slot = [a, b, jx, ju];
-            Ok(())
-        })?;
+                sim.kinematics();
+                task.residual_jacobians(sim, nominal.states[t][0], &mut jx, &mut ju);
+                let (mut a, mut b) = (Vec::new(), Vec::new());
+                if t + 1 < horizon && exact(t) {
+                    a = vec![0.0; nx * nx];
+                    b = vec![0.0; nx * nu];
+                    sim.load_state(&nominal.states[t]);
+                    sim.transition_fd(&nominal.actions[t], eps, centered, &mut a, &mut b);
+                }
+                *slot = [a, b, jx, ju];
+                Ok(())
+            },
+        )?;
         let mut jac = Vec::with_capacity(horizon);
         for (t, [a, b, jx, ju]) in out.into_iter().enumerate() {
             if !a.is_empty() {
@@ -126,7 +138,10 @@ impl Ilqg {
                 if exact(t) {
                     continue;
                 }
-                let (lo, hi) = ((t / step) * step, (((t / step) + 1) * step).min(horizon - 2));
+                let (lo, hi) = (
+                    (t / step) * step,
+                    (((t / step) + 1) * step).min(horizon - 2),
+                );
                 let w = (t - lo) as f64 / (hi - lo) as f64;
                 self.a[t] = &self.a[lo] * (1.0 - w) + &self.a[hi] * w;
                 self.b[t] = &self.b[lo] * (1.0 - w) + &self.b[hi] * w;
@@ -138,31 +153,48 @@ impl Ilqg {
     /// Rolls out every line-search step in parallel; returns the index of the best candidate.
     fn line_search(&mut self, task: &dyn Task, horizon: usize) -> Result<usize> {
         let n = self.settings.linesearch_steps;
-        let alphas: Vec<f64> = (0..n).map(|i| self.settings.linesearch_ratio.powi(i as i32)).collect();
-        let (nominal, gains, state, range) = (&self.nominal, &self.gains, &self.state, &self.ctrl_range);
+        let alphas: Vec<f64> = (0..n)
+            .map(|i| self.settings.linesearch_ratio.powi(i as i32))
+            .collect();
+        let (nominal, gains, state, range) =
+            (&self.nominal, &self.gains, &self.state, &self.ctrl_range);
         let model = self.workers[0].model().clone();
         let dims = (self.dims.0, self.dims.1, self.dims.3);
         let nx = self.nx();
-        on_workers(&mut self.workers, self.candidates.iter_mut().take(n).enumerate(), |sim, (i, traj)| {
-            let mut dx = vec![0.0; nx];
-            traj.horizon = horizon;
-            rollout(sim, task, state, range, traj, |t, x, u| {
-                u.copy_from_slice(&nominal.actions[t]);
-                state_difference(&model, dims, x, &nominal.states[t], &mut dx);
-                let du = &gains.big_k[t] * DVector::from_column_slice(&dx) + &gains.k[t] * alphas[i];
-                for (a, d) in u.iter_mut().zip(du.iter()) {
-                    *a += d;
-                }
+        on_workers(
+            &mut self.workers,
+            self.candidates.iter_mut().take(n).enumerate(),
+            |sim, (i, traj)| {
+                let mut dx = vec![0.0; nx];
+                traj.horizon = horizon;
+                rollout(sim, task, state, range, traj, |t, x, u| {
+                    u.copy_from_slice(&nominal.actions[t]);
+                    state_difference(&model, dims, x, &nominal.states[t], &mut dx);
+                    let du =
+                        &gains.big_k[t] * DVector::from_column_slice(&dx) + &gains.k[t] * alphas[i];
+                    for (a, d) in u.iter_mut().zip(du.iter()) {
+                        *a += d;
+                    }
+                })
+            },
+        )?;
+        let best = (0..n)
+            .min_by(|&i, &j| {
+                self.candidates[i]
+                    .total
+                    .total_cmp(&self.candidates[j].total)
             })
-        })?;
-        let best = (0..n).min_by(|&i, &j| self.candidates[i].total.total_cmp(&self.candidates[j].total)).expect("n >= 1");
+            .expect("n >= 1");
         Ok(best)
     }
 
     fn snapshot(&self, horizon: usize) -> IlqgPolicy {
         IlqgPolicy {
             model: self.workers[0].model().clone(),
-            times: self.nominal.states[..horizon].iter().map(|s| s[0]).collect(),
+            times: self.nominal.states[..horizon]
+                .iter()
+                .map(|s| s[0])
+                .collect(),
             states: self.nominal.states[..horizon].to_vec(),
             actions: self.nominal.actions[..horizon].to_vec(),
             gains: self.gains.big_k.clone(),
@@ -183,18 +215,25 @@ impl Planner for Ilqg {
         self.dims = (nq, nv, nu, na, nr);
         self.dt = sim.timestep();
         self.ctrl_range = sim.ctrl_range();
-        self.workers = (0..worker_count(self.settings.workers)).map(|_| sim.fork()).collect();
+        self.workers = (0..worker_count(self.settings.workers))
+            .map(|_| sim.fork())
+            .collect();
         let sd = 1 + nq + nv + na;
         self.state = vec![0.0; sd];
         self.nominal = Trajectory::allocate(max_horizon, sd, nu, nr);
-        self.candidates = (0..self.settings.linesearch_steps).map(|_| Trajectory::allocate(max_horizon, sd, nu, nr)).collect();
+        self.candidates = (0..self.settings.linesearch_steps)
+            .map(|_| Trajectory::allocate(max_horizon, sd, nu, nr))
+            .collect();
         let nx = 2 * nv + na;
         self.a = vec![DMatrix::zeros(nx, nx); max_horizon];
         self.b = vec![DMatrix::zeros(nx, nu); max_horizon];
     }
 
     fn reset(&mut self, horizon: usize, initial_action: Option<&[f64]>) {
-        fill_plan(self.nominal.actions.iter_mut().take(horizon), initial_action);
+        fill_plan(
+            self.nominal.actions.iter_mut().take(horizon),
+            initial_action,
+        );
         self.policy = None;
         self.gains = Gains::default();
         self.mu = 0.0;
@@ -217,14 +256,28 @@ impl Planner for Ilqg {
         let range = self.ctrl_range.clone();
         self.nominal.horizon = horizon;
         let state = self.state.clone();
-        rollout(&mut self.workers[0], task, &state, &range, &mut self.nominal, |t, x, u| match &previous {
-            Some(p) => p.action(u, Some(x), t_now + t as f64 * dt),
-            None => u.copy_from_slice(&open_loop[t]),
-        })?;
+        rollout(
+            &mut self.workers[0],
+            task,
+            &state,
+            &range,
+            &mut self.nominal,
+            |t, x, u| match &previous {
+                Some(p) => p.action(u, Some(x), t_now + t as f64 * dt),
+                None => u.copy_from_slice(&open_loop[t]),
+            },
+        )?;
         if self.nominal.failed {
             // an unstable warm start: fall back to holding the first action
             let hold = open_loop[0].clone();
-            rollout(&mut self.workers[0], task, &state, &range, &mut self.nominal, |_, _, u| u.copy_from_slice(&hold))?;
+            rollout(
+                &mut self.workers[0],
+                task,
+                &state,
+                &range,
+                &mut self.nominal,
+                |_, _, u| u.copy_from_slice(&hold),
+            )?;
         }
         stats.cost_before = self.nominal.total;
         stats.rollouts_s += t0.elapsed().as_secs_f64();
@@ -234,16 +287,36 @@ impl Planner for Ilqg {
         let jac = self.derivatives(task, horizon)?;
         stats.derivatives_s = t1.elapsed().as_secs_f64();
         let t2 = Instant::now();
-        let grads = residual_gradients(task.terms(), &self.nominal.residuals[..horizon], &self.device);
+        let grads = residual_gradients(
+            task.terms(),
+            &self.nominal.residuals[..horizon],
+            &self.device,
+        );
         let (nx, nu) = (self.nx(), self.dims.2);
-        let costs: Vec<KnotCost> =
-            (0..horizon).map(|t| knot_cost(task.terms(), &self.nominal.residuals[t], &grads[t], &jac[t].0, &jac[t].1, nx, nu)).collect();
+        let costs: Vec<KnotCost> = (0..horizon)
+            .map(|t| {
+                knot_cost(
+                    task.terms(),
+                    &self.nominal.residuals[t],
+                    &grads[t],
+                    &jac[t].0,
+                    &jac[t].1,
+                    nx,
+                    nu,
+                )
+            })
+            .collect();
         stats.cost_derivatives_s = t2.elapsed().as_secs_f64();
 
         // 3. backward pass, raising μ until Q_uu is positive definite
         let t3 = Instant::now();
         let gains = loop {
-            match backward_pass(&self.a[..horizon - 1], &self.b[..horizon - 1], &costs, self.mu) {
+            match backward_pass(
+                &self.a[..horizon - 1],
+                &self.b[..horizon - 1],
+                &costs,
+                self.mu,
+            ) {
                 Some(g) => break Some(g),
                 None => {
                     self.increase_mu();
@@ -289,7 +362,13 @@ impl Planner for Ilqg {
             Some(p) => p.action(action, state, time),
             None => {
                 let mut tmp = vec![0.0; action.len()];
-                interpolate(&self.nominal.actions[..self.nominal.horizon.max(1)], self.state[0], self.dt, time, &mut tmp);
+                interpolate(
+                    &self.nominal.actions[..self.nominal.horizon.max(1)],
+                    self.state[0],
+                    self.dt,
+                    time,
+                    &mut tmp,
+                );
                 action.copy_from_slice(&tmp);
             }
         }

@@ -27,7 +27,13 @@ pub struct IlqgPolicy {
 }
 
 /// `x ⊖ x̄` in tangent space `[dq, dv, da]` (quaternions via `mj_differentiatePos`).
-pub fn state_difference(model: &MjModel, dims: (usize, usize, usize), x: &[f64], xbar: &[f64], out: &mut [f64]) {
+pub fn state_difference(
+    model: &MjModel,
+    dims: (usize, usize, usize),
+    x: &[f64],
+    xbar: &[f64],
+    out: &mut [f64],
+) {
     let (nq, nv, na) = dims;
     model.differentiate_pos_into(1.0, &xbar[1..1 + nq], &x[1..1 + nq], &mut out[..nv]);
     for i in 0..nv {

@@ -61,7 +61,12 @@ impl IlqgSettings {
             self.regularization_max,
             "a number > regularization_min",
         );
-        c.require(self.regularization_factor > 1.0, "regularization_factor", self.regularization_factor, "a number > 1");
+        c.require(
+            self.regularization_factor > 1.0,
+            "regularization_factor",
+            self.regularization_factor,
+            "a number > 1",
+        );
         c.range("fd_eps", self.fd_eps, 1e-12, 1e-1);
         c.range("derivative_skip", self.derivative_skip, 0, 64);
         c.range("workers", self.workers, 0, 256);
