@@ -57,6 +57,22 @@ pub const EXIT_DIVERGED: i32 = 3;
 /// Exit status for bad input (config, CLI values, model or motion files).
 pub const EXIT_BAD_INPUT: i32 = 2;
 
+/// The `main` of an experiment binary: parses [`RunArgs`] (`bin` and `about` fill `--help`)
+/// and runs `run`, exiting with its code or, on error, as [`exit_on_error`] does.
+pub fn experiment_main(
+    bin: &'static str,
+    about: &'static str,
+    run: fn(&RunArgs) -> anyhow::Result<i32>,
+) -> ! {
+    use clap::{Args, FromArgMatches};
+    let command = clap::Command::new(bin)
+        .version(env!("CARGO_PKG_VERSION"))
+        .about(about);
+    let matches = RunArgs::augment_args(command).get_matches();
+    let args = RunArgs::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    exit_on_error(|| run(&args))
+}
+
 /// Runs `main`, printing an error chain and exiting non-zero instead of panicking.
 pub fn exit_on_error(main: impl FnOnce() -> anyhow::Result<i32>) -> ! {
     match main() {

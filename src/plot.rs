@@ -250,19 +250,30 @@ pub fn plot_runs(run_dirs: &[PathBuf], out: Option<&Path>) -> Result<Vec<PathBuf
     Ok(written)
 }
 
+/// The value maps of one diagnostics step (figures 3.7–3.9), one panel row of [`map_panels`].
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct MapSnapshot {
+    /// Environment step.
+    pub step: u64,
+    /// Per critic, `grid × grid` row-major.
+    pub q: Vec<Vec<f32>>,
+    /// log(1 + visits), same layout.
+    pub visitation: Vec<f32>,
+}
+
 /// Figures 3.7–3.9 as one PNG: a row per diagnostics step (at most 6, evenly spaced), a
 /// column per critic's `E_a[Q]` map and a last column for the replay visitation; each map is
 /// `grid × grid` row-major (row 0 at the top) and coloured on its own range.
 pub fn map_panels(
     path: &Path,
-    snapshots: &[crate::experiments::bbac::MapSnapshot],
+    snapshots: &[MapSnapshot],
     grid: usize,
     axes: [&str; 2],
 ) -> Result<()> {
     if snapshots.is_empty() {
         bail!("map_panels: no snapshot");
     }
-    let rows: Vec<&crate::experiments::bbac::MapSnapshot> = if snapshots.len() <= 6 {
+    let rows: Vec<&MapSnapshot> = if snapshots.len() <= 6 {
         snapshots.iter().collect()
     } else {
         (0..6)

@@ -107,6 +107,95 @@ impl Run {
     }
 }
 
+/// What an experiment declares about itself, implemented by its config type: where its runs
+/// go, its rerun application and layout, and how `--device` and `--resume` apply to it.
+pub trait Experiment: Serialize + serde::de::DeserializeOwned + crate::config::Validate {
+    /// Folder under `runs/out/`, and the name in messages.
+    const NAME: &'static str;
+    /// The rerun application id its layout is tied to (`rerun_blueprints/<NAME>.rbl`).
+    const APP_ID: &'static str;
+    /// The config used when none is given.
+    const DEFAULT_CONFIG: &'static str;
+    /// Why `--resume` is refused, for experiments that keep no checkpoints.
+    const NO_RESUME: Option<&'static str> = None;
+    /// The backend `--device` sets, for experiments that train on one.
+    fn device_mut(&mut self) -> Option<&mut crate::device::Backend> {
+        None
+    }
+    /// The viewer layout of this run.
+    fn blueprint(&self) -> rerun::blueprint::Blueprint;
+}
+
+/// What [`start`] hands an experiment: its config, its run folder and its recording.
+pub struct Started<C> {
+    /// The resolved config (file, `--set`, `--device`; on `--resume` the run's own snapshot).
+    pub cfg: C,
+    /// The run folder, created or reopened.
+    pub run: Run,
+    /// The recording (`recording.rrd`, or `recording.resume-<time>.rrd` after a resume), with
+    /// the layout embedded.
+    pub viz: crate::viz::Viz,
+    /// The checkpoint to continue from, with `--resume`.
+    pub resume_from: Option<PathBuf>,
+}
+
+/// The prologue every experiment runs: load the config (`CONFIG` or the default, then
+/// `--set` and the experiment's own `extra_overrides`, then `--device`), or with `--resume`
+/// the run's `config.toml` snapshot with the same overrides on top; `prepare` finishes the
+/// config and names a fresh run (`<env>`, seed); then the SIGINT handler, the run folder with
+/// its `config.toml`, and the recording with its layout.
+pub fn start<C: Experiment>(
+    args: &crate::cli::RunArgs,
+    extra_overrides: &[String],
+    prepare: impl FnOnce(&mut C) -> Result<(String, u64)>,
+) -> Result<Started<C>> {
+    let mut overrides = args.set.clone();
+    overrides.extend_from_slice(extra_overrides);
+    let (mut cfg, resumed): (C, Option<(Run, PathBuf)>) = if args.resume {
+        if let Some(why) = C::NO_RESUME {
+            bail!("--resume: {why}");
+        }
+        let run = Run::open_for_resume(C::NAME, args.out.as_deref())?;
+        let checkpoint = latest_checkpoint(&run.dir)?
+            .context("--resume: the run folder lost its checkpoint")?;
+        let cfg = crate::config::load(&run.path("config.toml"), &overrides)?.config;
+        (cfg, Some((run, checkpoint)))
+    } else {
+        let path = args.config_path(C::DEFAULT_CONFIG);
+        (crate::config::load(&path, &overrides)?.config, None)
+    };
+    if let (Some(d), Some(slot)) = (args.device, cfg.device_mut()) {
+        *slot = d;
+    }
+    let (env, seed) = prepare(&mut cfg)?;
+    crate::progress::install_stop_handler();
+    let (run, resume_from, rrd) = match resumed {
+        Some((run, checkpoint)) => {
+            let t = SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0);
+            let rrd = run.path(&format!("recording.resume-{t}.rrd"));
+            (run, Some(checkpoint), rrd)
+        }
+        None => {
+            let run = Run::create(C::NAME, &env, seed, args.out.as_deref())?;
+            let rrd = run.path("recording.rrd");
+            (run, None, rrd)
+        }
+    };
+    run.write_config(&crate::config::to_toml(&cfg))?;
+    println!("run folder: {}", run.dir.display());
+    let viz = crate::viz::Viz::create(C::APP_ID, &run.name, &rrd, &args.live())?;
+    viz.blueprint(&cfg.blueprint())?;
+    Ok(Started {
+        cfg,
+        run,
+        viz,
+        resume_from,
+    })
+}
+
 fn newest_with_checkpoint(root: &Path) -> Result<PathBuf> {
     let mut best: Option<(SystemTime, PathBuf)> = None;
     let entries = fs::read_dir(root)
@@ -200,6 +289,109 @@ pub fn save_checkpoint(
     Ok(fin)
 }
 
+/// One named piece of a checkpoint: a burn module or an optimizer's state, stored as
+/// `<dir>/<name>.bpk`. A learner lists its parts once ([`Part::module`], [`Part::optimizer`]);
+/// [`save_parts`] and [`load_parts`] walk that list, so saving and loading cannot drift apart.
+pub struct Part<'a> {
+    name: &'static str,
+    slot: Box<dyn Slot + 'a>,
+}
+
+trait Slot {
+    fn save(&self, path: &Path) -> Result<()>;
+    fn load(&mut self, path: &Path) -> Result<()>;
+}
+
+struct ModuleSlot<'a, M>(&'a mut M);
+struct OptimizerSlot<'a>(&'a mut burn::optim::ModuleOptimizer);
+
+impl<M: burn::module::Module> Slot for ModuleSlot<'_, M> {
+    fn save(&self, path: &Path) -> Result<()> {
+        self.0
+            .clone()
+            .save_file(path)
+            .map_err(|e| anyhow::anyhow!("cannot save {}: {e:?}", path.display()))
+    }
+    fn load(&mut self, path: &Path) -> Result<()> {
+        *self.0 = self
+            .0
+            .clone()
+            .try_load_file(path)
+            .map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", path.display()))?;
+        Ok(())
+    }
+}
+
+impl Slot for OptimizerSlot<'_> {
+    fn save(&self, path: &Path) -> Result<()> {
+        self.0
+            .save(path)
+            .map_err(|e| anyhow::anyhow!("cannot save optimizer {}: {e:?}", path.display()))
+    }
+    fn load(&mut self, path: &Path) -> Result<()> {
+        *self.0 = self
+            .0
+            .clone()
+            .load(path)
+            .map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", path.display()))?;
+        Ok(())
+    }
+}
+
+impl<'a> Part<'a> {
+    /// A module, stored as `<name>.bpk`.
+    pub fn module<M: burn::module::Module>(name: &'static str, m: &'a mut M) -> Self {
+        Self {
+            name,
+            slot: Box::new(ModuleSlot(m)),
+        }
+    }
+    /// An optimizer's state, stored as `<name>.bpk`.
+    pub fn optimizer(name: &'static str, o: &'a mut burn::optim::ModuleOptimizer) -> Self {
+        Self {
+            name,
+            slot: Box::new(OptimizerSlot(o)),
+        }
+    }
+}
+
+/// Writes every part into `dir`.
+pub fn save_parts(parts: Vec<Part<'_>>, dir: &Path) -> Result<()> {
+    for p in &parts {
+        p.slot.save(&dir.join(format!("{}.bpk", p.name)))?;
+    }
+    Ok(())
+}
+
+/// Restores every part from `dir` (what [`save_parts`] wrote).
+pub fn load_parts(parts: Vec<Part<'_>>, dir: &Path) -> Result<()> {
+    for mut p in parts {
+        p.slot.load(&dir.join(format!("{}.bpk", p.name)))?;
+    }
+    Ok(())
+}
+
+/// Reads a checkpoint's `state.toml` into its typed form.
+pub fn read_state<T: serde::de::DeserializeOwned>(checkpoint: &Path) -> Result<T> {
+    let p = checkpoint.join(STATE_FILE);
+    let text = fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
+    toml::from_str(&text)
+        .with_context(|| format!("{}: not a checkpoint state of this experiment", p.display()))
+}
+
+/// Writes a checkpoint's `state.toml` (inside the temporary checkpoint folder). TOML, not
+/// JSON: serde_json's default float parser is off by an ulp for some numbers, which broke
+/// exact resume; TOML's writes the shortest round-trip form and parses it back exactly, and
+/// spells NaN.
+pub fn write_state<T: Serialize>(checkpoint: &Path, state: &T) -> Result<()> {
+    let p = checkpoint.join(STATE_FILE);
+    let text = toml::to_string(state).context("checkpoint state as TOML")?;
+    fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))
+}
+
+/// The loop state's file in a checkpoint folder.
+pub const STATE_FILE: &str = "state.toml";
+
 /// `metrics.csv`: `step,wall_time,<scalar names...>`; the columns are fixed by the first row.
 pub struct Metrics {
     path: PathBuf,
@@ -216,7 +408,11 @@ impl Metrics {
         if let (Some(s), true) = (resume_step, path.exists()) {
             let text = fs::read_to_string(&path)?;
             let mut kept = String::new();
-            for (i, line) in text.lines().enumerate() {
+            // a row cut short by a hard kill has no newline: it is dropped with the rest
+            for (i, line) in text.split_inclusive('\n').enumerate() {
+                let Some(line) = line.strip_suffix('\n') else {
+                    break;
+                };
                 if i == 0 {
                     columns = line.split(',').skip(2).map(String::from).collect();
                     kept.push_str(line);
@@ -379,6 +575,43 @@ mod tests {
         assert_eq!(latest_checkpoint(dir.path()).unwrap().unwrap(), latest);
     }
 
+    /// A checkpoint's loop state comes back to the bit: resume promises the uninterrupted
+    /// run's numbers, and a float one ulp off after a resume shows in the 16th digit
+    /// (serde_json's default parser failed this for ~9% of random doubles).
+    #[test]
+    fn checkpoint_state_round_trips_every_float_exactly() {
+        #[derive(Serialize, serde::Deserialize)]
+        struct State {
+            values: Vec<f64>,
+            nan: f64,
+            missing: Option<u64>,
+        }
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let values: Vec<f64> = (0..20_000)
+            .map(|i| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x >> 11) as f64 / (1u64 << 53) as f64 * 10f64.powi(i % 12 - 6)
+            })
+            .collect();
+        let dir = tempfile::tempdir().unwrap();
+        let state = State {
+            values: values.clone(),
+            nan: f64::NAN,
+            missing: None,
+        };
+        write_state(dir.path(), &state).unwrap();
+        let back: State = read_state(dir.path()).unwrap();
+        let off = values
+            .iter()
+            .zip(&back.values)
+            .filter(|(a, b)| a.to_bits() != b.to_bits())
+            .count();
+        assert_eq!(off, 0, "{off} of {} floats changed", values.len());
+        assert!(back.nan.is_nan() && back.missing.is_none());
+    }
+
     #[test]
     fn metrics_resume_drops_rows_after_the_checkpoint() {
         let dir = tempfile::tempdir().unwrap();
@@ -387,11 +620,81 @@ mod tests {
             m.row(s, 0.0, &[("loss", s as f64)]).unwrap();
         }
         drop(m);
+        // a hard kill in the middle of writing row 10 left "1" without a newline
+        let mut f = fs::OpenOptions::new()
+            .append(true)
+            .open(dir.path().join("metrics.csv"))
+            .unwrap();
+        f.write_all(b"1").unwrap();
+        drop(f);
         let mut m = Metrics::open(dir.path(), Some(3)).unwrap();
         m.row(4, 0.0, &[("loss", 40.0)]).unwrap();
         drop(m);
         let t = MetricsTable::read(dir.path()).unwrap();
         assert_eq!(t.steps, vec![1, 2, 3, 4]);
         assert_eq!(t.column("loss").unwrap(), &[1.0, 2.0, 3.0, 40.0]);
+    }
+
+    fn adam_step(
+        model: models::Mlp,
+        optim: &mut burn::optim::ModuleOptimizer,
+        device: &burn::tensor::Device,
+    ) -> models::Mlp {
+        use burn::optim::GradientsParams;
+        let x = (0..40).map(|i| (i as f32 * 0.37).sin()).collect();
+        let loss = model.forward(crate::tensors::matrix(x, 8, 5, device)).square().mean();
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        optim.step(1e-2, model, grads)
+    }
+
+    /// A module and its Adam state saved as checkpoint parts and loaded into a differently
+    /// initialised pair give the same outputs, and the next step is identical too (Adam's
+    /// moments and step count restored), on both backends.
+    #[test]
+    fn parts_round_trip_restores_identical_outputs_and_optimizer_state() {
+        use burn::optim::AdamConfig;
+        use crate::tensors::{matrix, to_vec};
+        for backend in [crate::Backend::Flex, crate::Backend::Ndarray] {
+            let device = backend.autodiff();
+            device.seed(1);
+            let cfg = models::MlpConfig::new(5, 3).with_hidden(vec![32, 32]);
+            let mut model = cfg.init(&device);
+            let mut optim = AdamConfig::new().init();
+            model = adam_step(model, &mut optim, &device);
+            let dir = tempfile::tempdir().unwrap();
+            save_checkpoint(dir.path(), 1, 0, |d| {
+                save_parts(
+                    vec![
+                        Part::module("m", &mut model),
+                        Part::optimizer("o", &mut optim),
+                    ],
+                    d,
+                )
+            })
+            .unwrap();
+
+            device.seed(99);
+            let (mut restored, mut restored_optim) = (cfg.init(&device), AdamConfig::new().init());
+            let ck = latest_checkpoint(dir.path()).unwrap().unwrap();
+            load_parts(
+                vec![
+                    Part::module("m", &mut restored),
+                    Part::optimizer("o", &mut restored_optim),
+                ],
+                &ck,
+            )
+            .unwrap();
+            let x = matrix((0..20).map(|i| i as f32 / 7.0).collect(), 4, 5, &device);
+            let out = |m: &models::Mlp| to_vec(m.forward(x.clone()));
+            assert_eq!(out(&model), out(&restored), "{backend:?}: forward differs");
+            model = adam_step(model, &mut optim, &device);
+            restored = adam_step(restored, &mut restored_optim, &device);
+            assert_eq!(out(&model), out(&restored), "{backend:?}: next step differs");
+        }
+        // a missing part is an error naming the file, not a panic
+        let dir = tempfile::tempdir().unwrap();
+        let mut m = models::MlpConfig::new(2, 1).init(&crate::Backend::Flex.device());
+        let e = load_parts(vec![Part::module("gone", &mut m)], dir.path()).unwrap_err();
+        assert!(e.to_string().contains("gone.bpk"), "{e}");
     }
 }

@@ -1,8 +1,22 @@
 //! A thin layer over rerun: every run saves `recording.rrd` in its folder, and can also stream
 //! live to a viewer (`--spawn` starts one, `--connect URL` joins a running one).
 //!
-//! Entity paths are hierarchical (`charts/episodic_return`, `world/cartpole/pole`); scalars go
-//! under `losses/*`, `charts/*` and `cost/*` on a `global_step` timeline (STYLE.md rule 7).
+//! # One vocabulary for every experiment
+//! The same names serve as rerun entity paths and as `metrics.csv` columns:
+//!
+//! | prefix | what | examples |
+//! |---|---|---|
+//! | `losses/` | what an optimiser minimises | `losses/critic`, `losses/actor`, `losses/train_mse` |
+//! | `charts/` | statistics of training or of the run | `charts/episodic_return`, `charts/alpha`, `charts/disagreement`, `charts/planner_iteration_s` |
+//! | `eval/` | measured against ground truth or with the test-time policy | `eval/return`, `eval/solved`, `eval/rmse/<method>/mean`, `eval/mse`, `eval/site_error_mean` |
+//! | `cost/` | the MPC task's cost, each term of eq. 5.3 | `cost/total`, `cost/site_<marker>`, `cost/ctrl`, `cost/planner` |
+//! | `world/` | the 3-D scene | `world/humanoid`, `world/cartpole/pole` |
+//! | `maps/` | images over a state grid | `maps/seed_<k>/q/member<l>` |
+//!
+//! Per-seed series end in `/seed_<k>` (`eval/return/seed_0`); a run folder with several seeds
+//! keeps one `metrics.csv` per seed (`seed<k>/`) or one column per seed. Every scalar is logged
+//! on one sequence timeline, `global_step`: environment steps for RL, training steps for
+//! policy evaluation and model fits, control steps for MPC and scripted rollouts.
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};

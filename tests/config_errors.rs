@@ -80,3 +80,41 @@ fn malformed_toml_and_missing_file_and_bad_cli_values() {
     assert_eq!(code, 2, "{t}");
     assert!(t.contains("KEY=VALUE"), "{t}");
 }
+
+/// A `--site-map` file is checked like the config's own `site_map`: an empty map and a
+/// one-marker map (MPJPE-l has nothing to measure against the root) are bad input, exit 2,
+/// whichever way they arrive; a file that is not `marker = "site"` lines names the file.
+#[test]
+fn track_site_maps_are_validated_however_they_arrive() {
+    let dir = tempfile::tempdir().unwrap();
+    let track = |args: &[&str]| {
+        let out = dir.path().join(format!("out{}", args.len()));
+        let mut all = vec!["--out", out.to_str().unwrap()];
+        all.extend_from_slice(args);
+        let o = run(env!("CARGO_BIN_EXE_track"), &all);
+        let t = text(&o);
+        assert!(!t.contains("panicked"), "must not panic:\n{t}");
+        (o.status.code().unwrap_or(-1), t)
+    };
+    for (name, body) in [
+        ("empty.toml", ""),
+        ("one.toml", "pelvis = \"tracking[pelvis]\"\n"),
+    ] {
+        let map = dir.path().join(name);
+        std::fs::write(&map, body).unwrap();
+        let (code, t) = track(&["--site-map", map.to_str().unwrap()]);
+        assert_eq!(code, 2, "{name}: {t}");
+        assert!(t.contains("site_map") && t.contains("at least two"), "{name}: {t}");
+        let (code, t) = track(&["--set", &format!("site_map={{ {} }}", body.trim())]);
+        assert_eq!(code, 2, "{name} via --set: {t}");
+        assert!(t.contains("site_map") && t.contains("at least two"), "{name}: {t}");
+    }
+    let map = dir.path().join("bad.toml");
+    std::fs::write(&map, "pelvis = 3\nhead = \"tracking[head]\"\n").unwrap();
+    let (code, t) = track(&["--site-map", map.to_str().unwrap()]);
+    assert_eq!(code, 2, "{t}");
+    assert!(t.contains("bad.toml") && t.contains("pelvis") && t.contains("site name"), "{t}");
+    let (code, t) = track(&["--seconds=-1"]);
+    assert_eq!(code, 2, "{t}");
+    assert!(t.contains("seconds") && t.contains(">= 0"), "{t}");
+}

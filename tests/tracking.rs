@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use common::{run, text};
 use embodied::experiments::track::{self, TrackConfig};
+use embodied::run::Experiment;
 use envs::motion::{clips_in, Motion};
 
 fn motions() -> Option<PathBuf> {
@@ -24,7 +25,7 @@ fn motions() -> Option<PathBuf> {
 }
 
 fn config() -> TrackConfig {
-    embodied::config::load(&common::root().join(track::DEFAULT_CONFIG), &[])
+    embodied::config::load(&common::root().join(TrackConfig::DEFAULT_CONFIG), &[])
         .unwrap()
         .config
 }
@@ -196,7 +197,7 @@ fn async_mode_and_a_custom_site_map_run() {
     assert!(w["frames"].as_u64().unwrap() >= 17, "{w}");
     assert!(w["mpjpe_g"].as_f64().unwrap() < 0.15, "{w}");
     // a site map naming a site the model lacks is a clear error
-    std::fs::write(&map, "pelvis = \"no_such_site\"\n").unwrap();
+    std::fs::write(&map, "pelvis = \"no_such_site\"\nhead = \"tracking[head]\"\n").unwrap();
     let o = run(
         env!("CARGO_BIN_EXE_track"),
         &[
@@ -237,13 +238,20 @@ fn sync_mode_is_deterministic() {
             ],
         );
         assert!(o.status.success(), "{}", text(&o));
-        // step, errors/mean, errors/max, cost/total (not the wall-time or timing columns)
-        std::fs::read_to_string(out.join("metrics.csv"))
-            .unwrap()
-            .lines()
+        // the step, the site errors and the costs (not the wall-time or timing columns)
+        let text = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        let keep: Vec<usize> = (0..header.len())
+            .filter(|&i| {
+                let h = header[i];
+                h == "step" || h.starts_with("eval/") || h.starts_with("cost/")
+            })
+            .collect();
+        assert!(keep.len() > 5, "{header:?}");
+        text.lines()
             .map(|l| {
                 let c: Vec<&str> = l.split(',').collect();
-                format!("{},{},{},{}", c[0], c[2], c[3], c[4])
+                keep.iter().map(|&i| c[i]).collect::<Vec<_>>().join(",")
             })
             .collect()
     };

@@ -13,7 +13,9 @@
 //! Every critic is an [`models::EnsembleMlp`] (SAC's two Q's are an ensemble of 2), so the
 //! L-member update is a handful of batched matmuls, not a loop over members.
 pub mod icm;
+pub mod losses;
 pub mod params;
+pub mod policy_step;
 pub mod replay;
 pub mod rpbbac;
 pub mod sac;
@@ -21,13 +23,14 @@ pub mod sac;
 use std::path::Path;
 
 use anyhow::Result;
-use burn::module::{Module, Param};
 use burn::prelude::*;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 pub use replay::{Batch, ReplayBuffer};
+
+use crate::run::{load_parts, save_parts, Part};
 
 /// Which learner a run trains.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -138,6 +141,19 @@ pub struct UpdateStats {
     pub intrinsic: f64,
 }
 
+impl UpdateStats {
+    /// Every statistic NaN (before the first update).
+    pub fn nan() -> Self {
+        Self {
+            critic_loss: f64::NAN,
+            actor_loss: f64::NAN,
+            alpha: f64::NAN,
+            q_mean: f64::NAN,
+            intrinsic: f64::NAN,
+        }
+    }
+}
+
 /// The interface the training loop drives; every algorithm of this module implements it.
 pub trait Learner {
     /// Called at every episode start; returns the ensemble member that drives the episode
@@ -160,10 +176,16 @@ pub trait Learner {
     ) -> Vec<Vec<f32>>;
     /// Each critic's `Q(s, a)` at given pairs: `[members][n]` (ensemble disagreement).
     fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> Vec<Vec<f32>>;
-    /// Writes every module and optimizer state into `dir`.
-    fn save(&self, dir: &Path) -> Result<()>;
+    /// Every module and optimizer state, by name: what a checkpoint holds.
+    fn parts(&mut self) -> Vec<Part<'_>>;
+    /// Writes every part into `dir`.
+    fn save(&mut self, dir: &Path) -> Result<()> {
+        save_parts(self.parts(), dir)
+    }
     /// Restores what [`Learner::save`] wrote.
-    fn load(&mut self, dir: &Path) -> Result<()>;
+    fn load(&mut self, dir: &Path) -> Result<()> {
+        load_parts(self.parts(), dir)
+    }
 }
 
 /// Builds the learner of `algo`.
@@ -186,60 +208,6 @@ pub fn build(
             Box::new(sac::Sac::new(cfg, obs_dim, act_dim, algo, device))
         }
     }
-}
-
-/// SAC's automatic temperature: `α = exp(log α)`, trained so the policy's entropy tracks a
-/// target (Haarnoja et al. 2018, eq. 18).
-#[derive(Module, Debug)]
-pub struct Temperature {
-    log_alpha: Param<Tensor<1>>,
-}
-
-impl Temperature {
-    /// `α = init` on `device`.
-    pub fn new(init: f64, device: &Device) -> Self {
-        Self {
-            log_alpha: Param::from_tensor(Tensor::from_floats([init.ln() as f32], device)),
-        }
-    }
-    /// The current α as a number.
-    pub fn alpha(&self) -> f64 {
-        crate::tensors::scalar(self.log_alpha.val().inner().exp())
-    }
-    /// `−log α · (log π + H̄)`, averaged; `log_prob` enters as a constant.
-    pub fn loss(&self, log_prob: Tensor<2>, target_entropy: f64) -> Tensor<1> {
-        let gap = log_prob.inner().add_scalar(target_entropy).mean();
-        -(self.log_alpha.val() * gap)
-    }
-}
-
-/// One step of an entropy-regularised policy and its temperature: SAC's actor update, and
-/// RP-BBAC's behavioural policy (eq. 3.26), `mean[α log π(a|s) − Q(s, a)]` with a ~ π(·|s)
-/// drawn with noise `eps`, `q(obs, a)` a `no_grad` critic value `[B, 1]`, and SAC's
-/// automatic temperature. Returns the policy loss.
-#[allow(clippy::too_many_arguments)]
-pub fn soft_policy_step(
-    policy: &mut models::GaussianActor,
-    opt_policy: &mut burn::optim::ModuleOptimizer,
-    temperature: &mut Temperature,
-    opt_temperature: &mut burn::optim::ModuleOptimizer,
-    cfg: &AgentConfig,
-    obs: Tensor<2>,
-    eps: Tensor<2>,
-    q: impl FnOnce(Tensor<2>, Tensor<2>) -> Tensor<2>,
-) -> f64 {
-    let act_dim = eps.dims()[1];
-    let alpha = temperature.alpha();
-    let (a, logp) = policy.forward(obs.clone()).rsample(eps);
-    let loss = (logp.clone().mul_scalar(alpha) - q(obs, a)).mean();
-    let temperature_loss = temperature.loss(logp, cfg.target_entropy(act_dim));
-    let value = crate::tensors::scalar(loss.clone().inner());
-    let mut grads = (loss + temperature_loss).backward();
-    let g = burn::optim::GradientsParams::from_module(&mut grads, &*policy);
-    *policy = opt_policy.step(cfg.lr, policy.clone(), g);
-    let g = burn::optim::GradientsParams::from_module(&mut grads, &*temperature);
-    *temperature = opt_temperature.step(cfg.lr, temperature.clone(), g);
-    value
 }
 
 /// Each critic member's `Q(s, a)` at the `n` row-major pairs `(states, actions)`, on the
@@ -297,35 +265,41 @@ pub fn per_member(q: Tensor<3>) -> Vec<Vec<f32>> {
     (0..l).map(|m| v[m * n..(m + 1) * n].to_vec()).collect()
 }
 
-/// Saves a module as `dir/name.bpk`.
-pub fn save_module<M: Module>(m: &M, dir: &Path, name: &str) -> Result<()> {
-    m.clone()
-        .save_file(dir.join(format!("{name}.bpk")))
-        .map_err(|e| anyhow::anyhow!("cannot save {name}: {e:?}"))
+/// Runs one update as two autodiff graphs that share no node, on two threads (burn-autodiff
+/// locks each graph on its own): `critic_side` on a scoped thread, `actor_side` on this one.
+/// The actor side samples the target actions a' ~ π(·|s') first and hands them over
+/// ([`SendTargets::send`]); the critic side waits for them ([`TakeTargets::take`]) once it
+/// needs them. All noise is drawn before, so the numbers do not depend on the schedule.
+pub fn two_thread_update<T: Send, C: Send, A>(
+    critic_side: impl FnOnce(TakeTargets<T>) -> C + Send,
+    actor_side: impl FnOnce(SendTargets<T>) -> A,
+) -> (C, A) {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::scope(|scope| {
+        let critic = scope.spawn(move || critic_side(TakeTargets(rx)));
+        let actor = actor_side(SendTargets(tx));
+        (critic.join().expect("the critic update thread panicked"), actor)
+    })
 }
 
-/// Loads `dir/name.bpk` into a module of the same structure.
-pub fn load_module<M: Module>(m: M, dir: &Path, name: &str) -> Result<M> {
-    let p = dir.join(format!("{name}.bpk"));
-    m.try_load_file(&p)
-        .map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", p.display()))
+/// The actor side's end of [`two_thread_update`]'s handover.
+pub struct SendTargets<T>(std::sync::mpsc::Sender<T>);
+/// The critic side's end of [`two_thread_update`]'s handover.
+pub struct TakeTargets<T>(std::sync::mpsc::Receiver<T>);
+
+impl<T> SendTargets<T> {
+    /// Hands the target actions over.
+    pub fn send(self, targets: T) {
+        // the receiver lives until the critic thread ends, so this cannot fail
+        let _ = self.0.send(targets);
+    }
 }
 
-/// Saves an optimizer's state as `dir/name.bpk`.
-pub fn save_optim(o: &burn::optim::ModuleOptimizer, dir: &Path, name: &str) -> Result<()> {
-    o.save(dir.join(format!("{name}.bpk")))
-        .map_err(|e| anyhow::anyhow!("cannot save optimizer {name}: {e:?}"))
-}
-
-/// Loads an optimizer's state from `dir/name.bpk`.
-pub fn load_optim(
-    o: burn::optim::ModuleOptimizer,
-    dir: &Path,
-    name: &str,
-) -> Result<burn::optim::ModuleOptimizer> {
-    let p = dir.join(format!("{name}.bpk"));
-    o.load(&p)
-        .map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", p.display()))
+impl<T> TakeTargets<T> {
+    /// Waits for the target actions.
+    pub fn take(self) -> T {
+        self.0.recv().expect("the actor side sends the target actions")
+    }
 }
 
 /// Adam as configured.
@@ -333,4 +307,72 @@ pub fn adam(cfg: &AgentConfig) -> burn::optim::ModuleOptimizer {
     burn::optim::AdamConfig::new()
         .with_epsilon(cfg.adam_eps)
         .init()
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::tensors::matrix;
+    use rand::SeedableRng;
+
+    pub(crate) fn tiny(hidden: Vec<usize>, ensemble: usize) -> AgentConfig {
+        AgentConfig {
+            hidden,
+            ensemble,
+            batch_size: 64,
+            ..AgentConfig::table_a6()
+        }
+    }
+
+    pub(crate) fn hand_batch(d: &Device) -> Batch {
+        Batch {
+            obs: matrix(vec![0.1, -0.3, 0.5, 0.2, -0.4, 0.0], 3, 2, d),
+            act: matrix(vec![0.5, -0.2, 0.9], 3, 1, d),
+            reward: matrix(vec![1.0, 0.0, -0.5], 3, 1, d),
+            not_done: matrix(vec![1.0, 1.0, 0.0], 3, 1, d),
+            next_obs: matrix(vec![0.2, -0.2, 0.4, 0.3, -0.4, 0.1], 3, 2, d),
+        }
+    }
+
+    /// Every learner learns a one-step bandit with reward −(a − 0.5)²: the greedy action of the
+    /// test-time policy moves to 0.5 (a sign or wiring error in any critic or actor loss fails this).
+    #[test]
+    fn every_learner_solves_a_one_step_bandit() {
+        let d = Device::flex().autodiff();
+        for algo in [
+            Algo::Sac,
+            Algo::SacStar,
+            Algo::SacIcm,
+            Algo::Rpbbac,
+            Algo::Bac,
+        ] {
+            d.seed(7);
+            let mut cfg = AgentConfig {
+                lr: 3e-3,
+                init_alpha: 0.05,
+                prior_scale: 1.0,
+                reg_weight: 1e-3,
+                ..tiny(vec![32, 32], 4)
+            };
+            // curiosity pays for novel (s, a): keep it small next to the bandit's reward
+            cfg.icm.eta = 0.01;
+            let mut agent = build(algo, &cfg, 1, 1, &d);
+            let mut rng = StdRng::seed_from_u64(3);
+            let mut replay = ReplayBuffer::new(10_000, 1, 1);
+            for i in 0..2000 {
+                let a = -1.0 + 2.0 * (i as f32 + 0.5) / 2000.0;
+                replay.push(&[0.0], &[a], -((a - 0.5) as f64).powi(2), &[0.0], true);
+            }
+            for _ in 0..400 {
+                let b = replay.sample(64, &mut rng, &d);
+                let s = agent.update(&b, &mut rng);
+                assert!(s.critic_loss.is_finite(), "{algo:?}: loss {s:?}");
+            }
+            let a = agent.act_greedy(&[0.0])[0];
+            assert!(
+                (a - 0.5).abs() < 0.15,
+                "{algo:?}: greedy action {a}, want 0.5"
+            );
+        }
+    }
 }

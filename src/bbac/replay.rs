@@ -18,7 +18,7 @@ pub struct Batch {
     /// Actions // [B, act]
     pub act: Tensor<2>,
     /// Rewards // [B, 1]
-    pub rew: Tensor<2>,
+    pub reward: Tensor<2>,
     /// `1 − terminated` (truncated transitions bootstrap) // [B, 1]
     pub not_done: Tensor<2>,
     /// Next states // [B, obs]
@@ -116,7 +116,7 @@ impl ReplayBuffer {
         Batch {
             obs: matrix(obs, n, o, device),
             act: matrix(act, n, a, device),
-            rew: matrix(rew, n, 1, device),
+            reward: matrix(rew, n, 1, device),
             not_done: matrix(nd, n, 1, device),
             next_obs: matrix(next, n, o, device),
         }
@@ -212,7 +212,7 @@ mod tests {
         let batch = c.sample(64, &mut StdRng::seed_from_u64(0), &d);
         let (o, r, nd, n) = (
             crate::tensors::to_vec(batch.obs),
-            crate::tensors::to_vec(batch.rew),
+            crate::tensors::to_vec(batch.reward),
             crate::tensors::to_vec(batch.not_done),
             crate::tensors::to_vec(batch.next_obs),
         );

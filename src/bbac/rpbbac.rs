@@ -22,10 +22,13 @@
 //! pumping, and all members settle on doing nothing (measured: MountainCar seed 0, no goal
 //! in 15k steps, episode returns → −0.7).
 //!
-//! The update runs on two threads with one backward pass each: the critic step, and the step
-//! of the actors, the behavioural policy and the temperature, whose losses read a `no_grad`
-//! copy of the critic. Each optimizer sees only its own loss's gradient, both actors see the
-//! critic from before this step's update, and the targets the actors from before it.
+//! The losses are [`super::losses`]; the behavioural step is [`regularised_policy_step`] with
+//! the [`Entropy`] regulariser. The update runs on two threads ([`two_thread_update`]) with one
+//! backward pass per graph: the behavioural policy, its temperature and then the critic on one;
+//! the target actions and the exploration actors on the other. The policies' losses read a
+//! `no_grad` copy of the critic, so each optimizer sees only its own loss's gradient, every
+//! policy sees the critic from before this step's update, and the targets the actors from
+//! before it.
 use std::path::Path;
 
 use anyhow::Result;
@@ -38,12 +41,14 @@ use models::{
 use rand::rngs::StdRng;
 use rand::Rng;
 
+use super::losses::{anchored_critic_loss, bootstrap_target, exploration_actors_loss};
 use super::params::{flat_params, force_init, polyak, sq_distance};
+use super::policy_step::{regularised_policy_step, Entropy, Temperature};
 use super::{
-    adam, by_member, critic_input, ensemble_q_values, load_module, load_optim, normal, per_member,
-    repeat_rows, save_module, save_optim, soft_policy_step, AgentConfig, Batch, Learner,
-    Temperature, UpdateStats,
+    adam, by_member, critic_input, ensemble_q_values, normal, per_member, repeat_rows,
+    two_thread_update, AgentConfig, Batch, Learner, UpdateStats,
 };
+use crate::run::{load_parts, Part};
 use crate::tensors::{matrix, scalar, to_vec};
 
 /// RP-BBAC (`with_target`) or BAC learner.
@@ -128,6 +133,7 @@ impl Rpbbac {
         Self::critic_loss_of(&self.critic, &self.anchor, &self.cfg, batch, y)
     }
 
+    /// Eq. 3.23's loss ([`anchored_critic_loss`]) of `critic` on `batch`, and its values.
     fn critic_loss_of(
         critic: &EnsembleMlp,
         anchor: &[Tensor<1>],
@@ -136,16 +142,9 @@ impl Rpbbac {
         y: Tensor<3>,
     ) -> (Tensor<1>, Tensor<3>) {
         let q = critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
-        let fit = (q.clone() - y)
-            .square()
-            .mean_dim(1)
-            .sum()
-            .reshape([1])
-            .mul_scalar(0.5);
-        // eq. 3.23's prior term σ²/σ0² (ψ_l − ε_l − φ0)
-        let reg =
-            sq_distance(critic, anchor).mul_scalar(0.5 * cfg.prior_scale.powi(2) * cfg.reg_weight);
-        (fit + reg, q)
+        let distance = sq_distance(critic, anchor);
+        let loss = anchored_critic_loss(q.clone(), y, distance, cfg.prior_scale, cfg.reg_weight);
+        (loss, q)
     }
 
     /// `r + γ(1 − d)Q̂ω_l(s', a'_l)`, a'_l ~ π_θl(·|s'): `[L, B, 1]` without autodiff.
@@ -173,14 +172,13 @@ impl Rpbbac {
             .0
     }
 
-    /// `r + γ(1 − d)Q̂ω_l(s', a'_l)` for given target actions `a2` (`[L·B, act]`).
+    /// [`bootstrap_target`] for given target actions `a2` (`[L·B, act]`).
     fn targets_at(q_net: &EnsembleMlp, gamma: f64, batch: &Batch, a2: Tensor<2>) -> Tensor<3> {
         let next = batch.next_obs.clone().inner();
         let b = next.dims()[0];
         let q2 = q_net.forward(Self::member_input(next, a2.clone(), a2.dims()[0] / b));
-        let r = batch.rew.clone().inner().reshape([1, b, 1]);
-        let nd = batch.not_done.clone().inner().reshape([1, b, 1]);
-        r + nd * q2.mul_scalar(gamma)
+        let (reward, not_done) = (batch.reward.clone().inner(), batch.not_done.clone().inner());
+        bootstrap_target(reward, not_done, q2, gamma)
     }
 
     /// The prior anchors φ0 + ε_l, flattened in the critic's parameter order (for tests).
@@ -256,14 +254,14 @@ impl Learner for Rpbbac {
             ..
         } = self;
         let (cfg, with_target) = (&*cfg, *with_target);
-        // Two threads and three autodiff graphs that share no node. The critic thread steps the
+        let target_entropy = cfg.target_entropy(self.act_dim);
+        // Three autodiff graphs that share no node, on two threads. The critic side steps the
         // behavioural policy and its temperature (eq. 3.26), then the critic (eqs. 3.23-3.24)
-        // once the actor thread has sent the target actions; the actor thread draws those and
+        // once the actor side has sent the target actions; the actor side draws those and
         // steps the exploration actors (eq. 3.25). This split balances the FLOPs (≈1.8 and 1.6
         // GFLOP per update at table A.6 sizes, L = 8).
-        let (tx, rx) = std::sync::mpsc::channel::<Tensor<2>>();
-        let ((critic_loss, q_mean, actor_loss), ()) = std::thread::scope(|scope| {
-            let critic_side = scope.spawn(move || {
+        let ((critic_loss, q_mean, actor_loss), ()) = two_thread_update(
+            move |targets| {
                 // the ensemble mean plus entropy, eq. 3.26
                 let ensemble_mean = |obs, a| {
                     frozen
@@ -271,21 +269,18 @@ impl Learner for Rpbbac {
                         .mean_dim(0)
                         .reshape([b, 1])
                 };
-                let behaviour_value = soft_policy_step(
+                let mut entropy = Entropy::new(temperature, opt_temperature, target_entropy);
+                let obs = batch.obs.clone();
+                let behaviour_value = regularised_policy_step(
                     behaviour,
                     opt_behaviour,
-                    temperature,
-                    opt_temperature,
-                    cfg,
-                    batch.obs.clone(),
+                    cfg.lr,
+                    obs,
                     eps_behaviour,
+                    &mut entropy,
                     ensemble_mean,
                 );
-
-                let a2 = rx
-                    .recv()
-                    .expect("the actor thread sends the target actions");
-                let y = Self::targets_at(&q_net, cfg.gamma, batch, a2);
+                let y = Self::targets_at(&q_net, cfg.gamma, batch, targets.take());
                 let (loss, q) = Self::critic_loss_of(critic, anchor, cfg, batch, y);
                 let stats = (
                     scalar(loss.clone().inner()) / l as f64,
@@ -300,26 +295,17 @@ impl Learner for Rpbbac {
                     *target = polyak(target.clone(), critic, cfg.tau);
                 }
                 stats
-            });
-            // the receiver lives until the critic thread ends, so this send cannot fail
-            let _ = tx.send(Self::target_actions(&actors_now, batch, eps_next));
-            // exploration actors, eq. 3.25: each on its own critic
-            let (a, _) = actors.forward_shared(batch.obs.clone()).rsample(eps_actors);
-            let actors_loss = -frozen_actors
-                .forward(Self::member_input(batch.obs.clone(), a, l))
-                .mean_dim(1)
-                .sum()
-                .reshape([1]);
-            let mut grads = actors_loss.backward();
-            let g = GradientsParams::from_module(&mut grads, &*actors);
-            *actors = opt_actors.step(cfg.lr, actors.clone(), g);
-            (
-                critic_side
-                    .join()
-                    .expect("the critic update thread panicked"),
-                (),
-            )
-        });
+            },
+            |targets| {
+                targets.send(Self::target_actions(&actors_now, batch, eps_next));
+                // exploration actors, eq. 3.25: each on its own critic
+                let (a, _) = actors.forward_shared(batch.obs.clone()).rsample(eps_actors);
+                let q = frozen_actors.forward(Self::member_input(batch.obs.clone(), a, l));
+                let mut grads = exploration_actors_loss(q).backward();
+                let g = GradientsParams::from_module(&mut grads, &*actors);
+                *actors = opt_actors.step(cfg.lr, actors.clone(), g);
+            },
+        );
         UpdateStats {
             critic_loss,
             actor_loss,
@@ -356,31 +342,95 @@ impl Learner for Rpbbac {
         ensemble_q_values(&self.critic, states, actions, n, &self.plain)
     }
 
-    fn save(&self, dir: &Path) -> Result<()> {
-        save_module(&self.critic, dir, "critic")?;
-        save_module(&self.anchor_module, dir, "anchor")?;
-        save_module(&self.target, dir, "target")?;
-        save_module(&self.actors, dir, "actors")?;
-        save_module(&self.behaviour, dir, "behaviour")?;
-        save_module(&self.temperature, dir, "temperature")?;
-        save_optim(&self.opt_critic, dir, "opt_critic")?;
-        save_optim(&self.opt_actors, dir, "opt_actors")?;
-        save_optim(&self.opt_behaviour, dir, "opt_behaviour")?;
-        save_optim(&self.opt_temperature, dir, "opt_temperature")
+    fn parts(&mut self) -> Vec<Part<'_>> {
+        vec![
+            Part::module("critic", &mut self.critic),
+            Part::module("anchor", &mut self.anchor_module),
+            Part::module("target", &mut self.target),
+            Part::module("actors", &mut self.actors),
+            Part::module("behaviour", &mut self.behaviour),
+            Part::module("temperature", &mut self.temperature),
+            Part::optimizer("opt_critic", &mut self.opt_critic),
+            Part::optimizer("opt_actors", &mut self.opt_actors),
+            Part::optimizer("opt_behaviour", &mut self.opt_behaviour),
+            Part::optimizer("opt_temperature", &mut self.opt_temperature),
+        ]
     }
 
     fn load(&mut self, dir: &Path) -> Result<()> {
-        self.critic = load_module(self.critic.clone(), dir, "critic")?;
-        self.anchor_module = load_module(self.anchor_module.clone(), dir, "anchor")?;
+        load_parts(self.parts(), dir)?;
+        // the anchors are the loaded anchor module's parameters
         self.anchor = flat_params(&self.anchor_module);
-        self.target = load_module(self.target.clone(), dir, "target")?;
-        self.actors = load_module(self.actors.clone(), dir, "actors")?;
-        self.behaviour = load_module(self.behaviour.clone(), dir, "behaviour")?;
-        self.temperature = load_module(self.temperature.clone(), dir, "temperature")?;
-        self.opt_critic = load_optim(self.opt_critic.clone(), dir, "opt_critic")?;
-        self.opt_actors = load_optim(self.opt_actors.clone(), dir, "opt_actors")?;
-        self.opt_behaviour = load_optim(self.opt_behaviour.clone(), dir, "opt_behaviour")?;
-        self.opt_temperature = load_optim(self.opt_temperature.clone(), dir, "opt_temperature")?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bbac::tests::{hand_batch, tiny};
+    use rand::SeedableRng;
+
+    /// One critic step on a hand-made batch moves every member's ψ as eq. 3.23 says: the loss
+    /// gradient w.r.t. the output bias of member l is `mean_i(B̂ψ_l(s_i,a_i) − y_l,i) + σ²λ(b_l − b_l^anchor)`,
+    /// and an SGD step along it equals the eq. 3.23 update written out by hand.
+    #[test]
+    fn critic_gradient_is_eq_3_23() {
+        let d = Device::flex().autodiff();
+        d.seed(4);
+        let cfg = AgentConfig {
+            prior_scale: 10.0,
+            reg_weight: 0.02,
+            ..tiny(vec![5], 3)
+        };
+        let mut agent = Rpbbac::new(&cfg, 2, 1, true, &d);
+        let batch = hand_batch(&d);
+        // move ψ off its anchor so the prior term is not zero
+        let mut warm = StdRng::seed_from_u64(1);
+        for _ in 0..5 {
+            agent.update(&batch, &mut warm);
+        }
+        let y = agent.bootstrap_targets(&batch, &mut StdRng::seed_from_u64(2));
+        let y_vals = to_vec(y.clone());
+        let (loss, q) = agent.critic_loss(&batch, y);
+        let q_vals = to_vec(q.inner());
+        let grads = loss.backward();
+        let last = agent.critic().layers().last().unwrap();
+        let gb = to_vec(last.bias.val().grad(&grads).expect("bias gradient"));
+        let b_now = to_vec(last.bias.val().inner());
+        // anchors are flattened in visiting order: the output bias is the last tensor
+        let init_anchor = to_vec(agent.anchor().last().unwrap().clone());
+        assert!(
+            b_now
+                .iter()
+                .zip(&init_anchor)
+                .any(|(b, a)| (b - a).abs() > 1e-6),
+            "ψ moved off its anchor"
+        );
+        let s2l = cfg.prior_scale.powi(2) * cfg.reg_weight;
+        for l in 0..3 {
+            let td: f64 = (0..3)
+                .map(|i| (q_vals[l * 3 + i] - y_vals[l * 3 + i]) as f64)
+                .sum::<f64>()
+                / 3.0;
+            let want = td + s2l * (b_now[l] - init_anchor[l]) as f64;
+            assert!(
+                (gb[l] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()),
+                "member {l}: gradient {} vs eq. 3.23 {want}",
+                gb[l]
+            );
+            let alpha = 0.1;
+            let stepped = b_now[l] as f64 - alpha * gb[l] as f64;
+            let by_hand = b_now[l] as f64 - alpha * (td + s2l * (b_now[l] - init_anchor[l]) as f64);
+            assert!((stepped - by_hand).abs() < 1e-5);
+        }
+        // the prior term: zero at the anchor (where every critic starts), positive away from it
+        let fresh = Rpbbac::new(&cfg, 2, 1, true, &d);
+        assert_eq!(
+            sq_distance(fresh.critic(), fresh.anchor()).into_scalar::<f32>(),
+            0.0
+        );
+        assert!(sq_distance(agent.critic(), agent.anchor()).into_scalar::<f32>() > 0.0);
+        assert_eq!(flat_params(agent.critic()).len(), agent.anchor().len());
     }
 }

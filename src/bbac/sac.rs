@@ -5,12 +5,10 @@
 //! - `sac_star`: one soft Q, updates (6) and (13) of Haarnoja et al. (2018b), no min;
 //! - `sac_icm`: `sac` trained on `r + r_int` from an [`Icm`].
 //!
-//! The critic step and the actor/temperature step run on two threads, each with its own
-//! backward pass; the actor reads a `no_grad` critic, and the targets the actor, from before
-//! this step's update.
-use std::path::Path;
-
-use anyhow::Result;
+//! The losses are [`super::losses`]; the actor step is [`regularised_policy_step`] with the
+//! [`Entropy`] regulariser. The critic step and the actor/temperature step run on two threads
+//! ([`two_thread_update`]), each with its own backward pass; the actor reads a `no_grad`
+//! critic, and the targets the actor, from before this step's update.
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
@@ -18,12 +16,14 @@ use models::{EnsembleMlp, EnsembleMlpConfig, GaussianActor, GaussianActorConfig}
 use rand::rngs::StdRng;
 
 use super::icm::Icm;
+use super::losses::{ensemble_bellman_loss, soft_bellman_target};
 use super::params::{force_init, polyak};
+use super::policy_step::{regularised_policy_step, Entropy, Temperature};
 use super::{
-    adam, critic_input, ensemble_q_values, load_module, load_optim, normal, per_member,
-    repeat_rows, save_module, save_optim, soft_policy_step, AgentConfig, Algo, Batch, Learner,
-    Temperature, UpdateStats,
+    adam, critic_input, ensemble_q_values, normal, per_member, repeat_rows, two_thread_update,
+    AgentConfig, Algo, Batch, Learner, TakeTargets, UpdateStats,
 };
+use crate::run::Part;
 use crate::tensors::{matrix, scalar, to_vec};
 
 /// SAC, SAC* or SAC+ICM.
@@ -81,11 +81,80 @@ impl Sac {
             plain: device.clone().without_autodiff(),
         }
     }
+}
 
-    /// `min` over the Q members (the identity for one Q): `[n, B, 1]` -> `[B, 1]`.
-    fn min_q(q: Tensor<3>) -> Tensor<2> {
-        let [_, b, _] = q.dims();
-        q.min_dim(0).reshape([b, 1])
+/// `min` over the Q members (the identity for one Q): `[n, B, 1]` -> `[B, 1]`.
+fn min_q(q: Tensor<3>) -> Tensor<2> {
+    let [_, b, _] = q.dims();
+    q.min_dim(0).reshape([b, 1])
+}
+
+/// The critic side of one update: the ICM step (SAC+ICM), the soft Q step on
+/// `r (+ r_int)` and the Polyak target.
+struct CriticStep<'a> {
+    cfg: &'a AgentConfig,
+    critic: &'a mut EnsembleMlp,
+    target: &'a mut EnsembleMlp,
+    icm: &'a mut Option<Icm>,
+    opt_critic: &'a mut ModuleOptimizer,
+    opt_icm: &'a mut ModuleOptimizer,
+}
+
+impl CriticStep<'_> {
+    /// Returns (critic loss per Q, mean Q, mean intrinsic reward).
+    fn run(
+        self,
+        batch: &Batch,
+        alpha: f64,
+        targets: TakeTargets<(Tensor<2>, Tensor<2>)>,
+    ) -> (f64, f64, f64) {
+        let Self {
+            cfg,
+            critic,
+            target,
+            icm,
+            opt_critic,
+            opt_icm,
+        } = self;
+        let b = batch.obs.dims()[0];
+        let mut reward = batch.reward.clone().inner();
+        let (mut icm_loss, mut intrinsic) = (None, f64::NAN);
+        if let Some(icm) = &*icm {
+            let (loss, r_int) = icm.loss(
+                batch.obs.clone(),
+                batch.act.clone(),
+                batch.next_obs.clone(),
+            );
+            intrinsic = scalar(r_int.clone().mean());
+            reward = reward + r_int;
+            icm_loss = Some(loss);
+        }
+        let q = critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
+        let (a2, logp2) = targets.take();
+        let next = batch.next_obs.clone().inner();
+        let q_next = min_q(target.forward_shared(critic_input(next, a2)));
+        let not_done = batch.not_done.clone().inner();
+        let y = soft_bellman_target(reward, not_done, q_next, logp2, alpha, cfg.gamma);
+        let critic_loss = ensemble_bellman_loss(q.clone(), y.reshape([1, b, 1]));
+        let n_q = q.dims()[0];
+        let stats = (
+            scalar(critic_loss.clone().inner()) / n_q as f64,
+            scalar(q.inner().mean()),
+            intrinsic,
+        );
+        let total = match icm_loss {
+            Some(l) => critic_loss + l,
+            None => critic_loss,
+        };
+        let mut grads = total.backward();
+        let g = GradientsParams::from_module(&mut grads, &*critic);
+        *critic = opt_critic.step(cfg.lr, critic.clone(), g);
+        if let Some(m) = icm.take() {
+            let g = GradientsParams::from_module(&mut grads, &m);
+            *icm = Some(opt_icm.step(cfg.lr, m, g));
+        }
+        *target = polyak(target.clone(), critic, cfg.tau);
+        stats
     }
 }
 
@@ -120,6 +189,7 @@ impl Learner for Sac {
         // the critic side reads the actor, and the actor side the critic, from before this step
         let actor_now = self.actor.valid();
         let frozen = self.critic.clone().no_grad();
+        let target_entropy = self.cfg.target_entropy(self.act_dim);
         let Self {
             cfg,
             critic,
@@ -133,83 +203,27 @@ impl Learner for Sac {
             opt_icm,
             ..
         } = self;
-        let cfg = &*cfg;
-        // The two halves of the update share no graph node, so they run on two threads (two
-        // autodiff graphs, each behind its own lock): the critic (and ICM) step, and the actor
-        // and temperature step. The actor thread also samples the target actions a' ~ π(·|s')
-        // and hands them over, which balances the FLOPs (≈0.28 GFLOP a side at table A.6 sizes).
-        let (tx, rx) = std::sync::mpsc::channel::<(Tensor<2>, Tensor<2>)>();
-        let (critic_side, actor_loss) = std::thread::scope(|scope| {
-            let critic_side = scope.spawn(move || {
-                let mut rew = batch.rew.clone().inner();
-                let mut icm_loss = None;
-                let mut intrinsic = f64::NAN;
-                if let Some(icm) = &*icm {
-                    let (loss, r_int) =
-                        icm.loss(batch.obs.clone(), batch.act.clone(), batch.next_obs.clone());
-                    intrinsic = scalar(r_int.clone().mean());
-                    rew = rew + r_int;
-                    icm_loss = Some(loss);
-                }
-                let q = critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
-                let (a2, logp2) = rx
-                    .recv()
-                    .expect("the actor thread sends the target actions");
+        let critic_side = CriticStep {
+            cfg,
+            critic,
+            target,
+            icm,
+            opt_critic,
+            opt_icm,
+        };
+        // The critic (and ICM) step on one thread; the actor and temperature step on the
+        // other, which also samples the target actions: ≈0.28 GFLOP a side at table A.6 sizes.
+        let ((critic_loss, q_mean, intrinsic), actor_loss) = two_thread_update(
+            move |targets| critic_side.run(batch, alpha, targets),
+            |targets| {
                 let next = batch.next_obs.clone().inner();
-                let soft_next = Self::min_q(target.forward_shared(critic_input(next, a2)))
-                    - logp2.mul_scalar(alpha);
-                let y = rew + batch.not_done.clone().inner() * soft_next.mul_scalar(cfg.gamma);
-                let n_q = q.dims()[0];
-                let critic_loss = (q.clone() - y.reshape([1, b, 1]))
-                    .square()
-                    .mean_dim(1)
-                    .sum()
-                    .reshape([1])
-                    .mul_scalar(0.5);
-                let stats = (
-                    scalar(critic_loss.clone().inner()) / n_q as f64,
-                    scalar(q.inner().mean()),
-                    intrinsic,
-                );
-                let total = match icm_loss {
-                    Some(l) => critic_loss + l,
-                    None => critic_loss,
-                };
-                let mut grads = total.backward();
-                let g = GradientsParams::from_module(&mut grads, &*critic);
-                *critic = opt_critic.step(cfg.lr, critic.clone(), g);
-                if let Some(m) = icm.take() {
-                    let g = GradientsParams::from_module(&mut grads, &m);
-                    *icm = Some(opt_icm.step(cfg.lr, m, g));
-                }
-                *target = polyak(target.clone(), critic, cfg.tau);
-                stats
-            });
-            // the receiver lives until the critic thread ends, so this send cannot fail
-            let _ = tx.send(
-                actor_now
-                    .forward(batch.next_obs.clone().inner())
-                    .rsample(eps_next),
-            );
-            let min_q = |obs, a| Self::min_q(frozen.forward_shared(critic_input(obs, a)));
-            let value = soft_policy_step(
-                actor,
-                opt_actor,
-                temperature,
-                opt_temperature,
-                cfg,
-                batch.obs.clone(),
-                eps_pi,
-                min_q,
-            );
-            (
-                critic_side
-                    .join()
-                    .expect("the critic update thread panicked"),
-                value,
-            )
-        });
-        let (critic_loss, q_mean, intrinsic) = critic_side;
+                targets.send(actor_now.forward(next).rsample(eps_next));
+                let min_q = |obs, a| min_q(frozen.forward_shared(critic_input(obs, a)));
+                let mut entropy = Entropy::new(temperature, opt_temperature, target_entropy);
+                let obs = batch.obs.clone();
+                regularised_policy_step(actor, opt_actor, cfg.lr, obs, eps_pi, &mut entropy, min_q)
+            },
+        );
         UpdateStats {
             critic_loss,
             actor_loss,
@@ -242,33 +256,20 @@ impl Learner for Sac {
         ensemble_q_values(&self.critic, states, actions, n, &self.plain)
     }
 
-    fn save(&self, dir: &Path) -> Result<()> {
-        save_module(&self.critic, dir, "critic")?;
-        save_module(&self.target, dir, "target")?;
-        save_module(&self.actor, dir, "actor")?;
-        save_module(&self.temperature, dir, "temperature")?;
-        save_optim(&self.opt_critic, dir, "opt_critic")?;
-        save_optim(&self.opt_actor, dir, "opt_actor")?;
-        save_optim(&self.opt_temperature, dir, "opt_temperature")?;
-        if let Some(icm) = &self.icm {
-            save_module(icm, dir, "icm")?;
-            save_optim(&self.opt_icm, dir, "opt_icm")?;
+    fn parts(&mut self) -> Vec<Part<'_>> {
+        let mut parts = vec![
+            Part::module("critic", &mut self.critic),
+            Part::module("target", &mut self.target),
+            Part::module("actor", &mut self.actor),
+            Part::module("temperature", &mut self.temperature),
+            Part::optimizer("opt_critic", &mut self.opt_critic),
+            Part::optimizer("opt_actor", &mut self.opt_actor),
+            Part::optimizer("opt_temperature", &mut self.opt_temperature),
+        ];
+        if let Some(icm) = &mut self.icm {
+            parts.push(Part::module("icm", icm));
+            parts.push(Part::optimizer("opt_icm", &mut self.opt_icm));
         }
-        Ok(())
-    }
-
-    fn load(&mut self, dir: &Path) -> Result<()> {
-        self.critic = load_module(self.critic.clone(), dir, "critic")?;
-        self.target = load_module(self.target.clone(), dir, "target")?;
-        self.actor = load_module(self.actor.clone(), dir, "actor")?;
-        self.temperature = load_module(self.temperature.clone(), dir, "temperature")?;
-        self.opt_critic = load_optim(self.opt_critic.clone(), dir, "opt_critic")?;
-        self.opt_actor = load_optim(self.opt_actor.clone(), dir, "opt_actor")?;
-        self.opt_temperature = load_optim(self.opt_temperature.clone(), dir, "opt_temperature")?;
-        if let Some(icm) = self.icm.take() {
-            self.icm = Some(load_module(icm, dir, "icm")?);
-            self.opt_icm = load_optim(self.opt_icm.clone(), dir, "opt_icm")?;
-        }
-        Ok(())
+        parts
     }
 }

@@ -55,7 +55,7 @@ fn main() {
             ),
             Cmd::Blueprints { out } => {
                 std::fs::create_dir_all(&out)?;
-                for (name, app, bp) in embodied::experiments::blueprints() {
+                for (name, app, bp) in embodied::experiments::blueprints()? {
                     let p = out.join(format!("{name}.rbl"));
                     embodied::viz::write_blueprint_file(app, &bp, &p)?;
                     println!("{}", p.display());

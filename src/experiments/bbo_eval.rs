@@ -722,3 +722,18 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     run.write_summary(&summary)?;
     Ok(if interrupted { EXIT_INTERRUPTED } else { 0 })
 }
+
+impl crate::run::Experiment for BboEvalConfig {
+    const NAME: &'static str = EXPERIMENT;
+    const APP_ID: &'static str = APP_ID;
+    const DEFAULT_CONFIG: &'static str = DEFAULT_CONFIG;
+    const NO_RESUME: Option<&'static str> = Some(
+        "bbo_eval has no checkpoints to resume from; rerun with a shorter `--set steps=N` instead",
+    );
+    fn device_mut(&mut self) -> Option<&mut Backend> {
+        Some(&mut self.device)
+    }
+    fn blueprint(&self) -> Blueprint {
+        blueprint()
+    }
+}

@@ -19,19 +19,15 @@ use rerun::blueprint::{Blueprint, Horizontal, Spatial3DView, TimeSeriesView, Ver
 use serde::{Deserialize, Serialize};
 
 use crate::cli::{RunArgs, EXIT_DIVERGED, EXIT_INTERRUPTED};
-use crate::config::{self, Checks, Validate};
+use crate::config::{Checks, Validate};
 use crate::device::Backend;
-use crate::progress::{bar, install_stop_handler, stop_requested};
-use crate::run::{latest_checkpoint, save_checkpoint, Metrics, Run};
+use crate::progress::{bar, stop_requested};
+use crate::run::{
+    load_parts, read_state, save_checkpoint, save_parts, write_state, Experiment, Metrics, Part,
+    Run, Started,
+};
 use crate::tensors::{matrix, scalar};
 use crate::viz::Viz;
-
-/// Experiment name: `runs/out/demo/`.
-pub const EXPERIMENT: &str = "demo";
-/// rerun application id (the blueprint in `rerun_blueprints/demo.rbl` applies to it).
-pub const APP_ID: &str = "embodied_demo";
-/// The default config.
-pub const DEFAULT_CONFIG: &str = "runs/demo/default.toml";
 
 /// Every setting of the demo run (`runs/demo/default.toml`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -127,88 +123,93 @@ impl Validate for DemoConfig {
     }
 }
 
-/// The demo's default viewer layout: the two scenes above, the learning curves below.
-pub fn blueprint() -> Blueprint {
-    Blueprint::new(Vertical::new([
-        Horizontal::new([
-            Spatial3DView::new("cart-pole")
-                .with_origin("world/cartpole")
-                .into(),
-            Spatial3DView::new("mountain car")
-                .with_origin("world/mountaincar")
-                .into(),
-        ])
-        .into(),
-        Horizontal::new([
-            TimeSeriesView::new("rollout rewards")
-                .with_origin("charts")
-                .into(),
-            TimeSeriesView::new("dynamics model losses")
-                .with_origin("losses")
-                .into(),
-        ])
-        .into(),
-    ]))
+impl Experiment for DemoConfig {
+    const NAME: &'static str = "demo";
+    const APP_ID: &'static str = "embodied_demo";
+    const DEFAULT_CONFIG: &'static str = "runs/demo/default.toml";
+    fn device_mut(&mut self) -> Option<&mut Backend> {
+        Some(&mut self.device)
+    }
+    /// The two scenes above, the learning curves below.
+    fn blueprint(&self) -> Blueprint {
+        Blueprint::new(Vertical::new([
+            Horizontal::new([
+                Spatial3DView::new("cart-pole")
+                    .with_origin("world/cartpole")
+                    .into(),
+                Spatial3DView::new("mountain car")
+                    .with_origin("world/mountaincar")
+                    .into(),
+            ])
+            .into(),
+            Horizontal::new([
+                TimeSeriesView::new("rollouts").with_origin("charts").into(),
+                TimeSeriesView::new("dynamics model: training loss")
+                    .with_origin("losses")
+                    .into(),
+                TimeSeriesView::new("dynamics model: held-out loss")
+                    .with_origin("eval")
+                    .into(),
+            ])
+            .into(),
+        ]))
+    }
+}
+
+/// `summary.json` of the demo; its keys are an interface (README "demo").
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    /// `demo`.
+    pub experiment: &'static str,
+    /// The run folder's name.
+    pub run: String,
+    /// The burn backend.
+    pub device: &'static str,
+    /// The resolved config.
+    pub config: DemoConfig,
+    /// Wall time of the run, including before a resume [s].
+    pub wall_time_s: f64,
+    /// The scripted cart-pole swing-up.
+    pub cartpole: CartpoleRollout,
+    /// The scripted MountainCar run.
+    pub mountaincar: MountainCarRollout,
+    /// The dynamics-model fit.
+    pub dynamics_model: FitReport,
+}
+
+/// The scripted rollouts, kept in `rollouts.json` so a resumed run reports them too.
+#[derive(Debug, Serialize, Deserialize)]
+struct Rollouts {
+    cartpole: CartpoleRollout,
+    mountaincar: MountainCarRollout,
 }
 
 /// Runs the demo; returns the process exit code.
 pub fn run(args: &RunArgs) -> Result<i32> {
-    let path = args.config_path(DEFAULT_CONFIG);
-    let mut cfg: DemoConfig = config::load(&path, &args.set)?.config;
-    if let Some(d) = args.device {
-        cfg.device = d;
-    }
-    install_stop_handler();
-    let (run, resume_from) = if args.resume {
-        let run = Run::open_for_resume(EXPERIMENT, args.out.as_deref())?;
-        let ck = latest_checkpoint(&run.dir)?.expect("open_for_resume checks for a checkpoint");
-        (run, Some(ck))
+    let Started {
+        cfg,
+        run,
+        viz,
+        resume_from,
+    } = crate::run::start(args, &[], |cfg: &mut DemoConfig| {
+        Ok(("cartpole+mountaincar".into(), cfg.seed))
+    })?;
+    let rollouts_file = run.path("rollouts.json");
+    let rollouts = if resume_from.is_none() {
+        let r = Rollouts {
+            cartpole: cartpole_rollout(&cfg, &viz)?,
+            mountaincar: mountaincar_rollout(&cfg, &viz)?,
+        };
+        crate::run::write_atomic(&rollouts_file, serde_json::to_string_pretty(&r)?.as_bytes())?;
+        r
     } else {
-        let run = Run::create(
-            EXPERIMENT,
-            "cartpole+mountaincar",
-            cfg.seed,
-            args.out.as_deref(),
-        )?;
-        run.write_config(&config::to_toml(&cfg))?;
-        (run, None)
+        let text = std::fs::read_to_string(&rollouts_file)
+            .with_context(|| format!("--resume: cannot read {}", rollouts_file.display()))?;
+        serde_json::from_str(&text)
+            .with_context(|| format!("--resume: {} is not the demo's rollouts", rollouts_file.display()))?
     };
-    println!("run folder: {}", run.dir.display());
-    let rrd = match &resume_from {
-        None => run.path("recording.rrd"),
-        Some(ck) => run.path(&format!(
-            "recording.resume-{}.rrd",
-            ck.file_name().unwrap().to_string_lossy()
-        )),
-    };
-    let viz = Viz::create(APP_ID, &run.name, &rrd, &args.live())?;
-    viz.blueprint(&blueprint())?;
-
-    let mut summary = serde_json::json!({
-        "experiment": EXPERIMENT,
-        "run": run.name,
-        "device": cfg.device.name(),
-        "config": serde_json::to_value(&cfg)?,
-    });
-    if resume_from.is_none() {
-        summary["cartpole"] = cartpole_rollout(&cfg, &viz)?;
-        summary["mountaincar"] = mountaincar_rollout(&cfg, &viz)?;
-    } else if let Ok(prev) = std::fs::read_to_string(run.path("rollouts.json")) {
-        let prev: serde_json::Value = serde_json::from_str(&prev)?;
-        summary["cartpole"] = prev["cartpole"].clone();
-        summary["mountaincar"] = prev["mountaincar"].clone();
-    }
-    if resume_from.is_none() {
-        let rollouts = serde_json::json!({"cartpole": summary["cartpole"], "mountaincar": summary["mountaincar"]});
-        crate::run::write_atomic(
-            &run.path("rollouts.json"),
-            serde_json::to_string_pretty(&rollouts)?.as_bytes(),
-        )?;
-    }
 
     let fit = fit_dynamics(&cfg, &run, resume_from.as_deref(), &viz, args.stop_after)?;
-    summary["dynamics_model"] = serde_json::to_value(&fit)?;
-    summary["wall_time_s"] = (run.wall_time()).into();
     let rrd = viz.finish()?;
     println!("recording: {}", rrd.display());
     if fit.interrupted {
@@ -219,8 +220,18 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         );
         return Ok(EXIT_INTERRUPTED);
     }
-    run.write_summary(&summary)?;
-    match fit.diverged_at_step {
+    let diverged_at = fit.diverged_at_step;
+    run.write_summary(&Summary {
+        experiment: DemoConfig::NAME,
+        run: run.name.clone(),
+        device: cfg.device.name(),
+        wall_time_s: run.wall_time(),
+        config: cfg,
+        cartpole: rollouts.cartpole,
+        mountaincar: rollouts.mountaincar,
+        dynamics_model: fit,
+    })?;
+    match diverged_at {
         Some(s) => {
             eprintln!("training diverged at step {s} (loss is not finite); stopped cleanly");
             Ok(EXIT_DIVERGED)
@@ -257,7 +268,33 @@ fn swingup_action(obs: &[f32]) -> f32 {
     (0.8 * pump - 0.25 * x - 0.15 * xd).clamp(-1.0, 1.0) as f32
 }
 
-fn cartpole_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<serde_json::Value> {
+/// `summary.json["cartpole"]`.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct CartpoleRollout {
+    /// Return of the scripted swing-up.
+    #[serde(rename = "return")]
+    pub return_: f64,
+    /// Steps run.
+    pub steps: usize,
+    /// Steps with cos θ > 0.95.
+    pub upright_steps: usize,
+    /// Largest cos θ reached.
+    pub max_cos_theta: f32,
+}
+
+/// `summary.json["mountaincar"]`.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct MountainCarRollout {
+    /// Return of the bang-bang policy.
+    #[serde(rename = "return")]
+    pub return_: f64,
+    /// Steps run.
+    pub steps: usize,
+    /// The car reached the flag.
+    pub reached_goal: bool,
+}
+
+fn cartpole_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<CartpoleRollout> {
     let mut env = Cartpole::new(cfg.rollout.cartpole.clone())?;
     let mut obs = env.reset(Some(cfg.seed))?;
     let rails: Vec<[f32; 3]> = vec![[-2.0, 0.0, 1.0], [2.0, 0.0, 1.0]];
@@ -273,7 +310,7 @@ fn cartpole_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<serde_json::Value> {
         max_cos = max_cos.max(obs[1]);
         upright += (obs[1] > 0.95) as usize;
         if t % cfg.rollout.draw_every == 0 {
-            viz.set_step("sim_step", t as i64);
+            viz.set_step("global_step", t as i64);
             let (x, cos, sin) = (obs[0], obs[1], obs[2]);
             viz.boxes(
                 "world/cartpole/cart",
@@ -305,7 +342,12 @@ fn cartpole_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<serde_json::Value> {
         "cart-pole: return {ret:.3} over {steps} steps, upright (cos θ > 0.95) for {upright} steps"
     );
     Ok(
-        serde_json::json!({"return": ret, "steps": steps, "upright_steps": upright, "max_cos_theta": max_cos}),
+        CartpoleRollout {
+            return_: ret,
+            steps,
+            upright_steps: upright,
+            max_cos_theta: max_cos,
+        },
     )
 }
 
@@ -313,7 +355,7 @@ fn hill_height(x: f32) -> f32 {
     (3.0 * x).sin() * 0.45 + 0.55
 }
 
-fn mountaincar_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<serde_json::Value> {
+fn mountaincar_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<MountainCarRollout> {
     let mut env = MountainCarContinuous::new();
     let mut obs = env.reset(Some(cfg.seed))?;
     let hill: Vec<[f32; 3]> = (0..=100)
@@ -337,7 +379,7 @@ fn mountaincar_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<serde_json::Value>
         obs = s.obs;
         steps = t + 1;
         if t % cfg.rollout.draw_every == 0 || s.terminated {
-            viz.set_step("sim_step", t as i64);
+            viz.set_step("global_step", t as i64);
             viz.spheres(
                 "world/mountaincar/car",
                 &[[obs[0], 0.0, hill_height(obs[0]) + 0.03]],
@@ -354,7 +396,11 @@ fn mountaincar_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<serde_json::Value>
     }
     pb.finish_and_clear();
     println!("mountaincar: return {ret:.3} in {steps} steps, reached the flag: {reached}");
-    Ok(serde_json::json!({"return": ret, "steps": steps, "reached_goal": reached}))
+    Ok(MountainCarRollout {
+        return_: ret,
+        steps,
+        reached_goal: reached,
+    })
 }
 
 /// What the dynamics fit reports in `summary.json["dynamics_model"]`.
@@ -395,6 +441,18 @@ fn dataset(seed: u64, n: usize) -> (Vec<f32>, Vec<f32>) {
     (x, y)
 }
 
+/// What a checkpoint of the fit holds: the model and Adam's moments.
+fn parts<'a>(model: &'a mut Mlp, optim: &'a mut ModuleOptimizer) -> Vec<Part<'a>> {
+    vec![Part::module("model", model), Part::optimizer("optim", optim)]
+}
+
+/// The fit's loop state at a checkpoint.
+#[derive(Serialize, Deserialize)]
+struct FitState {
+    step: u64,
+    wall_time_s: f64,
+}
+
 fn fit_dynamics(
     cfg: &DemoConfig,
     run: &Run,
@@ -412,17 +470,8 @@ fn fit_dynamics(
     let mut optim: ModuleOptimizer = AdamConfig::new().with_epsilon(m.adam_eps).init();
     let mut start = 0u64;
     if let Some(ck) = resume {
-        model = model
-            .try_load_file(ck.join("model.bpk"))
-            .with_context(|| format!("cannot load {}", ck.join("model.bpk").display()))?;
-        optim = optim
-            .load(ck.join("optim.bpk"))
-            .with_context(|| format!("cannot load {}", ck.join("optim.bpk").display()))?;
-        let state: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(ck.join("state.json"))?)?;
-        start = state["step"]
-            .as_u64()
-            .context("state.json: `step` missing")?;
+        load_parts(parts(&mut model, &mut optim), ck)?;
+        start = read_state::<FitState>(ck)?.step;
         println!("resuming from {} (step {start})", ck.display());
     }
     let mut metrics = Metrics::open(&run.dir, resume.map(|_| start))?;
@@ -479,28 +528,23 @@ fn fit_dynamics(
             metrics.row(
                 step,
                 run.wall_time(),
-                &[("losses/train_mse", loss_value), ("losses/eval_mse", eval)],
+                &[("losses/train_mse", loss_value), ("eval/mse", eval)],
             )?;
             viz.set_step("global_step", step as i64);
-            viz.scalars("losses", &[("train_mse", loss_value), ("eval_mse", eval)])?;
+            viz.scalar("losses/train_mse", loss_value)?;
+            viz.scalar("eval/mse", eval)?;
             pb.set_message(format!("loss {loss_value:.2e} eval {eval:.2e}"));
         }
         let interrupted = stop_requested() || stop_after == Some(step);
         if step % m.checkpoint_every == 0 || step == m.steps || interrupted {
             metrics.flush()?;
             save_checkpoint(&run.dir, step, m.keep_every, |d| {
-                model
-                    .clone()
-                    .save_file(d.join("model.bpk"))
-                    .map_err(|e| anyhow::anyhow!("cannot save model: {e:?}"))?;
-                optim
-                    .save(d.join("optim.bpk"))
-                    .map_err(|e| anyhow::anyhow!("cannot save optimizer: {e:?}"))?;
-                std::fs::write(
-                    d.join("state.json"),
-                    serde_json::json!({"step": step, "wall_time_s": run.wall_time()}).to_string(),
-                )?;
-                Ok(())
+                let state = FitState {
+                    step,
+                    wall_time_s: run.wall_time(),
+                };
+                save_parts(parts(&mut model, &mut optim), d)?;
+                write_state(d, &state)
             })?;
         }
         if interrupted {

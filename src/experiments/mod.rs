@@ -1,21 +1,29 @@
-//! One module per experiment: its config struct, its loop and its rerun blueprint.
-//! The binaries in `src/bin/` only parse arguments and call `run`.
+//! One module per experiment: its config struct (which implements [`Experiment`]), its loop,
+//! its `summary.json` struct and its rerun layout. The binaries in `src/bin/` only parse
+//! arguments and call `run`.
 pub mod bbac;
 pub mod bbo_eval;
 pub mod demo;
 pub mod track;
 
-/// `(experiment, rerun application id, default layout)` of every experiment, for
-/// `embodied blueprints` (which writes `rerun_blueprints/<experiment>.rbl`).
-pub fn blueprints() -> Vec<(&'static str, &'static str, rerun::blueprint::Blueprint)> {
-    vec![
-        (demo::EXPERIMENT, demo::APP_ID, demo::blueprint()),
-        (track::EXPERIMENT, track::APP_ID, track::blueprint()),
-        (bbac::EXPERIMENT, bbac::APP_ID, bbac::blueprint()),
-        (
-            bbo_eval::EXPERIMENT,
-            bbo_eval::APP_ID,
-            bbo_eval::blueprint(),
-        ),
-    ]
+use std::path::Path;
+
+use anyhow::Result;
+use rerun::blueprint::Blueprint;
+
+use crate::run::Experiment;
+
+/// `(experiment, rerun application id, layout of its default config)` of every experiment,
+/// for `embodied blueprints` (which writes `rerun_blueprints/<experiment>.rbl`).
+pub fn blueprints() -> Result<Vec<(&'static str, &'static str, Blueprint)>> {
+    fn layout<C: Experiment>() -> Result<(&'static str, &'static str, Blueprint)> {
+        let cfg: C = crate::config::load(Path::new(C::DEFAULT_CONFIG), &[])?.config;
+        Ok((C::NAME, C::APP_ID, cfg.blueprint()))
+    }
+    Ok(vec![
+        layout::<demo::DemoConfig>()?,
+        layout::<track::TrackConfig>()?,
+        layout::<bbac::BbacConfig>()?,
+        layout::<bbo_eval::BboEvalConfig>()?,
+    ])
 }

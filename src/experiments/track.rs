@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use envs::motion::{clips_in, Motion};
-use envs::tasks::{TrackingTask, TrackingWeights};
+use envs::tasks::{Task, TrackingTask, TrackingWeights};
 use envs::Sim;
 use mujoco_rs::prelude::MjtObjBase;
 use rerun::blueprint::{Blueprint, Horizontal, Spatial3DView, TimeSeriesView, Vertical};
@@ -22,18 +22,11 @@ use serde::{Deserialize, Serialize};
 use crate::cli::RunArgs;
 use crate::config::{self, Checks, Validate};
 use crate::planners::{self, control_tick, PlannerConfig};
-use crate::progress::{bar, install_stop_handler, stop_requested};
-use crate::run::{Metrics, Run};
+use crate::progress::{bar, stop_requested};
+use crate::run::{Experiment, Metrics, Run, Started};
 use crate::tracking::ik::{self, IkSettings};
 use crate::tracking::{success_curve, ClipSummary, TrackingErrors};
 use crate::viz::{log_geoms, Viz};
-
-/// Experiment name.
-pub const EXPERIMENT: &str = "track";
-/// rerun application id.
-pub const APP_ID: &str = "embodied_track";
-/// Default config.
-pub const DEFAULT_CONFIG: &str = "runs/track/default.toml";
 
 /// MPC loop mode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -91,11 +84,12 @@ impl Validate for TrackConfig {
         c.range("iterations_per_step", self.iterations_per_step, 1, 100);
         c.range("slowdown", self.slowdown, 0.01, 1000.0);
         c.at_least_one("draw_every", self.draw_every);
+        // MPJPE-l measures the other markers against the root marker: one alone measures nothing
         c.require(
-            !self.site_map.is_empty(),
+            self.site_map.len() >= 2,
             "site_map",
-            "{}",
-            "at least one marker = site pair",
+            format!("{:?}", self.site_map),
+            "at least two `marker = \"site name\"` pairs (the root `pelvis` and one more)",
         );
         c.positive("ik_damping", self.ik_damping);
         c.section("cost", |c| {
@@ -121,23 +115,28 @@ impl Validate for TrackConfig {
     }
 }
 
-/// The layout: the scene, and per-site errors, cost and planner timing.
-pub fn blueprint() -> Blueprint {
-    Blueprint::new(Horizontal::new([
-        Spatial3DView::new("humanoid").with_origin("world").into(),
-        Vertical::new([
-            TimeSeriesView::new("site errors (m)")
-                .with_origin("errors")
-                .into(),
-            TimeSeriesView::new("planner cost")
-                .with_origin("cost")
-                .into(),
-            TimeSeriesView::new("planner time (s)")
-                .with_origin("planner")
-                .into(),
-        ])
-        .into(),
-    ]))
+impl Experiment for TrackConfig {
+    const NAME: &'static str = "track";
+    const APP_ID: &'static str = "embodied_track";
+    const DEFAULT_CONFIG: &'static str = "runs/track/default.toml";
+    const NO_RESUME: Option<&'static str> =
+        Some("tracking runs keep no checkpoints (MPC has no training state); rerun the clip instead");
+    /// The scene, and per-site errors, cost terms and planner timing.
+    fn blueprint(&self) -> Blueprint {
+        Blueprint::new(Horizontal::new([
+            Spatial3DView::new("humanoid").with_origin("world").into(),
+            Vertical::new([
+                TimeSeriesView::new("site errors (m)")
+                    .with_origin("eval/site_error")
+                    .into(),
+                TimeSeriesView::new("cost terms").with_origin("cost").into(),
+                TimeSeriesView::new("planner time (s)")
+                    .with_origin("charts")
+                    .into(),
+            ])
+            .into(),
+        ]))
+    }
 }
 
 /// Extra CLI of `track`.
@@ -344,6 +343,12 @@ pub fn track_clip(
     let (_, _, nu, _) = ep.sim.dims();
     let mut ctrl = vec![0.0; nu];
     let names: Vec<String> = cfg.site_map.keys().cloned().collect();
+    let term_names: Vec<String> = task
+        .terms()
+        .iter()
+        .map(|t| format!("cost/{}", t.name))
+        .collect();
+    let mut residual = vec![0.0; task.residual_dim()];
     if let Some(v) = viz {
         v.rec().log_static(
             "world/ground",
@@ -445,17 +450,23 @@ pub fn track_clip(
                 errors.step_mean.last().copied().unwrap_or(0.0)
             ));
         }
+        // each term of eq. 5.3 at the state reached, with the control that was applied
+        task.residual(&ep.sim, t, &ctrl, &mut residual);
+        let terms = task.term_costs(&residual);
+        let step_cost: f64 = terms.iter().sum();
         if let Some(mt) = metrics.as_deref_mut() {
             let mut row: Vec<(&str, f64)> = vec![
-                ("errors/mean", *errors.step_mean.last().expect("pushed")),
-                ("errors/max", *errors.step_max.last().expect("pushed")),
+                ("eval/site_error_mean", *errors.step_mean.last().expect("pushed")),
+                ("eval/site_error_max", *errors.step_max.last().expect("pushed")),
             ];
             if let Some(it) = &last {
                 row.extend([
-                    ("cost/total", it.cost_after),
-                    ("planner/iteration_s", it.total_s),
+                    ("cost/planner", it.cost_after),
+                    ("charts/planner_iteration_s", it.total_s),
                 ]);
             }
+            row.push(("cost/total", step_cost));
+            row.extend(term_names.iter().map(String::as_str).zip(terms.iter().copied()));
             mt.row(
                 step as u64 + 1,
                 wall_offset + t_start.elapsed().as_secs_f64(),
@@ -464,7 +475,7 @@ pub fn track_clip(
         }
         if let Some(v) = viz {
             if step % cfg.draw_every == 0 {
-                v.set_step("sim_step", step as i64);
+                v.set_step("global_step", step as i64);
                 log_geoms(v, &ep.sim, "world/humanoid", [200, 150, 100, 255])?;
                 let refs: Vec<[f32; 3]> = m_hat
                     .iter()
@@ -472,11 +483,15 @@ pub fn track_clip(
                     .collect();
                 v.spheres("world/reference", &refs, 0.03, [40, 220, 40, 255])?;
                 for (name, e) in names.iter().zip(&errs) {
-                    v.scalar(&format!("errors/{name}"), *e)?;
+                    v.scalar(&format!("eval/site_error/{name}"), *e)?;
+                }
+                v.scalar("cost/total", step_cost)?;
+                for (name, c) in term_names.iter().zip(&terms) {
+                    v.scalar(name, *c)?;
                 }
                 if let Some(it) = &last {
-                    v.scalar("cost/total", it.cost_after)?;
-                    v.scalar("planner/iteration_s", it.total_s)?;
+                    v.scalar("cost/planner", it.cost_after)?;
+                    v.scalar("charts/planner_iteration_s", it.total_s)?;
                 }
             }
         }
@@ -529,44 +544,125 @@ impl TrackConfig {
     }
 }
 
-/// Loads the config and applies the track-specific CLI.
-pub fn load_config(args: &RunArgs, targs: &TrackArgs) -> Result<TrackConfig> {
-    let path = args.config_path(DEFAULT_CONFIG);
-    let mut cfg: TrackConfig = config::load(&path, &args.set)?.config;
-    if let Some(s) = targs.seconds {
-        if !(s >= 0.0 && s.is_finite()) {
-            bail!("--seconds {s}: expected a finite number >= 0");
+impl TrackArgs {
+    /// The config keys these options set, as `--set` overrides, so they are parsed and
+    /// range-checked exactly like the config file's own values: `--seconds`, `--model` and
+    /// `--site-map` (its `marker = "site name"` pairs replace `site_map`).
+    pub fn overrides(&self) -> Result<Vec<String>> {
+        let quoted = |s: &str| toml::Value::String(s.to_string()).to_string();
+        let mut sets = Vec::new();
+        if let Some(s) = self.seconds {
+            sets.push(format!("seconds={}", toml::Value::Float(s)));
         }
-        cfg.seconds = s;
+        if let Some(m) = &self.model {
+            sets.push(format!("model={}", quoted(&m.display().to_string())));
+        }
+        if let Some(p) = &self.site_map {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("--site-map {}: cannot be read", p.display()))?;
+            let expected = "`marker = \"site name\"` lines";
+            let table: toml::Table = toml::from_str(&text).map_err(|e| {
+                crate::config::ConfigError::Field {
+                    path: p.clone(),
+                    key: "(top level)".into(),
+                    message: format!("expected {expected}: {}", e.to_string().trim()),
+                }
+            })?;
+            let mut pairs = Vec::new();
+            for (marker, site) in &table {
+                let site = site.as_str().ok_or_else(|| crate::config::ConfigError::Field {
+                    path: p.clone(),
+                    key: marker.clone(),
+                    message: format!("expected a site name string ({expected}), found {site}"),
+                })?;
+                pairs.push(format!("{} = {}", quoted(marker), quoted(site)));
+            }
+            sets.push(format!("site_map={{ {} }}", pairs.join(", ")));
+        }
+        Ok(sets)
     }
-    if let Some(m) = &targs.model {
-        cfg.model = m.clone();
-    }
-    if let Some(p) = &targs.site_map {
-        let text = std::fs::read_to_string(p)
-            .with_context(|| format!("--site-map {}: cannot be read", p.display()))?;
-        cfg.site_map = toml::from_str(&text).map_err(|e| {
-            anyhow::anyhow!(
-                "--site-map {}: expected `marker = \"site name\"` lines: {e}",
-                p.display()
-            )
-        })?;
-    }
+}
+
+/// Loads the config with the track-specific CLI and resolves the clip.
+pub fn load_config(args: &RunArgs, targs: &TrackArgs) -> Result<TrackConfig> {
+    let mut sets = args.set.clone();
+    sets.extend(targs.overrides()?);
+    let path = args.config_path(TrackConfig::DEFAULT_CONFIG);
+    let mut cfg: TrackConfig = config::load(&path, &sets)?.config;
+    prepare(&mut cfg, targs)?;
+    Ok(cfg)
+}
+
+/// Resolves `--motion` (or the config's clip) and names the run after it (`eval` with
+/// `--eval`).
+fn prepare(cfg: &mut TrackConfig, targs: &TrackArgs) -> Result<(String, u64)> {
     let motion = targs
         .motion
         .clone()
         .unwrap_or_else(|| cfg.motion.display().to_string());
-    cfg.motion = resolve_motion(&motion, &motions_dir(&cfg))?;
-    Ok(cfg)
+    cfg.motion = resolve_motion(&motion, &motions_dir(cfg))?;
+    let name = match &targs.eval {
+        Some(_) => "eval".to_string(),
+        None => cfg
+            .motion
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+    };
+    Ok((name, cfg.seed))
+}
+
+/// `summary.json` of a tracking run; its keys are an interface (README "track").
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    /// `track`.
+    pub experiment: &'static str,
+    /// The run folder's name.
+    pub run: String,
+    /// `ilqg` or `sampling`.
+    pub planner: &'static str,
+    /// `sync` or `async`.
+    pub mode: Mode,
+    /// Per clip, by name.
+    pub clips: BTreeMap<String, ClipSummary>,
+    /// Figure 5.5: the success rate of both failure criteria at each threshold τ.
+    pub success_vs_tau: SuccessVsTau,
+    /// The first clip's planner time per iteration, by part [s].
+    pub planner_time_per_iteration_s: IterationTimes,
+    /// Wall time of the run [s].
+    pub wall_time_s: f64,
+    /// The resolved config.
+    pub config: TrackConfig,
+}
+
+/// `summary.json["success_vs_tau"]`.
+#[derive(Debug, Serialize)]
+pub struct SuccessVsTau {
+    /// Thresholds τ (m).
+    pub tau: Vec<f64>,
+    /// Success rate under `T^max_τ`.
+    pub max: Vec<f64>,
+    /// Success rate under `T^mean_τ`.
+    pub mean: Vec<f64>,
+}
+
+/// `summary.json["planner_time_per_iteration_s"]`.
+#[derive(Debug, Serialize)]
+pub struct IterationTimes {
+    /// Dynamics derivatives.
+    pub derivatives: f64,
+    /// Cost derivatives.
+    pub cost_derivatives: f64,
+    /// Backward pass.
+    pub backward: f64,
+    /// Rollouts.
+    pub rollouts: f64,
+    /// The whole iteration.
+    pub total: f64,
 }
 
 /// `track`: one clip (default) or `--eval DIR`. Returns the exit code.
 pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
-    if args.resume {
-        bail!("--resume: tracking runs keep no checkpoints (MPC has no training state); rerun the clip instead");
-    }
-    let cfg = load_config(args, targs)?;
-    install_stop_handler();
     let clips = match &targs.eval {
         Some(dir) => {
             let c = clips_in(dir)?;
@@ -576,23 +672,13 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
                     dir.display()
                 );
             }
-            c
+            Some(c)
         }
-        None => vec![cfg.motion.clone()],
+        None => None,
     };
-    let name = if targs.eval.is_some() {
-        "eval".to_string()
-    } else {
-        cfg.motion
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default()
-    };
-    let run = Run::create(EXPERIMENT, &name, cfg.seed, args.out.as_deref())?;
-    run.write_config(&config::to_toml(&cfg))?;
-    println!("run folder: {}", run.dir.display());
-    let viz = Viz::create(APP_ID, &run.name, &run.path("recording.rrd"), &args.live())?;
-    viz.blueprint(&blueprint())?;
+    let Started { cfg, run, viz, .. } =
+        crate::run::start(args, &targs.overrides()?, |cfg| prepare(cfg, targs))?;
+    let clips = clips.unwrap_or_else(|| vec![cfg.motion.clone()]);
     let mut metrics = Metrics::open(&run.dir, None)?;
     let mut results = Vec::new();
     for clip in &clips {
@@ -627,17 +713,30 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
     );
     write_tables(&run, &results, &taus, &sr_max, &sr_mean)?;
     let timing = &results[0].timing;
-    let summary = serde_json::json!({
-        "experiment": EXPERIMENT,
-        "run": run.name,
-        "planner": cfg.planner_name(),
-        "mode": cfg.mode,
-        "clips": results.iter().map(|r| (r.summary.clip.clone(), serde_json::to_value(&r.summary).expect("plain data"))).collect::<serde_json::Map<_, _>>(),
-        "success_vs_tau": {"tau": taus, "max": sr_max, "mean": sr_mean},
-        "planner_time_per_iteration_s": {"derivatives": timing.derivatives_s, "cost_derivatives": timing.cost_derivatives_s, "backward": timing.backward_s, "rollouts": timing.rollouts_s, "total": timing.total_s},
-        "wall_time_s": run.wall_time(),
-        "config": serde_json::to_value(&cfg)?,
-    });
+    let summary = Summary {
+        experiment: TrackConfig::NAME,
+        run: run.name.clone(),
+        planner: cfg.planner_name(),
+        mode: cfg.mode,
+        clips: results
+            .iter()
+            .map(|r| (r.summary.clip.clone(), r.summary.clone()))
+            .collect(),
+        success_vs_tau: SuccessVsTau {
+            tau: taus,
+            max: sr_max,
+            mean: sr_mean,
+        },
+        planner_time_per_iteration_s: IterationTimes {
+            derivatives: timing.derivatives_s,
+            cost_derivatives: timing.cost_derivatives_s,
+            backward: timing.backward_s,
+            rollouts: timing.rollouts_s,
+            total: timing.total_s,
+        },
+        wall_time_s: run.wall_time(),
+        config: cfg,
+    };
     run.write_summary(&summary)?;
     let rrd = viz.finish()?;
     println!("recording: {}", rrd.display());
