@@ -113,7 +113,7 @@ fn sigint_writes_a_checkpoint_and_exits_cleanly() {
     assert_eq!(o.status.code(), Some(130), "{}", text(&o));
     let latest = std::fs::read_to_string(out.join("checkpoints/latest")).unwrap();
     let dir = out.join("checkpoints").join(latest.trim());
-    for f in ["model.bpk", "optim.bpk", "state.json"] {
+    for f in ["model.bpk", "optim.bpk", "state.toml"] {
         assert!(dir.join(f).exists(), "{f} missing in {}", dir.display());
     }
     assert!(text(&o).contains("resume with --resume"), "{}", text(&o));
