@@ -336,7 +336,8 @@ pub fn track_clip(
     let mut ep = episode(cfg, motion_path)?;
     let task = ep.task.clone();
     let horizon = ((cfg.horizon_s / ep.sim.timestep()).round() as usize).max(2);
-    let mut planner = planners::by_name(&cfg.planner)?;
+    // the track config names no backend yet: the cost derivatives run on flex, as before
+    let mut planner = planners::by_name(&cfg.planner, &crate::Backend::Flex.autodiff())?;
     planner.allocate(&ep.sim, task.as_ref(), horizon);
     let hold = hold_controls(&ep.sim);
     planner.reset(horizon, Some(&hold));

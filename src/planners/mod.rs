@@ -12,6 +12,7 @@ pub mod rollout;
 pub mod sampling;
 
 use anyhow::{bail, Result};
+use burn::tensor::Device;
 use envs::tasks::Task;
 use envs::Sim;
 use serde::{Deserialize, Serialize};
@@ -77,10 +78,11 @@ pub enum PlannerConfig {
     Sampling(sampling::SamplingSettings),
 }
 
-/// Builds a planner by name from its settings.
-pub fn by_name(cfg: &PlannerConfig) -> Result<Box<dyn Planner>> {
+/// Builds a planner by name from its settings. `device` (autodiff enabled) runs the cost
+/// derivatives of the planners that need them (iLQG).
+pub fn by_name(cfg: &PlannerConfig, device: &Device) -> Result<Box<dyn Planner>> {
     Ok(match cfg {
-        PlannerConfig::Ilqg(s) => Box::new(ilqg::Ilqg::new(s.clone())?),
+        PlannerConfig::Ilqg(s) => Box::new(ilqg::Ilqg::new(s.clone(), device.clone())?),
         PlannerConfig::Sampling(s) => Box::new(sampling::Sampling::new(s.clone())?),
     })
 }

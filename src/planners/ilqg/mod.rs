@@ -51,11 +51,12 @@ pub struct Ilqg {
 }
 
 impl Ilqg {
-    /// A planner with these settings; [`Planner::allocate`] before use.
-    pub fn new(settings: IlqgSettings) -> Result<Self> {
+    /// A planner with these settings whose cost derivatives run on `device` (autodiff
+    /// enabled); [`Planner::allocate`] before use.
+    pub fn new(settings: IlqgSettings, device: Device) -> Result<Self> {
         Ok(Self {
             settings,
-            device: crate::Backend::Flex.autodiff(),
+            device,
             workers: Vec::new(),
             dims: (0, 0, 0, 0, 0),
             dt: 0.0,
