@@ -50,8 +50,6 @@ pub trait Policy: Send + Sync {
 
 /// The planner interface.
 pub trait Planner: Send {
-    /// Registry name.
-    fn name(&self) -> &'static str;
     /// Sizes every buffer once for `max_horizon` knots (one worker `Sim` per thread).
     fn allocate(&mut self, sim: &Sim, task: &dyn Task, max_horizon: usize);
     /// Zeroes the nominal plan (or fills it with `initial_action`).
@@ -64,8 +62,6 @@ pub trait Planner: Send {
     fn action_from_policy(&self, action: &mut [f64], state: Option<&[f64]>, time: f64);
     /// A snapshot of the current policy for another thread (asynchronous MPC).
     fn policy(&self) -> Box<dyn Policy>;
-    /// The nominal trajectory, for logging only.
-    fn best_trajectory(&self) -> Option<&Trajectory>;
 }
 
 /// Which planner, with its settings (run config `[planner]`).

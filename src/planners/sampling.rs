@@ -95,7 +95,6 @@ pub struct Sampling {
     state: Vec<f64>,
     nominal: SplinePolicy,
     candidates: Vec<(SplinePolicy, Trajectory)>,
-    best: Trajectory,
 }
 
 impl Sampling {
@@ -110,7 +109,6 @@ impl Sampling {
             state: Vec::new(),
             nominal: SplinePolicy::default(),
             candidates: Vec::new(),
-            best: Trajectory::default(),
         })
     }
 
@@ -125,10 +123,6 @@ impl Sampling {
 }
 
 impl Planner for Sampling {
-    fn name(&self) -> &'static str {
-        "sampling"
-    }
-
     fn allocate(&mut self, sim: &Sim, task: &dyn Task, max_horizon: usize) {
         let (nq, nv, nu, na) = sim.dims();
         let sd = 1 + nq + nv + na;
@@ -148,12 +142,10 @@ impl Planner for Sampling {
         self.candidates = (0..self.settings.num_samples)
             .map(|_| (self.nominal.clone(), traj.clone()))
             .collect();
-        self.best = traj;
     }
 
     fn reset(&mut self, _horizon: usize, initial_action: Option<&[f64]>) {
         fill_plan(&mut self.nominal.values, initial_action);
-        self.best.horizon = 0;
     }
 
     fn set_state(&mut self, state: &[f64]) {
@@ -161,7 +153,8 @@ impl Planner for Sampling {
     }
 
     fn optimize_policy(&mut self, task: &dyn Task, horizon: usize) -> Result<IterStats> {
-        check_horizon("sampling", horizon, self.best.states.len())?;
+        let allocated = self.candidates.first().map_or(0, |(_, t)| t.states.len());
+        check_horizon("sampling", horizon, allocated)?;
         let t_start = Instant::now();
         // warm start: the nominal spline re-sampled at the new knot times
         let times = self.knot_times(horizon);
@@ -221,7 +214,6 @@ impl Planner for Sampling {
             ..Default::default()
         };
         self.nominal = self.candidates[best].0.clone();
-        std::mem::swap(&mut self.best, &mut self.candidates[best].1);
         Ok(stats)
     }
 
@@ -231,9 +223,5 @@ impl Planner for Sampling {
 
     fn policy(&self) -> Box<dyn Policy> {
         Box::new(self.nominal.clone())
-    }
-
-    fn best_trajectory(&self) -> Option<&Trajectory> {
-        (self.best.horizon > 0).then_some(&self.best)
     }
 }

@@ -206,10 +206,6 @@ impl Ilqg {
 }
 
 impl Planner for Ilqg {
-    fn name(&self) -> &'static str {
-        "ilqg"
-    }
-
     fn allocate(&mut self, sim: &Sim, task: &dyn Task, max_horizon: usize) {
         let (nq, nv, nu, na) = sim.dims();
         let nr = task.residual_dim();
@@ -388,9 +384,5 @@ impl Planner for Ilqg {
                 dims: (self.dims.0, self.dims.1, self.dims.3),
             }),
         }
-    }
-
-    fn best_trajectory(&self) -> Option<&Trajectory> {
-        (self.nominal.horizon > 0).then_some(&self.nominal)
     }
 }
