@@ -188,7 +188,7 @@ def train_flop(widths):
 
 
 def gflop_per_update(name):
-    """Matrix-product FLOPs per update, as `embodied::bench::update_flop` counts them."""
+    """Matrix-product FLOPs per update, as `update_flop` (src/bin/common/bench.rs) counts them."""
     a, c = [OBS, HID, HID, 2 * ACT], [OBS + ACT, HID, HID, 1]
     pa, pc = pass_flop(a), pass_flop(c)
     critic_step = train_flop(c)

@@ -3,7 +3,6 @@
 //!
 //! # Crate map
 //! - [`bbac`]: RP-BBAC, BAC, SAC, SAC* and SAC+ICM learners (thesis §3.5, algorithms 1–3).
-//! - [`bench`]: timing helpers of the benchmark binaries.
 //! - [`bbo`]: Bayesian Bellman Operators for policy evaluation (thesis §3.4.1, §3.6.1).
 //! - [`config`]: TOML run configs with `--set` overrides and range checks.
 //! - [`device`]: the burn backend as a run-time choice.
@@ -26,7 +25,6 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 pub mod bbac;
 pub mod bbo;
-pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod device;

@@ -1,9 +1,14 @@
 //! Backend benchmark (not a test): one Adam step of a 10-256-256-1 MLP at batch 256, and the
 //! forward pass alone, on each CPU backend. Prints one JSON object per line:
 //! `{"name": "mlp_step", "backend": "flex", "value": 312.4, "unit": "steps/s"}`.
+// only the MLP-step helpers are used here
+#[allow(dead_code)]
+#[path = "common/bench.rs"]
+mod bench;
+
+use bench::{mlp_step_rate, rate};
 use burn::prelude::*;
 use clap::Parser;
-use embodied::bench::{mlp_step_rate, rate};
 use embodied::Backend;
 
 #[derive(Parser)]

@@ -3,12 +3,15 @@
 //! of a 10-256-256-1 MLP at batch 256. Prints one JSON object per line:
 //! `{"name": "sac_update", "value": U, "unit": "updates/s", "backend": "flex", ...}`, with
 //! `gflop_per_update` (the matrix products the algorithm must compute, see
-//! [`embodied::bench::update_flop`]) and `gflops` (the rate sustained), and the roofline to
+//! [`bench::update_flop`]) and `gflops` (the rate sustained), and the roofline to
 //! read them against: `{"name": "matmul_peak", "value": G, "unit": "GFLOP/s", "n": N,
 //! "threads": T}`, square matmuls on T threads at once.
+#[path = "common/bench.rs"]
+mod bench;
+
+use bench::{matmul_gflops, mlp_step_rate, mlp_train_flop, rate, update_flop};
 use clap::Parser;
 use embodied::bbac::{self, Algo, ReplayBuffer};
-use embodied::bench::{matmul_gflops, mlp_step_rate, mlp_train_flop, rate, update_flop};
 use embodied::Backend;
 use rand::{rngs::StdRng, Rng, SeedableRng};
 

@@ -1,4 +1,6 @@
 //! Timing helpers shared by the benchmark binaries (`bench_*`), which print JSON lines.
+//! Not part of the library: each of them includes this file with
+//! `#[path = "common/bench.rs"] mod bench;` (a folder without `main.rs` is no binary).
 use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
