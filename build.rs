@@ -1,4 +1,4 @@
-//! Embeds MuJoCo's library directory as an rpath so every binary and test of this crate runs without LD_LIBRARY_PATH.
+//! Embeds MuJoCo's library directory as an rpath so the binaries and tests of embodied and envs (whose Cargo.toml names this file) run without LD_LIBRARY_PATH.
 fn main() {
     println!("cargo::rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
     match std::env::var("MUJOCO_DYNAMIC_LINK_DIR") {
