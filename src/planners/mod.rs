@@ -12,6 +12,7 @@ pub mod rollout;
 pub mod sampling;
 
 use anyhow::{bail, Result};
+use burn::tensor::Device;
 use envs::tasks::Task;
 use envs::Sim;
 use serde::{Deserialize, Serialize};
@@ -49,8 +50,6 @@ pub trait Policy: Send + Sync {
 
 /// The planner interface.
 pub trait Planner: Send {
-    /// Registry name.
-    fn name(&self) -> &'static str;
     /// Sizes every buffer once for `max_horizon` knots (one worker `Sim` per thread).
     fn allocate(&mut self, sim: &Sim, task: &dyn Task, max_horizon: usize);
     /// Zeroes the nominal plan (or fills it with `initial_action`).
@@ -63,8 +62,6 @@ pub trait Planner: Send {
     fn action_from_policy(&self, action: &mut [f64], state: Option<&[f64]>, time: f64);
     /// A snapshot of the current policy for another thread (asynchronous MPC).
     fn policy(&self) -> Box<dyn Policy>;
-    /// The nominal trajectory, for logging only.
-    fn best_trajectory(&self) -> Option<&Trajectory>;
 }
 
 /// Which planner, with its settings (run config `[planner]`).
@@ -77,10 +74,11 @@ pub enum PlannerConfig {
     Sampling(sampling::SamplingSettings),
 }
 
-/// Builds a planner by name from its settings.
-pub fn by_name(cfg: &PlannerConfig) -> Result<Box<dyn Planner>> {
+/// Builds a planner by name from its settings. `device` (autodiff enabled) runs the cost
+/// derivatives of the planners that need them (iLQG).
+pub fn by_name(cfg: &PlannerConfig, device: &Device) -> Result<Box<dyn Planner>> {
     Ok(match cfg {
-        PlannerConfig::Ilqg(s) => Box::new(ilqg::Ilqg::new(s.clone())?),
+        PlannerConfig::Ilqg(s) => Box::new(ilqg::Ilqg::new(s.clone(), device.clone())?),
         PlannerConfig::Sampling(s) => Box::new(sampling::Sampling::new(s.clone())?),
     })
 }

@@ -51,11 +51,12 @@ pub struct Ilqg {
 }
 
 impl Ilqg {
-    /// A planner with these settings; [`Planner::allocate`] before use.
-    pub fn new(settings: IlqgSettings) -> Result<Self> {
+    /// A planner with these settings whose cost derivatives run on `device` (autodiff
+    /// enabled); [`Planner::allocate`] before use.
+    pub fn new(settings: IlqgSettings, device: Device) -> Result<Self> {
         Ok(Self {
             settings,
-            device: crate::Backend::Flex.autodiff(),
+            device,
             workers: Vec::new(),
             dims: (0, 0, 0, 0, 0),
             dt: 0.0,
@@ -205,10 +206,6 @@ impl Ilqg {
 }
 
 impl Planner for Ilqg {
-    fn name(&self) -> &'static str {
-        "ilqg"
-    }
-
     fn allocate(&mut self, sim: &Sim, task: &dyn Task, max_horizon: usize) {
         let (nq, nv, nu, na) = sim.dims();
         let nr = task.residual_dim();
@@ -387,9 +384,5 @@ impl Planner for Ilqg {
                 dims: (self.dims.0, self.dims.1, self.dims.3),
             }),
         }
-    }
-
-    fn best_trajectory(&self) -> Option<&Trajectory> {
-        (self.nominal.horizon > 0).then_some(&self.nominal)
     }
 }
