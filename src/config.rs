@@ -88,6 +88,13 @@ impl Checks {
                 .push((key.into(), v.to_string(), "a finite number > 0".into()));
         }
     }
+    /// Requires `v >= 0` and finite.
+    pub fn non_negative(&mut self, key: &str, v: f64) {
+        if !(v >= 0.0 && v.is_finite()) {
+            self.errors
+                .push((key.into(), v.to_string(), "a finite number >= 0".into()));
+        }
+    }
     /// Requires an integer `v >= 1`.
     pub fn at_least_one(&mut self, key: &str, v: usize) {
         if v < 1 {

@@ -156,8 +156,8 @@ pub fn start<C: Experiment>(
             bail!("--resume: {why}");
         }
         let run = Run::open_for_resume(C::NAME, args.out.as_deref())?;
-        let checkpoint = latest_checkpoint(&run.dir)?
-            .context("--resume: the run folder lost its checkpoint")?;
+        let checkpoint =
+            latest_checkpoint(&run.dir)?.context("--resume: the run folder lost its checkpoint")?;
         let cfg = crate::config::load(&run.path("config.toml"), &overrides)?.config;
         (cfg, Some((run, checkpoint)))
     } else {
@@ -294,81 +294,60 @@ pub fn save_checkpoint(
 /// [`save_parts`] and [`load_parts`] walk that list, so saving and loading cannot drift apart.
 pub struct Part<'a> {
     name: &'static str,
-    slot: Box<dyn Slot + 'a>,
+    io: Box<dyn FnMut(Io, &Path) -> Result<(), String> + Send + 'a>,
 }
 
-trait Slot {
-    fn save(&self, path: &Path) -> Result<()>;
-    fn load(&mut self, path: &Path) -> Result<()>;
-}
-
-struct ModuleSlot<'a, M>(&'a mut M);
-struct OptimizerSlot<'a>(&'a mut burn::optim::ModuleOptimizer);
-
-impl<M: burn::module::Module> Slot for ModuleSlot<'_, M> {
-    fn save(&self, path: &Path) -> Result<()> {
-        self.0
-            .clone()
-            .save_file(path)
-            .map_err(|e| anyhow::anyhow!("cannot save {}: {e:?}", path.display()))
-    }
-    fn load(&mut self, path: &Path) -> Result<()> {
-        *self.0 = self
-            .0
-            .clone()
-            .try_load_file(path)
-            .map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", path.display()))?;
-        Ok(())
-    }
-}
-
-impl Slot for OptimizerSlot<'_> {
-    fn save(&self, path: &Path) -> Result<()> {
-        self.0
-            .save(path)
-            .map_err(|e| anyhow::anyhow!("cannot save optimizer {}: {e:?}", path.display()))
-    }
-    fn load(&mut self, path: &Path) -> Result<()> {
-        *self.0 = self
-            .0
-            .clone()
-            .load(path)
-            .map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", path.display()))?;
-        Ok(())
-    }
+enum Io {
+    Save,
+    Load,
 }
 
 impl<'a> Part<'a> {
     /// A module, stored as `<name>.bpk`.
     pub fn module<M: burn::module::Module>(name: &'static str, m: &'a mut M) -> Self {
-        Self {
-            name,
-            slot: Box::new(ModuleSlot(m)),
-        }
+        Self::new(name, move |io, p| match io {
+            Io::Save => m.clone().save_file(p).map_err(debug),
+            Io::Load => m.clone().try_load_file(p).map(|v| *m = v).map_err(debug),
+        })
     }
     /// An optimizer's state, stored as `<name>.bpk`.
     pub fn optimizer(name: &'static str, o: &'a mut burn::optim::ModuleOptimizer) -> Self {
+        Self::new(name, move |io, p| match io {
+            Io::Save => o.save(p).map_err(debug),
+            Io::Load => o.clone().load(p).map(|v| *o = v).map_err(debug),
+        })
+    }
+    fn new(
+        name: &'static str,
+        io: impl FnMut(Io, &Path) -> Result<(), String> + Send + 'a,
+    ) -> Self {
         Self {
             name,
-            slot: Box::new(OptimizerSlot(o)),
+            io: Box::new(io),
         }
     }
+    fn run(&mut self, io: Io, dir: &Path) -> Result<()> {
+        let path = dir.join(format!("{}.bpk", self.name));
+        let verb = match io {
+            Io::Save => "save",
+            Io::Load => "load",
+        };
+        (self.io)(io, &path).map_err(|e| anyhow::anyhow!("cannot {verb} {}: {e}", path.display()))
+    }
+}
+
+fn debug(e: impl std::fmt::Debug) -> String {
+    format!("{e:?}")
 }
 
 /// Writes every part into `dir`.
 pub fn save_parts(parts: Vec<Part<'_>>, dir: &Path) -> Result<()> {
-    for p in &parts {
-        p.slot.save(&dir.join(format!("{}.bpk", p.name)))?;
-    }
-    Ok(())
+    parts.into_iter().try_for_each(|mut p| p.run(Io::Save, dir))
 }
 
 /// Restores every part from `dir` (what [`save_parts`] wrote).
 pub fn load_parts(parts: Vec<Part<'_>>, dir: &Path) -> Result<()> {
-    for mut p in parts {
-        p.slot.load(&dir.join(format!("{}.bpk", p.name)))?;
-    }
-    Ok(())
+    parts.into_iter().try_for_each(|mut p| p.run(Io::Load, dir))
 }
 
 /// Reads a checkpoint's `state.toml` into its typed form.
@@ -642,7 +621,10 @@ mod tests {
     ) -> models::Mlp {
         use burn::optim::GradientsParams;
         let x = (0..40).map(|i| (i as f32 * 0.37).sin()).collect();
-        let loss = model.forward(crate::tensors::matrix(x, 8, 5, device)).square().mean();
+        let loss = model
+            .forward(crate::tensors::matrix(x, 8, 5, device))
+            .square()
+            .mean();
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         optim.step(1e-2, model, grads)
     }
@@ -652,8 +634,8 @@ mod tests {
     /// moments and step count restored), on both backends.
     #[test]
     fn parts_round_trip_restores_identical_outputs_and_optimizer_state() {
-        use burn::optim::AdamConfig;
         use crate::tensors::{matrix, to_vec};
+        use burn::optim::AdamConfig;
         for backend in [crate::Backend::Flex, crate::Backend::Ndarray] {
             let device = backend.autodiff();
             device.seed(1);
@@ -689,7 +671,11 @@ mod tests {
             assert_eq!(out(&model), out(&restored), "{backend:?}: forward differs");
             model = adam_step(model, &mut optim, &device);
             restored = adam_step(restored, &mut restored_optim, &device);
-            assert_eq!(out(&model), out(&restored), "{backend:?}: next step differs");
+            assert_eq!(
+                out(&model),
+                out(&restored),
+                "{backend:?}: next step differs"
+            );
         }
         // a missing part is an error naming the file, not a panic
         let dir = tempfile::tempdir().unwrap();

@@ -53,6 +53,11 @@ pub fn viewer_executable() -> Option<PathBuf> {
     })
 }
 
+/// An 8-bit RGBA colour, unmultiplied.
+pub type Rgba = [u8; 4];
+/// A point in the 3-D scene.
+pub type Point = [f32; 3];
+
 /// An open recording.
 pub struct Viz {
     rec: rerun::RecordingStream,
@@ -136,19 +141,17 @@ impl Viz {
     pub fn boxes(
         &self,
         path: &str,
-        centers: &[[f32; 3]],
-        half_sizes: &[[f32; 3]],
+        centers: &[Point],
+        half_sizes: &[Point],
         quats_xyzw: &[[f32; 4]],
-        rgba: [u8; 4],
+        rgba: Rgba,
     ) -> Result<()> {
         let b = rerun::Boxes3D::from_centers_and_half_sizes(
             centers.iter().copied(),
             half_sizes.iter().copied(),
         )
         .with_quaternions(quats_xyzw.iter().map(|q| rerun::Quaternion::from_xyzw(*q)))
-        .with_colors([rerun::Color::from_unmultiplied_rgba(
-            rgba[0], rgba[1], rgba[2], rgba[3],
-        )])
+        .with_colors([color(rgba)])
         .with_fill_mode(rerun::FillMode::Solid);
         Ok(self.rec.log(path, &b)?)
     }
@@ -157,35 +160,25 @@ impl Viz {
     pub fn capsules(
         &self,
         path: &str,
-        from: &[[f32; 3]],
-        to: &[[f32; 3]],
+        from: &[Point],
+        to: &[Point],
         radii: &[f32],
-        rgba: [u8; 4],
+        rgba: Rgba,
     ) -> Result<()> {
         let c = rerun::Capsules3D::from_endpoints_and_radii(
             from.iter().copied(),
             to.iter().copied(),
             radii.iter().copied(),
         )
-        .with_colors([rerun::Color::from_unmultiplied_rgba(
-            rgba[0], rgba[1], rgba[2], rgba[3],
-        )]);
+        .with_colors([color(rgba)]);
         Ok(self.rec.log(path, &c)?)
     }
 
     /// Spheres (drawn as points with radii).
-    pub fn spheres(
-        &self,
-        path: &str,
-        centers: &[[f32; 3]],
-        radius: f32,
-        rgba: [u8; 4],
-    ) -> Result<()> {
+    pub fn spheres(&self, path: &str, centers: &[Point], radius: f32, rgba: Rgba) -> Result<()> {
         let p = rerun::Points3D::new(centers.iter().copied())
             .with_radii([radius])
-            .with_colors([rerun::Color::from_unmultiplied_rgba(
-                rgba[0], rgba[1], rgba[2], rgba[3],
-            )]);
+            .with_colors([color(rgba)]);
         Ok(self.rec.log(path, &p)?)
     }
 
@@ -193,13 +186,11 @@ impl Viz {
     pub fn line_strip(
         &self,
         path: &str,
-        points: &[[f32; 3]],
-        rgba: [u8; 4],
+        points: &[Point],
+        rgba: Rgba,
         static_: bool,
     ) -> Result<()> {
-        let l = rerun::LineStrips3D::new([points.to_vec()]).with_colors([
-            rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3]),
-        ]);
+        let l = rerun::LineStrips3D::new([points.to_vec()]).with_colors([color(rgba)]);
         if static_ {
             Ok(self.rec.log_static(path, &l)?)
         } else {
@@ -223,6 +214,11 @@ impl Viz {
             .map_err(|e| anyhow::anyhow!("cannot flush {}: {e}", self.rrd.display()))?;
         Ok(self.rrd)
     }
+}
+
+/// An 8-bit RGBA colour.
+fn color(rgba: [u8; 4]) -> rerun::Color {
+    rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3])
 }
 
 /// Viridis RGB bytes of a grid, scaled to its own min..max (non-finite cells black).
@@ -321,9 +317,9 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: [u8; 4]) -> Resul
         viz.capsules(&format!("{path}/capsules"), &cf, &ct, &cr, rgba)?;
     }
     if !sc.is_empty() {
-        let pts = rerun::Points3D::new(sc).with_radii(sr).with_colors([
-            rerun::Color::from_unmultiplied_rgba(rgba[0], rgba[1], rgba[2], rgba[3]),
-        ]);
+        let pts = rerun::Points3D::new(sc)
+            .with_radii(sr)
+            .with_colors([color(rgba)]);
         viz.rec().log(format!("{path}/spheres"), &pts)?;
     }
     if !bc.is_empty() {

@@ -123,8 +123,13 @@ fn bbac_resume_after_sigkill_is_exact() {
     let part = dir.path().join("part");
     let mut args = tiny_args(&part, "rpbbac");
     args.extend(
-        ["--set", "train.checkpoint_every=50", "--set", "train.total_steps=100000"]
-            .map(String::from),
+        [
+            "--set",
+            "train.checkpoint_every=50",
+            "--set",
+            "train.total_steps=100000",
+        ]
+        .map(String::from),
     );
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_bbac"))
         .args(&args)
@@ -151,8 +156,13 @@ fn bbac_resume_after_sigkill_is_exact() {
     // resume to the full run's 300 steps, then stop as the full run did at its end
     let mut args = tiny_args(&part, "rpbbac");
     args.extend(
-        ["--set", "train.checkpoint_every=50", "--set", "train.total_steps=100000"]
-            .map(String::from),
+        [
+            "--set",
+            "train.checkpoint_every=50",
+            "--set",
+            "train.total_steps=100000",
+        ]
+        .map(String::from),
     );
     args.extend(["--resume", "--stop-after", "300"].map(String::from));
     let args: Vec<&str> = args.iter().map(String::as_str).collect();

@@ -104,16 +104,25 @@ fn track_site_maps_are_validated_however_they_arrive() {
         std::fs::write(&map, body).unwrap();
         let (code, t) = track(&["--site-map", map.to_str().unwrap()]);
         assert_eq!(code, 2, "{name}: {t}");
-        assert!(t.contains("site_map") && t.contains("at least two"), "{name}: {t}");
+        assert!(
+            t.contains("site_map") && t.contains("at least two"),
+            "{name}: {t}"
+        );
         let (code, t) = track(&["--set", &format!("site_map={{ {} }}", body.trim())]);
         assert_eq!(code, 2, "{name} via --set: {t}");
-        assert!(t.contains("site_map") && t.contains("at least two"), "{name}: {t}");
+        assert!(
+            t.contains("site_map") && t.contains("at least two"),
+            "{name}: {t}"
+        );
     }
     let map = dir.path().join("bad.toml");
     std::fs::write(&map, "pelvis = 3\nhead = \"tracking[head]\"\n").unwrap();
     let (code, t) = track(&["--site-map", map.to_str().unwrap()]);
     assert_eq!(code, 2, "{t}");
-    assert!(t.contains("bad.toml") && t.contains("pelvis") && t.contains("site name"), "{t}");
+    assert!(
+        t.contains("bad.toml") && t.contains("pelvis") && t.contains("site name"),
+        "{t}"
+    );
     let (code, t) = track(&["--seconds=-1"]);
     assert_eq!(code, 2, "{t}");
     assert!(t.contains("seconds") && t.contains(">= 0"), "{t}");

@@ -197,7 +197,11 @@ fn async_mode_and_a_custom_site_map_run() {
     assert!(w["frames"].as_u64().unwrap() >= 17, "{w}");
     assert!(w["mpjpe_g"].as_f64().unwrap() < 0.15, "{w}");
     // a site map naming a site the model lacks is a clear error
-    std::fs::write(&map, "pelvis = \"no_such_site\"\nhead = \"tracking[head]\"\n").unwrap();
+    std::fs::write(
+        &map,
+        "pelvis = \"no_such_site\"\nhead = \"tracking[head]\"\n",
+    )
+    .unwrap();
     let o = run(
         env!("CARGO_BIN_EXE_track"),
         &[

@@ -371,41 +371,21 @@ mod tests {
     #[test]
     fn rejects_malformed_files_with_the_reason() {
         let p = Path::new("clip.xml");
-        let e = Motion::from_keyframe_xml(
-            &format!("<mujoco><keyframe>{}</keyframe></mujoco>", key("a_1", 47)),
-            p,
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(
-            e.contains("clip.xml") && e.contains("47 numbers, expected 48"),
-            "{e}"
-        );
-        let e = Motion::from_keyframe_xml(
-            "<mujoco><keyframe><key name=\"a_1\" qpos=\"1\"/></keyframe></mujoco>",
-            p,
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(e.contains("no `mpos` attribute"), "{e}");
-        let e = Motion::from_keyframe_xml("<mujoco><worldbody/></mujoco>", p)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("no <keyframe>"), "{e}");
-        let e = Motion::from_keyframe_xml("<mujoco><keyframe>", p)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("not valid XML"), "{e}");
-        let e = Motion::from_keyframe_xml(
-            &format!(
-                "<mujoco><keyframe>{}</keyframe></mujoco>",
-                key("a_1", 48).replace("0.1 ", "x ")
+        let err = |xml: &str| Motion::from_keyframe_xml(xml, p).unwrap_err().to_string();
+        let keys = |k: String| format!("<mujoco><keyframe>{k}</keyframe></mujoco>");
+        for (xml, reason) in [
+            (keys(key("a_1", 47)), "47 numbers, expected 48"),
+            (
+                keys("<key name=\"a_1\" qpos=\"1\"/>".into()),
+                "no `mpos` attribute",
             ),
-            p,
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(e.contains("non-number `x`"), "{e}");
+            ("<mujoco><worldbody/></mujoco>".into(), "no <keyframe>"),
+            ("<mujoco><keyframe>".into(), "not valid XML"),
+            (keys(key("a_1", 48).replace("0.1 ", "x ")), "non-number `x`"),
+        ] {
+            let e = err(&xml);
+            assert!(e.contains("clip.xml") && e.contains(reason), "{e}");
+        }
     }
 
     #[test]
@@ -418,17 +398,16 @@ mod tests {
             (10.0, 2, vec!["a".to_string(), "b".to_string()])
         );
         assert_eq!(m.at(0.05)[1], [1.5, 1.0, 1.0]);
-        let e = Motion::from_csv("frame,site,x,y\n", p)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("expected `frame,site,x,y,z`"), "{e}");
-        let e = Motion::from_csv("frame,site,x,y,z\n0,a,0,0,0\n0,b,1,1,1\n1,a,1,0,0\n", p)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("must list the sites"), "{e}");
-        let e = Motion::from_csv("frame,site,x,y,z\n0,a,0,nan,0\n", p)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("not a finite number"), "{e}");
+        for (csv, reason) in [
+            ("frame,site,x,y\n", "expected `frame,site,x,y,z`"),
+            (
+                "frame,site,x,y,z\n0,a,0,0,0\n0,b,1,1,1\n1,a,1,0,0\n",
+                "must list the sites",
+            ),
+            ("frame,site,x,y,z\n0,a,0,nan,0\n", "not a finite number"),
+        ] {
+            let e = Motion::from_csv(csv, p).unwrap_err().to_string();
+            assert!(e.contains(reason), "{e}");
+        }
     }
 }

@@ -176,13 +176,7 @@ impl Sim {
     pub fn set_state(&mut self, state: &[f64]) {
         let (nq, nv, _, na) = self.dims();
         assert_eq!(state.len(), 1 + nq + nv + na, "state length");
-        // SAFETY-free path: the wrapper's slices are exactly nq/nv/na long.
-        self.data.set_time(state[0]);
-        self.data.qpos_mut().copy_from_slice(&state[1..1 + nq]);
-        self.data
-            .qvel_mut()
-            .copy_from_slice(&state[1 + nq..1 + nq + nv]);
-        self.data.act_mut().copy_from_slice(&state[1 + nq + nv..]);
+        self.load_state(state);
         self.data.forward();
     }
 
@@ -199,6 +193,7 @@ impl Sim {
     /// right after).
     pub fn load_state(&mut self, state: &[f64]) {
         let (nq, nv, _, _) = self.dims();
+        // the wrapper's slices are exactly nq/nv/na long
         self.data.set_time(state[0]);
         self.data.qpos_mut().copy_from_slice(&state[1..1 + nq]);
         self.data

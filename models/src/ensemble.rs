@@ -2,27 +2,21 @@
 //! matmuls, so L critics cost a few large tensor ops instead of L small ones (the RP-BBAC
 //! ensemble of thesis algorithm 1).
 use burn::module::Param;
-use burn::nn::activation::{Activation, ActivationConfig};
+use burn::nn::activation::Activation;
 use burn::nn::Initializer;
 use burn::prelude::*;
 
 use crate::mlp::{chain, layer_shapes};
+use crate::MlpConfig;
 
-/// Configuration of an [`EnsembleMlp`].
+/// Configuration of an [`EnsembleMlp`]: `members` independent networks of one [`MlpConfig`]
+/// (made by [`MlpConfig::ensemble`]).
 #[derive(Config, Debug)]
 pub struct EnsembleMlpConfig {
     /// Ensemble members `L`.
     pub members: usize,
-    /// Input features.
-    pub d_in: usize,
-    /// Output features.
-    pub d_out: usize,
-    /// Hidden widths (table A.6: `[256, 256]`).
-    #[config(default = "vec![256, 256]")]
-    pub hidden: Vec<usize>,
-    /// Activation between layers.
-    #[config(default = "ActivationConfig::Relu")]
-    pub activation: ActivationConfig,
+    /// Every member's shape.
+    pub mlp: MlpConfig,
 }
 
 /// `L` linear layers stored as one `[L, d_in, d_out]` weight and one `[L, 1, d_out]` bias.
@@ -72,13 +66,14 @@ pub struct EnsembleMlp {
 impl EnsembleMlpConfig {
     /// Builds the ensemble on `device`.
     pub fn init(&self, device: &Device) -> EnsembleMlp {
-        let layers = layer_shapes(self.d_in, &self.hidden, self.d_out)
+        let m = &self.mlp;
+        let layers = layer_shapes(m.d_in, &m.hidden, m.d_out)
             .into_iter()
             .map(|(i, o)| EnsembleLinear::new(self.members, i, o, device))
             .collect();
         EnsembleMlp {
             layers,
-            activation: self.activation.init(device),
+            activation: m.activation.init(device),
         }
     }
 }
@@ -136,8 +131,9 @@ mod tests {
         let d = test_device();
         d.seed(5);
         let (l, b) = (4, 7);
-        let ens = EnsembleMlpConfig::new(l, 3, 2)
+        let ens = MlpConfig::new(3, 2)
             .with_hidden(vec![8, 6])
+            .ensemble(l)
             .init(&d);
         let x = Tensor::<3>::random([l, b, 3], burn::tensor::Distribution::Normal(0.0, 1.0), &d);
         let y = ens.forward(x.clone());
@@ -179,8 +175,9 @@ mod tests {
     #[test]
     fn shared_input_broadcasts_to_every_member() {
         let d = test_device();
-        let ens = EnsembleMlpConfig::new(3, 2, 1)
+        let ens = MlpConfig::new(2, 1)
             .with_hidden(vec![4])
+            .ensemble(3)
             .init(&d);
         let x = Tensor::<2>::from_floats([[0.1, 0.2], [0.3, -0.4]], &d);
         let a = ens.forward_shared(x.clone());

@@ -26,6 +26,11 @@ pub struct Mlp {
 }
 
 impl MlpConfig {
+    /// `members` independent networks of this shape, batched.
+    pub fn ensemble(self, members: usize) -> crate::EnsembleMlpConfig {
+        crate::EnsembleMlpConfig::new(members, self)
+    }
+
     /// Builds the network on `device` (burn's default Kaiming-uniform weights).
     pub fn init(&self, device: &Device) -> Mlp {
         let layers = layer_shapes(self.d_in, &self.hidden, self.d_out)

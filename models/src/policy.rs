@@ -4,7 +4,7 @@
 use burn::nn::activation::ActivationConfig;
 use burn::prelude::*;
 
-use crate::{EnsembleMlp, EnsembleMlpConfig, Mlp, MlpConfig, TanhGaussian};
+use crate::{EnsembleMlp, Mlp, MlpConfig, TanhGaussian};
 
 /// Configuration of a [`GaussianActor`].
 #[derive(Config, Debug)]
@@ -36,10 +36,7 @@ pub struct GaussianActor {
 impl GaussianActorConfig {
     /// Builds the actor on `device`.
     pub fn init(&self, device: &Device) -> GaussianActor {
-        let trunk = MlpConfig::new(self.obs_dim, 2 * self.act_dim)
-            .with_hidden(self.hidden.clone())
-            .with_activation(ActivationConfig::Relu)
-            .init(device);
+        let trunk = self.trunk().init(device);
         GaussianActor {
             trunk,
             act_dim: self.act_dim,
@@ -95,12 +92,16 @@ pub struct EnsembleGaussianActor {
 }
 
 impl GaussianActorConfig {
-    /// `members` independent actors of this configuration, batched.
-    pub fn init_ensemble(&self, members: usize, device: &Device) -> EnsembleGaussianActor {
-        let trunk = EnsembleMlpConfig::new(members, self.obs_dim, 2 * self.act_dim)
+    /// The trunk: observations to the mean and raw log-std of every action dimension.
+    fn trunk(&self) -> MlpConfig {
+        MlpConfig::new(self.obs_dim, 2 * self.act_dim)
             .with_hidden(self.hidden.clone())
             .with_activation(ActivationConfig::Relu)
-            .init(device);
+    }
+
+    /// `members` independent actors of this configuration, batched.
+    pub fn init_ensemble(&self, members: usize, device: &Device) -> EnsembleGaussianActor {
+        let trunk = self.trunk().ensemble(members).init(device);
         EnsembleGaussianActor {
             trunk,
             act_dim: self.act_dim,
@@ -117,14 +118,7 @@ impl EnsembleGaussianActor {
     /// # Shapes
     /// - `obs`: `[batch, obs_dim]` -> distribution over `[members·batch, act_dim]`
     pub fn forward_shared(&self, obs: Tensor<2>) -> TanhGaussian {
-        let out = self.trunk.forward_shared(obs);
-        let [l, b, d] = out.dims();
-        head(
-            out.reshape([l * b, d]),
-            self.act_dim,
-            self.log_std_min,
-            self.log_std_max,
-        )
+        self.member_major_head(self.trunk.forward_shared(obs))
     }
 
     /// Every member on its own observations.
@@ -132,7 +126,12 @@ impl EnsembleGaussianActor {
     /// # Shapes
     /// - `obs`: `[members, batch, obs_dim]` -> distribution over `[members·batch, act_dim]`
     pub fn forward(&self, obs: Tensor<3>) -> TanhGaussian {
-        let out = self.trunk.forward(obs);
+        self.member_major_head(self.trunk.forward(obs))
+    }
+
+    /// The trunk's `[members, batch, 2·act_dim]` output as one distribution over
+    /// `[members·batch, act_dim]`.
+    fn member_major_head(&self, out: Tensor<3>) -> TanhGaussian {
         let [l, b, d] = out.dims();
         head(
             out.reshape([l * b, d]),

@@ -73,7 +73,11 @@ pub fn regularised_policy_loss(penalty: Tensor<2>, q: Tensor<2>) -> Tensor<1> {
 
 /// SAC's temperature loss `−log α · mean(log π(a|s) + H̄)` (Haarnoja et al. 2018b, eq. 18):
 /// α grows while the policy's entropy is below the target H̄. `log_prob` enters as a constant.
-pub fn temperature_loss(log_alpha: Tensor<1>, log_prob: Tensor<2>, target_entropy: f64) -> Tensor<1> {
+pub fn temperature_loss(
+    log_alpha: Tensor<1>,
+    log_prob: Tensor<2>,
+    target_entropy: f64,
+) -> Tensor<1> {
     let gap = log_prob.inner().add_scalar(target_entropy).mean();
     -(log_alpha * gap)
 }
@@ -99,7 +103,10 @@ mod tests {
         // mean over B of −(sum over members) = −(1 + 2 + 0.5 − 1)/2 = −1.25
         let l = to_vec(exploration_actors_loss(q.clone()));
         assert!((l[0] + 1.25).abs() < 1e-6, "{l:?}");
-        let (r, nd) = (matrix(vec![1.0, -1.0], 2, 1, &d), matrix(vec![1.0, 0.0], 2, 1, &d));
+        let (r, nd) = (
+            matrix(vec![1.0, -1.0], 2, 1, &d),
+            matrix(vec![1.0, 0.0], 2, 1, &d),
+        );
         // 1 + 0.5·(2 − 0.1·(−3)) = 2.15; terminal: −1
         let y = to_vec(soft_bellman_target(
             r.clone(),
@@ -109,10 +116,16 @@ mod tests {
             0.1,
             0.5,
         ));
-        assert!((y[0] - 2.15).abs() < 1e-6 && (y[1] + 1.0).abs() < 1e-6, "{y:?}");
+        assert!(
+            (y[0] - 2.15).abs() < 1e-6 && (y[1] + 1.0).abs() < 1e-6,
+            "{y:?}"
+        );
         // member 1, sample 0: 1 + 0.5 · 0.5
         let y = to_vec(bootstrap_target(r, nd, q, 0.5));
-        assert!((y[2] - 1.25).abs() < 1e-6 && (y[3] + 1.0).abs() < 1e-6, "{y:?}");
+        assert!(
+            (y[2] - 1.25).abs() < 1e-6 && (y[3] + 1.0).abs() < 1e-6,
+            "{y:?}"
+        );
         let l = to_vec(regularised_policy_loss(
             matrix(vec![0.5, 1.5], 2, 1, &d),
             matrix(vec![2.0, 1.0], 2, 1, &d),

@@ -154,6 +154,9 @@ impl UpdateStats {
     }
 }
 
+/// One vector per critic member.
+pub type PerMember = Vec<Vec<f32>>;
+
 /// The interface the training loop drives; every algorithm of this module implements it.
 pub trait Learner {
     /// Called at every episode start; returns the ensemble member that drives the episode
@@ -167,15 +170,9 @@ pub trait Learner {
     fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats;
     /// Each critic's `E_a[Q(s, a)]` at `states` (`[n, obs_dim]` row-major), with `samples`
     /// actions per state from the policy that acts on that critic: `[members][n]`.
-    fn value_maps(
-        &self,
-        states: &[f32],
-        n: usize,
-        samples: usize,
-        rng: &mut StdRng,
-    ) -> Vec<Vec<f32>>;
+    fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> PerMember;
     /// Each critic's `Q(s, a)` at given pairs: `[members][n]` (ensemble disagreement).
-    fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> Vec<Vec<f32>>;
+    fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> PerMember;
     /// Every module and optimizer state, by name: what a checkpoint holds.
     fn parts(&mut self) -> Vec<Part<'_>>;
     /// Writes every part into `dir`.
@@ -225,6 +222,16 @@ pub fn ensemble_q_values(
         crate::tensors::matrix(actions.to_vec(), n, act_dim, plain),
     );
     per_member(critic.valid().forward_shared(x))
+}
+
+/// One observation as a `[1, obs_dim]` batch on `device`.
+pub fn single(obs: &[f32], device: &Device) -> Tensor<2> {
+    crate::tensors::matrix(obs.to_vec(), 1, obs.len(), device)
+}
+
+/// The deterministic action `tanh(μ(s))` of `actor` at one observation (test time).
+pub fn greedy_action(actor: &models::GaussianActor, obs: &[f32], plain: &Device) -> Vec<f32> {
+    crate::tensors::to_vec(actor.valid().forward(single(obs, plain)).mode())
 }
 
 /// Unit-normal noise `[rows, cols]` from the learner's RNG (reparameterised sampling stays a
@@ -278,7 +285,10 @@ pub fn two_thread_update<T: Send, C: Send, A>(
     std::thread::scope(|scope| {
         let critic = scope.spawn(move || critic_side(TakeTargets(rx)));
         let actor = actor_side(SendTargets(tx));
-        (critic.join().expect("the critic update thread panicked"), actor)
+        (
+            critic.join().expect("the critic update thread panicked"),
+            actor,
+        )
     })
 }
 
@@ -298,7 +308,9 @@ impl<T> SendTargets<T> {
 impl<T> TakeTargets<T> {
     /// Waits for the target actions.
     pub fn take(self) -> T {
-        self.0.recv().expect("the actor side sends the target actions")
+        self.0
+            .recv()
+            .expect("the actor side sends the target actions")
     }
 }
 

@@ -173,7 +173,15 @@ mod tests {
         let alpha = temperature.alpha();
         let mut opt_t = adam();
         let mut entropy = Entropy::new(&mut temperature, &mut opt_t, -1.0);
-        let v1 = regularised_policy_step(&mut p1, &mut o1, lr, obs.clone(), eps.clone(), &mut entropy, q);
+        let v1 = regularised_policy_step(
+            &mut p1,
+            &mut o1,
+            lr,
+            obs.clone(),
+            eps.clone(),
+            &mut entropy,
+            q,
+        );
         let mut kl = KlToPrior {
             alpha,
             log_prior: |o: &Tensor<2>, _a: &Tensor<2>| {

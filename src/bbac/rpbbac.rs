@@ -35,9 +35,7 @@ use anyhow::Result;
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use models::{
-    EnsembleGaussianActor, EnsembleMlp, EnsembleMlpConfig, GaussianActor, GaussianActorConfig,
-};
+use models::{EnsembleGaussianActor, EnsembleMlp, GaussianActor, GaussianActorConfig, MlpConfig};
 use rand::rngs::StdRng;
 use rand::Rng;
 
@@ -45,16 +43,15 @@ use super::losses::{anchored_critic_loss, bootstrap_target, exploration_actors_l
 use super::params::{flat_params, force_init, polyak, sq_distance};
 use super::policy_step::{regularised_policy_step, Entropy, Temperature};
 use super::{
-    adam, by_member, critic_input, ensemble_q_values, normal, per_member, repeat_rows,
-    two_thread_update, AgentConfig, Batch, Learner, UpdateStats,
+    adam, by_member, critic_input, ensemble_q_values, greedy_action, normal, per_member,
+    repeat_rows, single, two_thread_update, AgentConfig, Batch, Learner, PerMember, UpdateStats,
 };
 use crate::run::{load_parts, Part};
-use crate::tensors::{matrix, scalar, to_vec};
+use crate::tensors::{scalar, to_vec};
 
 /// RP-BBAC (`with_target`) or BAC learner.
 pub struct Rpbbac {
     cfg: AgentConfig,
-    obs_dim: usize,
     act_dim: usize,
     with_target: bool,
     device: Device,
@@ -85,8 +82,9 @@ impl Rpbbac {
     ) -> Self {
         let plain = device.clone().without_autodiff();
         let l = cfg.ensemble;
-        let critic = EnsembleMlpConfig::new(l, obs_dim + act_dim, 1)
+        let critic = MlpConfig::new(obs_dim + act_dim, 1)
             .with_hidden(cfg.hidden.clone())
+            .ensemble(l)
             .init(device)
             .scale_output(cfg.prior_scale);
         let anchor_module = critic.valid();
@@ -107,7 +105,6 @@ impl Rpbbac {
             opt_behaviour: adam(cfg),
             opt_temperature: adam(cfg),
             cfg: cfg.clone(),
-            obs_dim,
             act_dim,
             with_target,
             device: device.clone(),
@@ -200,10 +197,7 @@ impl Learner for Rpbbac {
     }
 
     fn explore(&self, obs: &[f32], rng: &mut StdRng) -> Vec<f32> {
-        let dist =
-            self.actors
-                .valid()
-                .forward_shared(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain));
+        let dist = self.actors.valid().forward_shared(single(obs, &self.plain));
         let m = self.member;
         let one = models::TanhGaussian {
             mean: dist.mean.slice([m..m + 1, 0..self.act_dim]),
@@ -213,12 +207,7 @@ impl Learner for Rpbbac {
     }
 
     fn act_greedy(&self, obs: &[f32]) -> Vec<f32> {
-        to_vec(
-            self.behaviour
-                .valid()
-                .forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain))
-                .mode(),
-        )
+        greedy_action(&self.behaviour, obs, &self.plain)
     }
 
     fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats {
@@ -315,13 +304,7 @@ impl Learner for Rpbbac {
         }
     }
 
-    fn value_maps(
-        &self,
-        states: &[f32],
-        n: usize,
-        samples: usize,
-        rng: &mut StdRng,
-    ) -> Vec<Vec<f32>> {
+    fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> PerMember {
         let l = self.cfg.ensemble;
         let obs = repeat_rows(states, n, samples, &self.plain);
         let (a, _) = self
@@ -338,7 +321,7 @@ impl Learner for Rpbbac {
         per_member(q)
     }
 
-    fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> Vec<Vec<f32>> {
+    fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> PerMember {
         ensemble_q_values(&self.critic, states, actions, n, &self.plain)
     }
 

@@ -12,7 +12,7 @@
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use models::{EnsembleMlp, EnsembleMlpConfig, GaussianActor, GaussianActorConfig};
+use models::{EnsembleMlp, GaussianActor, GaussianActorConfig, MlpConfig};
 use rand::rngs::StdRng;
 
 use super::icm::Icm;
@@ -20,16 +20,15 @@ use super::losses::{ensemble_bellman_loss, soft_bellman_target};
 use super::params::{force_init, polyak};
 use super::policy_step::{regularised_policy_step, Entropy, Temperature};
 use super::{
-    adam, critic_input, ensemble_q_values, normal, per_member, repeat_rows, two_thread_update,
-    AgentConfig, Algo, Batch, Learner, TakeTargets, UpdateStats,
+    adam, critic_input, ensemble_q_values, greedy_action, normal, per_member, repeat_rows, single,
+    two_thread_update, AgentConfig, Algo, Batch, Learner, PerMember, TakeTargets, UpdateStats,
 };
 use crate::run::Part;
-use crate::tensors::{matrix, scalar, to_vec};
+use crate::tensors::{scalar, to_vec};
 
 /// SAC, SAC* or SAC+ICM.
 pub struct Sac {
     cfg: AgentConfig,
-    obs_dim: usize,
     act_dim: usize,
     device: Device,
     plain: Device,
@@ -54,8 +53,9 @@ impl Sac {
         device: &Device,
     ) -> Self {
         let n_q = if algo == Algo::SacStar { 1 } else { 2 };
-        let critic = EnsembleMlpConfig::new(n_q, obs_dim + act_dim, 1)
+        let critic = MlpConfig::new(obs_dim + act_dim, 1)
             .with_hidden(cfg.hidden.clone())
+            .ensemble(n_q)
             .init(device);
         let actor = GaussianActorConfig::new(obs_dim, act_dim)
             .with_hidden(cfg.hidden.clone())
@@ -75,7 +75,6 @@ impl Sac {
             opt_temperature: adam(cfg),
             opt_icm: adam(cfg),
             cfg: cfg.clone(),
-            obs_dim,
             act_dim,
             device: device.clone(),
             plain: device.clone().without_autodiff(),
@@ -108,31 +107,23 @@ impl CriticStep<'_> {
         alpha: f64,
         targets: TakeTargets<(Tensor<2>, Tensor<2>)>,
     ) -> (f64, f64, f64) {
-        let Self {
-            cfg,
-            critic,
-            target,
-            icm,
-            opt_critic,
-            opt_icm,
-        } = self;
+        let cfg = self.cfg;
         let b = batch.obs.dims()[0];
         let mut reward = batch.reward.clone().inner();
         let (mut icm_loss, mut intrinsic) = (None, f64::NAN);
-        if let Some(icm) = &*icm {
-            let (loss, r_int) = icm.loss(
-                batch.obs.clone(),
-                batch.act.clone(),
-                batch.next_obs.clone(),
-            );
+        if let Some(icm) = &*self.icm {
+            let (loss, r_int) =
+                icm.loss(batch.obs.clone(), batch.act.clone(), batch.next_obs.clone());
             intrinsic = scalar(r_int.clone().mean());
             reward = reward + r_int;
             icm_loss = Some(loss);
         }
-        let q = critic.forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
+        let q = self
+            .critic
+            .forward_shared(critic_input(batch.obs.clone(), batch.act.clone()));
         let (a2, logp2) = targets.take();
         let next = batch.next_obs.clone().inner();
-        let q_next = min_q(target.forward_shared(critic_input(next, a2)));
+        let q_next = min_q(self.target.forward_shared(critic_input(next, a2)));
         let not_done = batch.not_done.clone().inner();
         let y = soft_bellman_target(reward, not_done, q_next, logp2, alpha, cfg.gamma);
         let critic_loss = ensemble_bellman_loss(q.clone(), y.reshape([1, b, 1]));
@@ -147,13 +138,13 @@ impl CriticStep<'_> {
             None => critic_loss,
         };
         let mut grads = total.backward();
-        let g = GradientsParams::from_module(&mut grads, &*critic);
-        *critic = opt_critic.step(cfg.lr, critic.clone(), g);
-        if let Some(m) = icm.take() {
+        let g = GradientsParams::from_module(&mut grads, &*self.critic);
+        *self.critic = self.opt_critic.step(cfg.lr, self.critic.clone(), g);
+        if let Some(m) = self.icm.take() {
             let g = GradientsParams::from_module(&mut grads, &m);
-            *icm = Some(opt_icm.step(cfg.lr, m, g));
+            *self.icm = Some(self.opt_icm.step(cfg.lr, m, g));
         }
-        *target = polyak(target.clone(), critic, cfg.tau);
+        *self.target = polyak(self.target.clone(), self.critic, cfg.tau);
         stats
     }
 }
@@ -164,20 +155,12 @@ impl Learner for Sac {
     }
 
     fn explore(&self, obs: &[f32], rng: &mut StdRng) -> Vec<f32> {
-        let dist = self
-            .actor
-            .valid()
-            .forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain));
+        let dist = self.actor.valid().forward(single(obs, &self.plain));
         to_vec(dist.rsample(normal(rng, 1, self.act_dim, &self.plain)).0)
     }
 
     fn act_greedy(&self, obs: &[f32]) -> Vec<f32> {
-        to_vec(
-            self.actor
-                .valid()
-                .forward(matrix(obs.to_vec(), 1, self.obs_dim, &self.plain))
-                .mode(),
-        )
+        greedy_action(&self.actor, obs, &self.plain)
     }
 
     fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats {
@@ -233,13 +216,7 @@ impl Learner for Sac {
         }
     }
 
-    fn value_maps(
-        &self,
-        states: &[f32],
-        n: usize,
-        samples: usize,
-        rng: &mut StdRng,
-    ) -> Vec<Vec<f32>> {
+    fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> PerMember {
         let obs = repeat_rows(states, n, samples, &self.plain);
         let (a, _) = self.actor.valid().forward(obs.clone()).rsample(normal(
             rng,
@@ -252,7 +229,7 @@ impl Learner for Sac {
         per_member(q.reshape([l, n, samples]).mean_dim(2))
     }
 
-    fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> Vec<Vec<f32>> {
+    fn q_values(&self, states: &[f32], actions: &[f32], n: usize) -> PerMember {
         ensemble_q_values(&self.critic, states, actions, n, &self.plain)
     }
 

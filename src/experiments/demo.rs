@@ -93,13 +93,7 @@ impl Validate for DemoConfig {
             );
             c.at_least_one("draw_every", self.rollout.draw_every);
             c.section("cartpole", |c| {
-                c.require(
-                    self.rollout.cartpole.init_noise >= 0.0
-                        && self.rollout.cartpole.init_noise.is_finite(),
-                    "init_noise",
-                    self.rollout.cartpole.init_noise,
-                    "a finite number >= 0",
-                );
+                c.non_negative("init_noise", self.rollout.cartpole.init_noise);
                 c.range(
                     "max_episode_steps",
                     self.rollout.cartpole.max_episode_steps,
@@ -205,8 +199,12 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     } else {
         let text = std::fs::read_to_string(&rollouts_file)
             .with_context(|| format!("--resume: cannot read {}", rollouts_file.display()))?;
-        serde_json::from_str(&text)
-            .with_context(|| format!("--resume: {} is not the demo's rollouts", rollouts_file.display()))?
+        serde_json::from_str(&text).with_context(|| {
+            format!(
+                "--resume: {} is not the demo's rollouts",
+                rollouts_file.display()
+            )
+        })?
     };
 
     let fit = fit_dynamics(&cfg, &run, resume_from.as_deref(), &viz, args.stop_after)?;
@@ -341,14 +339,12 @@ fn cartpole_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<CartpoleRollout> {
     println!(
         "cart-pole: return {ret:.3} over {steps} steps, upright (cos θ > 0.95) for {upright} steps"
     );
-    Ok(
-        CartpoleRollout {
-            return_: ret,
-            steps,
-            upright_steps: upright,
-            max_cos_theta: max_cos,
-        },
-    )
+    Ok(CartpoleRollout {
+        return_: ret,
+        steps,
+        upright_steps: upright,
+        max_cos_theta: max_cos,
+    })
 }
 
 fn hill_height(x: f32) -> f32 {
@@ -443,7 +439,10 @@ fn dataset(seed: u64, n: usize) -> (Vec<f32>, Vec<f32>) {
 
 /// What a checkpoint of the fit holds: the model and Adam's moments.
 fn parts<'a>(model: &'a mut Mlp, optim: &'a mut ModuleOptimizer) -> Vec<Part<'a>> {
-    vec![Part::module("model", model), Part::optimizer("optim", optim)]
+    vec![
+        Part::module("model", model),
+        Part::optimizer("optim", optim),
+    ]
 }
 
 /// The fit's loop state at a checkpoint.

@@ -74,12 +74,7 @@ pub struct TrackConfig {
 
 impl Validate for TrackConfig {
     fn validate(&self, c: &mut Checks) {
-        c.require(
-            self.seconds >= 0.0 && self.seconds.is_finite(),
-            "seconds",
-            self.seconds,
-            "a finite number >= 0 (0 = whole clip)",
-        );
+        c.non_negative("seconds", self.seconds);
         c.range("horizon_s", self.horizon_s, 0.02, 10.0);
         c.range("iterations_per_step", self.iterations_per_step, 1, 100);
         c.range("slowdown", self.slowdown, 0.01, 1000.0);
@@ -98,7 +93,7 @@ impl Validate for TrackConfig {
                 ("ctrl", self.cost.ctrl),
                 ("act_dot", self.cost.act_dot),
             ] {
-                c.require(v >= 0.0 && v.is_finite(), k, v, "a finite weight >= 0");
+                c.non_negative(k, v);
             }
             for (k, v) in [
                 ("alpha_sites", self.cost.alpha_sites),
@@ -119,8 +114,9 @@ impl Experiment for TrackConfig {
     const NAME: &'static str = "track";
     const APP_ID: &'static str = "embodied_track";
     const DEFAULT_CONFIG: &'static str = "runs/track/default.toml";
-    const NO_RESUME: Option<&'static str> =
-        Some("tracking runs keep no checkpoints (MPC has no training state); rerun the clip instead");
+    const NO_RESUME: Option<&'static str> = Some(
+        "tracking runs keep no checkpoints (MPC has no training state); rerun the clip instead",
+    );
     /// The scene, and per-site errors, cost terms and planner timing.
     fn blueprint(&self) -> Blueprint {
         Blueprint::new(Horizontal::new([
@@ -457,8 +453,14 @@ pub fn track_clip(
         let step_cost: f64 = terms.iter().sum();
         if let Some(mt) = metrics.as_deref_mut() {
             let mut row: Vec<(&str, f64)> = vec![
-                ("eval/site_error_mean", *errors.step_mean.last().expect("pushed")),
-                ("eval/site_error_max", *errors.step_max.last().expect("pushed")),
+                (
+                    "eval/site_error_mean",
+                    *errors.step_mean.last().expect("pushed"),
+                ),
+                (
+                    "eval/site_error_max",
+                    *errors.step_max.last().expect("pushed"),
+                ),
             ];
             if let Some(it) = &last {
                 row.extend([
@@ -467,7 +469,12 @@ pub fn track_clip(
                 ]);
             }
             row.push(("cost/total", step_cost));
-            row.extend(term_names.iter().map(String::as_str).zip(terms.iter().copied()));
+            row.extend(
+                term_names
+                    .iter()
+                    .map(String::as_str)
+                    .zip(terms.iter().copied()),
+            );
             mt.row(
                 step as u64 + 1,
                 wall_offset + t_start.elapsed().as_secs_f64(),
@@ -562,20 +569,21 @@ impl TrackArgs {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("--site-map {}: cannot be read", p.display()))?;
             let expected = "`marker = \"site name\"` lines";
-            let table: toml::Table = toml::from_str(&text).map_err(|e| {
-                crate::config::ConfigError::Field {
+            let table: toml::Table =
+                toml::from_str(&text).map_err(|e| crate::config::ConfigError::Field {
                     path: p.clone(),
                     key: "(top level)".into(),
                     message: format!("expected {expected}: {}", e.to_string().trim()),
-                }
-            })?;
+                })?;
             let mut pairs = Vec::new();
             for (marker, site) in &table {
-                let site = site.as_str().ok_or_else(|| crate::config::ConfigError::Field {
-                    path: p.clone(),
-                    key: marker.clone(),
-                    message: format!("expected a site name string ({expected}), found {site}"),
-                })?;
+                let site = site
+                    .as_str()
+                    .ok_or_else(|| crate::config::ConfigError::Field {
+                        path: p.clone(),
+                        key: marker.clone(),
+                        message: format!("expected a site name string ({expected}), found {site}"),
+                    })?;
                 pairs.push(format!("{} = {}", quoted(marker), quoted(site)));
             }
             sets.push(format!("site_map={{ {} }}", pairs.join(", ")));

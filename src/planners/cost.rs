@@ -333,28 +333,24 @@ mod tests {
         let r = res(&x0, &u0);
         let g = residual_gradients(&t, &[r.clone()], &crate::Backend::Flex.autodiff()).remove(0);
         let kc = knot_cost(&t, &r, &g, &jx, &ju, nx, nu);
+        // central differences of the cost along each coordinate of `at`
         let h = 1e-5;
-        for i in 0..nx {
-            let (mut p, mut m) = (x0.clone(), x0.clone());
-            p[i] += h;
-            m[i] -= h;
-            let fd = (cost(&t, &res(&p, &u0)) - cost(&t, &res(&m, &u0))) / (2.0 * h);
-            assert!(
-                (fd - kc.lx[i]).abs() < 1e-3,
-                "lx[{i}]: fd {fd} vs {}",
-                kc.lx[i]
-            );
-        }
-        for i in 0..nu {
-            let (mut p, mut m) = (u0.clone(), u0.clone());
-            p[i] += h;
-            m[i] -= h;
-            let fd = (cost(&t, &res(&x0, &p)) - cost(&t, &res(&x0, &m))) / (2.0 * h);
-            assert!(
-                (fd - kc.lu[i]).abs() < 1e-3,
-                "lu[{i}]: fd {fd} vs {}",
-                kc.lu[i]
-            );
+        let fd = |at: &[f64], f: &dyn Fn(&[f64]) -> f64| -> Vec<f64> {
+            (0..at.len())
+                .map(|i| {
+                    let (mut p, mut m) = (at.to_vec(), at.to_vec());
+                    p[i] += h;
+                    m[i] -= h;
+                    (f(&p) - f(&m)) / (2.0 * h)
+                })
+                .collect()
+        };
+        let lx = fd(&x0, &|x| cost(&t, &res(x, &u0)));
+        let lu = fd(&u0, &|u| cost(&t, &res(&x0, u)));
+        for (name, fd, analytic) in [("lx", lx, &kc.lx), ("lu", lu, &kc.lu)] {
+            for (i, (f, a)) in fd.iter().zip(analytic.iter()).enumerate() {
+                assert!((f - a).abs() < 1e-3, "{name}[{i}]: fd {f} vs {a}");
+            }
         }
         // the residual map is linear, so the Gauss-Newton Hessian is the exact Hessian
         let e = 1e-4;

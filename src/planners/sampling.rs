@@ -47,12 +47,7 @@ impl SamplingSettings {
     pub fn validate(&self, c: &mut Checks) {
         c.range("num_samples", self.num_samples, 1, 4096);
         c.range("spline_points", self.spline_points, 2, 1024);
-        c.require(
-            self.noise_std >= 0.0 && self.noise_std.is_finite(),
-            "noise_std",
-            self.noise_std,
-            "a finite number >= 0",
-        );
+        c.non_negative("noise_std", self.noise_std);
         c.range("workers", self.workers, 0, 256);
     }
 }

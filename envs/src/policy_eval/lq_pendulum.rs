@@ -267,6 +267,23 @@ impl LqPendulum {
     }
 }
 
+/// The Riccati equation's residual at the solution, `Q + KᵀRK + γ A_Kᵀ P A_K − P`.
+#[cfg(test)]
+fn riccati_residual(s: &LqPendulum) -> nalgebra::DMatrix<f64> {
+    &s.q + s.k.transpose() * &s.r * &s.k + s.a_k.transpose() * &s.p * &s.a_k * s.gamma - &s.p
+}
+
+/// The spectral radius of the closed loop `A_K`.
+#[cfg(test)]
+fn closed_loop_radius(s: &LqPendulum) -> f64 {
+    s.a_k
+        .clone()
+        .complex_eigenvalues()
+        .iter()
+        .map(|e| e.norm())
+        .fold(0.0, f64::max)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -288,17 +305,9 @@ mod tests {
         let s = small();
         let k = s.gain(&s.p).unwrap();
         assert!((&k - &s.k).norm() < 1e-8 * s.k.norm());
-        let resid =
-            &s.q + s.k.transpose() * &s.r * &s.k + s.a_k.transpose() * &s.p * &s.a_k * s.gamma
-                - &s.p;
+        let resid = riccati_residual(&s);
         assert!(resid.norm() < 1e-8 * s.p.norm(), "{}", resid.norm());
-        let rho = s
-            .a_k
-            .clone()
-            .complex_eigenvalues()
-            .iter()
-            .map(|e| e.norm())
-            .fold(0.0, f64::max);
+        let rho = closed_loop_radius(&s);
         assert!(
             rho * s.gamma.sqrt() < 1.0,
             "closed loop spectral radius {rho}"
@@ -316,16 +325,8 @@ mod hundred_links {
     fn hundred_links_solve() {
         let t = std::time::Instant::now();
         let s = LqPendulum::new(LqPendulumConfig::default(), 0.98).unwrap();
-        let rho = s
-            .a_k
-            .clone()
-            .complex_eigenvalues()
-            .iter()
-            .map(|e| e.norm())
-            .fold(0.0, f64::max);
-        let resid =
-            &s.q + s.k.transpose() * &s.r * &s.k + s.a_k.transpose() * &s.p * &s.a_k * s.gamma
-                - &s.p;
+        let rho = closed_loop_radius(&s);
+        let resid = riccati_residual(&s);
         let mut rng = rand::SeedableRng::seed_from_u64(0);
         let set = s.eval_set(5, 1000, 10, &mut rng);
         eprintln!(

@@ -272,6 +272,17 @@ mod tests {
             r
         };
         let eps = 1e-6;
+        // central differences of the residual against one column of an analytic Jacobian
+        let agree = |rp: &[f64], rm: &[f64], analytic: &dyn Fn(usize) -> f64, of: String| {
+            for i in 0..nr {
+                let fd = (rp[i] - rm[i]) / (2.0 * eps);
+                let a = analytic(i);
+                assert!(
+                    (fd - a).abs() < 1e-5 * (1.0 + fd.abs()),
+                    "d r[{i}] / d {of}: fd {fd} vs {a}"
+                );
+            }
+        };
         let model = sim.model().clone();
         for c in 0..nx {
             let (mut sp, mut sm) = (state.clone(), state.clone());
@@ -291,14 +302,7 @@ mod tests {
                 residual_at(&mut sim, &sp, &ctrl),
                 residual_at(&mut sim, &sm, &ctrl),
             );
-            for i in 0..nr {
-                let fd = (rp[i] - rm[i]) / (2.0 * eps);
-                assert!(
-                    (fd - jx[i * nx + c]).abs() < 1e-5 * (1.0 + fd.abs()),
-                    "d r[{i}] / d x[{c}]: fd {fd} vs {}",
-                    jx[i * nx + c]
-                );
-            }
+            agree(&rp, &rm, &|i| jx[i * nx + c], format!("x[{c}]"));
         }
         for c in 0..nu {
             let (mut up, mut um) = (ctrl.clone(), ctrl.clone());
@@ -308,14 +312,7 @@ mod tests {
                 residual_at(&mut sim, &state, &up),
                 residual_at(&mut sim, &state, &um),
             );
-            for i in 0..nr {
-                let fd = (rp[i] - rm[i]) / (2.0 * eps);
-                assert!(
-                    (fd - ju[i * nu + c]).abs() < 1e-5 * (1.0 + fd.abs()),
-                    "d r[{i}] / d u[{c}]: fd {fd} vs {}",
-                    ju[i * nu + c]
-                );
-            }
+            agree(&rp, &rm, &|i| ju[i * nu + c], format!("u[{c}]"));
         }
     }
 }

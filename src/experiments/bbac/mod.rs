@@ -226,13 +226,14 @@ fn make_env(cfg: &BbacConfig) -> Result<Box<dyn Env + Send>> {
 
 /// Runs the experiment; returns the process exit code.
 pub fn run(args: &RunArgs) -> Result<i32> {
-    let crate::run::Started { cfg, run, viz, .. } = crate::run::start(args, &[], |cfg: &mut BbacConfig| {
-        let env = match cfg.env {
-            EnvName::MountainCar => "mountaincar",
-            EnvName::Cartpole => "cartpole",
-        };
-        Ok((format!("{env}-{}", cfg.algo.name()), cfg.seeds[0]))
-    })?;
+    let crate::run::Started { cfg, run, viz, .. } =
+        crate::run::start(args, &[], |cfg: &mut BbacConfig| {
+            let env = match cfg.env {
+                EnvName::MountainCar => "mountaincar",
+                EnvName::Cartpole => "cartpole",
+            };
+            Ok((format!("{env}-{}", cfg.algo.name()), cfg.seeds[0]))
+        })?;
     let per_seed = run.dir.join("checkpoints").join("per_seed");
     std::fs::create_dir_all(&per_seed)?;
     crate::run::write_atomic(
@@ -335,4 +336,3 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     }
     Ok(0)
 }
-

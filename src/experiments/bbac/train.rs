@@ -120,7 +120,9 @@ pub fn train_seed(
         // act: uniform random actions until learning starts, then the exploration policy
         let mut rng = step_rng(seed, step);
         let action: Vec<f32> = if step <= t.learning_starts {
-            (0..act_dim).map(|_| rng.random_range(-1.0f32..1.0)).collect()
+            (0..act_dim)
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect()
         } else {
             learner.explore(&obs, &mut rng)
         };
@@ -158,8 +160,13 @@ pub fn train_seed(
         // evaluate the deterministic test-time policy
         if step % t.eval_every == 0 || step == t.total_steps {
             let episodes = t.eval_episodes;
-            let (ret, reached) =
-                evaluate(eval_env.as_mut(), learner.as_ref(), &scale, seed ^ step, episodes)?;
+            let (ret, reached) = evaluate(
+                eval_env.as_mut(),
+                learner.as_ref(),
+                &scale,
+                seed ^ step,
+                episodes,
+            )?;
             let report = &mut state.report;
             report.final_return = ret;
             if reached {
@@ -183,10 +190,15 @@ pub fn train_seed(
                 ],
             )?;
             ctx.viz.scalar(&format!("eval/return/{tag}"), ret)?;
-            ctx.viz.scalar(&format!("losses/critic/{tag}"), last.critic_loss)?;
-            ctx.viz.scalar(&format!("losses/actor/{tag}"), last.actor_loss)?;
+            ctx.viz
+                .scalar(&format!("losses/critic/{tag}"), last.critic_loss)?;
+            ctx.viz
+                .scalar(&format!("losses/actor/{tag}"), last.actor_loss)?;
             let solved = if report.solved { " solved" } else { "" };
-            pb.set_message(format!("eval {ret:.1}{solved} ep {:.1}", state.last_episode_return));
+            pb.set_message(format!(
+                "eval {ret:.1}{solved} ep {:.1}",
+                state.last_episode_return
+            ));
         }
 
         // diagnostics: every critic's E_a[Q] over the state grid and the replay visitation
@@ -197,10 +209,20 @@ pub fn train_seed(
             let q = learner.value_maps(&grid_states, n_grid, d.action_samples, &mut map_rng);
             let visitation = slice.visitation(&replay, &scale, d.grid);
             for (m, map) in q.iter().enumerate() {
-                ctx.viz.heatmap(&format!("maps/{tag}/q/member{m}"), map, d.grid, d.grid)?;
+                ctx.viz
+                    .heatmap(&format!("maps/{tag}/q/member{m}"), map, d.grid, d.grid)?;
             }
-            ctx.viz.heatmap(&format!("maps/{tag}/visitation"), &visitation, d.grid, d.grid)?;
-            state.maps.push(MapSnapshot { step, q, visitation });
+            ctx.viz.heatmap(
+                &format!("maps/{tag}/visitation"),
+                &visitation,
+                d.grid,
+                d.grid,
+            )?;
+            state.maps.push(MapSnapshot {
+                step,
+                q,
+                visitation,
+            });
         }
 
         // episode end: disagreement on the episode, then checkpoint, then the next episode
@@ -209,8 +231,12 @@ pub fn train_seed(
             state.last_disagreement = disagreement(&learner.q_values(&ep_states, &ep_actions, n));
             state.last_episode_return = ep_return;
             state.report.episodes += 1;
-            ctx.viz.scalar(&format!("charts/episodic_return/{tag}"), ep_return)?;
-            ctx.viz.scalar(&format!("charts/disagreement/{tag}"), state.last_disagreement)?;
+            ctx.viz
+                .scalar(&format!("charts/episodic_return/{tag}"), ep_return)?;
+            ctx.viz.scalar(
+                &format!("charts/disagreement/{tag}"),
+                state.last_disagreement,
+            )?;
             if let Some(m) = member {
                 ctx.viz.scalar(&format!("charts/member/{tag}"), m as f64)?;
             }
@@ -222,7 +248,11 @@ pub fn train_seed(
                     replay.save(&d.join("replay.bin"))?;
                     write_state(d, &state)
                 })?;
-                mark_run_checkpoint(ctx.dir.parent().expect("seed folders live in the run folder"))?;
+                mark_run_checkpoint(
+                    ctx.dir
+                        .parent()
+                        .expect("seed folders live in the run folder"),
+                )?;
                 checkpoint_due = false;
             }
             let mut episode_rng = step_rng(seed, u64::MAX - state.report.episodes);

@@ -253,28 +253,23 @@ impl Planner for Ilqg {
         let range = self.ctrl_range.clone();
         self.nominal.horizon = horizon;
         let state = self.state.clone();
-        rollout(
-            &mut self.workers[0],
-            task,
-            &state,
-            &range,
-            &mut self.nominal,
-            |t, x, u| match &previous {
-                Some(p) => p.action(u, Some(x), t_now + t as f64 * dt),
-                None => u.copy_from_slice(&open_loop[t]),
-            },
-        )?;
-        if self.nominal.failed {
-            // an unstable warm start: fall back to holding the first action
-            let hold = open_loop[0].clone();
+        // the warm start; if it is unstable, hold its first action instead
+        for hold in [false, true] {
             rollout(
                 &mut self.workers[0],
                 task,
                 &state,
                 &range,
                 &mut self.nominal,
-                |_, _, u| u.copy_from_slice(&hold),
+                |t, x, u| match &previous {
+                    _ if hold => u.copy_from_slice(&open_loop[0]),
+                    Some(p) => p.action(u, Some(x), t_now + t as f64 * dt),
+                    None => u.copy_from_slice(&open_loop[t]),
+                },
             )?;
+            if !self.nominal.failed {
+                break;
+            }
         }
         stats.cost_before = self.nominal.total;
         stats.rollouts_s += t0.elapsed().as_secs_f64();
