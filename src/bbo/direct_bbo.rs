@@ -10,20 +10,54 @@
 //! Without the prior (`prior_weight = 0`) it is semi-gradient TD(0), which is how this file
 //! also provides the TD(0) baseline.
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use serde::{Deserialize, Serialize};
 
 use super::triangle::{normalised_step, transitions_mean, Features};
 use super::value_net::{Theta, ValueNet};
 use super::Batch;
+use crate::config::{Checks, Validate};
 
-/// Hyperparameters (table A.5 rows "Direct BBO w/ prior" and "TD(0)"; table A.1 for TD(0)).
-#[derive(Clone, Debug)]
+/// Hyperparameters, the keys of an `algorithm = "direct_bbo"` entry (table A.5 row "Direct BBO
+/// w/ prior").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DirectBboSettings {
-    /// Discount γ.
-    pub gamma: f64,
     /// α.
     pub lr: f64,
     /// `σ²/σ0²`; 0 gives TD(0).
     pub prior_weight: f64,
+}
+
+impl Validate for DirectBboSettings {
+    fn validate(&self, c: &mut Checks) {
+        c.range("lr", self.lr, 1e-12, 10.0);
+        c.range("prior_weight", self.prior_weight, 0.0, 1e3);
+    }
+}
+
+/// TD(0)'s hyperparameters, the keys of an `algorithm = "td0"` entry (table A.5 row "TD(0)";
+/// table A.1): direct BBO without the prior.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Td0Settings {
+    /// α.
+    pub lr: f64,
+}
+
+impl Validate for Td0Settings {
+    fn validate(&self, c: &mut Checks) {
+        c.range("lr", self.lr, 1e-12, 10.0);
+    }
+}
+
+impl From<&Td0Settings> for DirectBboSettings {
+    /// TD(0) is direct BBO with `prior_weight = 0`.
+    fn from(s: &Td0Settings) -> Self {
+        DirectBboSettings {
+            lr: s.lr,
+            prior_weight: 0.0,
+        }
+    }
 }
 
 /// The learner: V̂_ω, φ0 and the optimiser.
@@ -32,16 +66,18 @@ pub struct DirectBbo {
     phi0: Theta,
     optim: ModuleOptimizer,
     s: DirectBboSettings,
+    gamma: f64,
 }
 
 impl DirectBbo {
-    /// ω = φ0 = `init`.
-    pub fn new(init: ValueNet, s: DirectBboSettings) -> Self {
+    /// ω = φ0 = `init`, discount `gamma`.
+    pub fn new(init: ValueNet, s: DirectBboSettings, gamma: f64) -> Self {
         Self {
             phi0: init.theta().detach(),
             omega: init,
             optim: AdamConfig::new().with_epsilon(1e-8).init(),
             s,
+            gamma,
         }
     }
 
@@ -59,7 +95,7 @@ impl DirectBbo {
                 * self
                     .omega
                     .forward(b.next_obs.clone())
-                    .mul_scalar(self.s.gamma))
+                    .mul_scalar(self.gamma))
         .detach();
         let mut loss = (y - self.omega.forward(b.obs.clone())).square().mean();
         if self.s.prior_weight > 0.0 {
@@ -78,10 +114,10 @@ impl DirectBbo {
 }
 
 /// The update on the triangle's scalar model: a full-batch, normalised gradient step along
-/// `E[δ ∂V̂/∂ω] − (σ²/σ0²)(ω − φ0)` (see [`super::triangle`]).
-pub fn triangle_step(omega: &mut f64, phi0: f64, s: &DirectBboSettings) {
+/// `E[δ ∂V̂/∂ω] − (σ²/σ0²)(ω − φ0)` with discount `gamma` (see [`super::triangle`]).
+pub fn triangle_step(omega: &mut f64, phi0: f64, s: &DirectBboSettings, gamma: f64) {
     let f = Features::at(*omega);
-    let d = transitions_mean(|i, j| (s.gamma * f.v[j] - f.v[i]) * f.phi[i])
+    let d = transitions_mean(|i, j| (gamma * f.v[j] - f.v[i]) * f.phi[i])
         - s.prior_weight * (*omega - phi0);
     *omega += normalised_step(s.lr, d);
 }

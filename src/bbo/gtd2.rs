@@ -12,7 +12,7 @@
 //! TDC's learning rates and TDC's tanh network.
 pub use super::tdc::{GradientTd, Tdc as Gtd2, TdcSettings as Gtd2Settings};
 
-/// The GTD2 step on the triangle's scalar model.
-pub fn triangle_step(theta: &mut f64, w: &mut f64, s: &Gtd2Settings) {
-    super::tdc::triangle_step(theta, w, GradientTd::Gtd2, s)
+/// The GTD2 step on the triangle's scalar model (discount `gamma`).
+pub fn triangle_step(theta: &mut f64, w: &mut f64, s: &Gtd2Settings, gamma: f64) {
+    super::tdc::triangle_step(theta, w, GradientTd::Gtd2, s, gamma)
 }

@@ -9,10 +9,12 @@
 //! - [`triangle`]: the scalar spiral model of the Tsitsiklis triangle (closed-form derivatives).
 //! - [`train`]: the loop: sample minibatches, update, log RMSE(V̂, V^π), catch divergence.
 //!
-//! The method is a config choice: [`MethodConfig`] (`[[methods]]` in `runs/bbo/*.toml`).
+//! The method is a config choice: [`MethodConfig`] (`[[methods]]` in `runs/bbo/*.toml`); each
+//! algorithm's settings struct, in its own file, is exactly its config keys ([`tagged`]).
 pub mod direct_bbo;
 pub mod gradient_bbo;
 pub mod gtd2;
+pub mod tagged;
 pub mod tdc;
 pub mod train;
 pub mod triangle;
@@ -21,159 +23,102 @@ pub mod value_net;
 use burn::prelude::*;
 use envs::policy_eval::Transitions;
 use rand::{rngs::StdRng, Rng};
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
 
-use crate::config::Checks;
+use crate::config::{Checks, Validate};
 use crate::tensors::matrix;
+pub use direct_bbo::{DirectBboSettings, Td0Settings};
+pub use gradient_bbo::{GradientBboSettings, LowerLevel};
+pub use tdc::TdcSettings;
 
-/// The algorithms (`algorithm = "..."` of a `[[methods]]` entry).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Algorithm {
-    /// Gradient BBO, eq. 3.27-3.28 (`lower_lr`, `upper_lr`, `prior_weight`, `lower_steps`).
-    GradientBbo,
-    /// Direct BBO (`lr`, `prior_weight`).
-    DirectBbo,
-    /// TD(0) = direct BBO without prior (`lr`).
-    Td0,
-    /// Nonlinear TDC (`fast_lr`, `slow_lr`), tanh network.
-    Tdc,
-    /// Nonlinear GTD2 (`fast_lr`, `slow_lr`), tanh network.
-    Gtd2,
-}
-
-/// How gradient BBO solves its lower-level problem (`lower_level = "..."`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum LowerLevel {
-    /// `lower_steps` gradient steps of ψ per training step at `lower_lr` (eq. 3.27).
-    #[default]
-    Steps,
-    /// ψ is the exact global MAP of the lower-level problem (§3.4.1); the triangle's scalar
-    /// model only ([`gradient_bbo::triangle_map`]).
-    ExactMap,
-}
-
-impl LowerLevel {
-    /// The config spelling.
-    pub fn name(self) -> &'static str {
-        match self {
-            LowerLevel::Steps => "steps",
-            LowerLevel::ExactMap => "exact_map",
-        }
-    }
-}
-
-/// One method to compare: an algorithm and its hyperparameters. Only the keys the algorithm
-/// uses may be given (see [`Algorithm`]).
+/// One method to compare (a `[[methods]]` entry): its label, and `algorithm = "..."` with
+/// exactly that algorithm's keys (any other key is an error).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct MethodConfig {
     /// Label in the table, the plot legend and the rerun entity path.
     pub name: String,
-    /// The algorithm.
+    /// The algorithm and its hyperparameters.
+    #[serde(flatten)]
     pub algorithm: Algorithm,
-    /// Learning rate of direct BBO / TD(0).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub lr: Option<f64>,
-    /// Gradient BBO: lower-level (fast, ψ) learning rate α.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub lower_lr: Option<f64>,
-    /// Gradient BBO: upper-level (slow, ω) step β of eq. 3.28.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub upper_lr: Option<f64>,
-    /// Gradient/direct BBO: weight of the prior loss `σ²/σ0²` (0 = no prior).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub prior_weight: Option<f64>,
-    /// Gradient BBO: lower-level steps per training step.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub lower_steps: Option<usize>,
-    /// Gradient BBO: how the lower level is solved (default `steps`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub lower_level: Option<LowerLevel>,
-    /// TDC/GTD2: fast timescale (w) learning rate β.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub fast_lr: Option<f64>,
-    /// TDC/GTD2: slow timescale (θ) learning rate α.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub slow_lr: Option<f64>,
 }
 
-impl MethodConfig {
-    /// Required keys of each algorithm.
-    fn keys(&self) -> &'static [&'static str] {
-        match self.algorithm {
-            Algorithm::GradientBbo if self.lower_level == Some(LowerLevel::ExactMap) => {
-                &["upper_lr", "prior_weight"]
-            }
-            Algorithm::GradientBbo => &["lower_lr", "upper_lr", "prior_weight", "lower_steps"],
-            Algorithm::DirectBbo => &["lr", "prior_weight"],
-            Algorithm::Td0 => &["lr"],
-            Algorithm::Tdc | Algorithm::Gtd2 => &["fast_lr", "slow_lr"],
+/// The algorithms (`algorithm = "..."`), each with its settings: the keys it takes.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "algorithm", rename_all = "snake_case")]
+pub enum Algorithm {
+    /// Gradient BBO, eq. 3.27-3.28.
+    GradientBbo(GradientBboSettings),
+    /// Direct BBO.
+    DirectBbo(DirectBboSettings),
+    /// TD(0) = direct BBO without prior.
+    Td0(Td0Settings),
+    /// Nonlinear TDC, tanh network.
+    Tdc(TdcSettings),
+    /// Nonlinear GTD2 (TDC's settings), tanh network.
+    Gtd2(TdcSettings),
+}
+
+impl<'de> Deserialize<'de> for Algorithm {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        /// The variant names (serde's error lists them).
+        #[derive(Deserialize)]
+        #[serde(rename_all = "snake_case")]
+        enum Tag {
+            GradientBbo,
+            DirectBbo,
+            Td0,
+            Tdc,
+            Gtd2,
+        }
+        let (tag, keys) = tagged::split(d, "algorithm", "algorithm", None)?;
+        Ok(match tag {
+            Tag::GradientBbo => Algorithm::GradientBbo(keys.read()?),
+            Tag::DirectBbo => Algorithm::DirectBbo(keys.read()?),
+            Tag::Td0 => Algorithm::Td0(keys.read()?),
+            Tag::Tdc => Algorithm::Tdc(keys.read()?),
+            Tag::Gtd2 => Algorithm::Gtd2(keys.read()?),
+        })
+    }
+}
+
+impl Algorithm {
+    /// The config spelling (`algorithm = "..."`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Algorithm::GradientBbo(_) => "gradient_bbo",
+            Algorithm::DirectBbo(_) => "direct_bbo",
+            Algorithm::Td0(_) => "td0",
+            Algorithm::Tdc(_) => "tdc",
+            Algorithm::Gtd2(_) => "gtd2",
         }
     }
 
-    /// Range checks: every required key present and in range, no key of another algorithm.
-    pub fn validate(&self, c: &mut Checks) {
+    /// Whether the network uses tanh (TDC and GTD2, A.2.2) rather than ReLU.
+    pub fn tanh(&self) -> bool {
+        matches!(self, Algorithm::Tdc(_) | Algorithm::Gtd2(_))
+    }
+}
+
+impl Validate for Algorithm {
+    fn validate(&self, c: &mut Checks) {
+        match self {
+            Algorithm::GradientBbo(s) => s.validate(c),
+            Algorithm::DirectBbo(s) => s.validate(c),
+            Algorithm::Td0(s) => s.validate(c),
+            Algorithm::Tdc(s) | Algorithm::Gtd2(s) => s.validate(c),
+        }
+    }
+}
+
+impl Validate for MethodConfig {
+    fn validate(&self, c: &mut Checks) {
         c.require(
             !self.name.trim().is_empty() && self.name.len() <= 64,
             "name",
             &self.name,
             "a non-empty label of at most 64 characters",
         );
-        let req = self.keys();
-        if self.lower_level.is_some() && self.algorithm != Algorithm::GradientBbo {
-            c.require(
-                false,
-                "lower_level",
-                self.lower_level.map_or("", LowerLevel::name),
-                "no `lower_level`: only `gradient_bbo` has a lower level",
-            );
-        }
-        let given: [(&str, Option<f64>); 7] = [
-            ("lr", self.lr),
-            ("lower_lr", self.lower_lr),
-            ("upper_lr", self.upper_lr),
-            ("prior_weight", self.prior_weight),
-            ("lower_steps", self.lower_steps.map(|v| v as f64)),
-            ("fast_lr", self.fast_lr),
-            ("slow_lr", self.slow_lr),
-        ];
-        let mut algo = serde_json::to_value(self.algorithm)
-            .ok()
-            .and_then(|v| v.as_str().map(String::from))
-            .unwrap_or_default();
-        if let Some(LowerLevel::ExactMap) = self.lower_level {
-            algo.push_str(" with lower_level = \"exact_map\"");
-        }
-        for (key, v) in given {
-            match (req.contains(&key), v) {
-                (true, None) => c.require(
-                    false,
-                    key,
-                    "(missing)",
-                    &format!("a value: `{algo}` needs {}", req.join(", ")),
-                ),
-                (false, Some(v)) => c.require(
-                    false,
-                    key,
-                    v,
-                    &format!("no `{key}`: `{algo}` uses only {}", req.join(", ")),
-                ),
-                (true, Some(v)) => match key {
-                    "prior_weight" => c.range(key, v, 0.0, 1e3),
-                    "lower_steps" => c.range(key, v, 1.0, 1000.0),
-                    "upper_lr" => c.range(key, v, 1e-9, 1.0),
-                    _ => c.range(key, v, 1e-12, 10.0),
-                },
-                (false, None) => {}
-            }
-        }
-    }
-
-    /// Whether the network uses tanh (TDC and GTD2, A.2.2) rather than ReLU.
-    pub fn tanh(&self) -> bool {
-        matches!(self.algorithm, Algorithm::Tdc | Algorithm::Gtd2)
+        self.algorithm.validate(c);
     }
 }
 
@@ -212,6 +157,208 @@ impl Batch {
             reward: matrix(r, size, 1, device),
             next_obs: matrix(o2, size, d, device),
             not_done: matrix(nd, size, 1, device),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+    use crate::config::{from_str, to_toml};
+
+    /// A `[[methods]]` array, as in `runs/bbo/*.toml`.
+    #[derive(Debug, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Methods {
+        methods: Vec<MethodConfig>,
+    }
+
+    impl Validate for Methods {
+        fn validate(&self, c: &mut Checks) {
+            for (i, m) in self.methods.iter().enumerate() {
+                c.section(&format!("methods[{i}]"), |c| m.validate(c));
+            }
+        }
+    }
+
+    fn parse(entry: &str) -> Result<Algorithm, String> {
+        let text = format!("[[methods]]\nname = \"m\"\n{entry}\n");
+        from_str::<Methods>(&text, Path::new("runs/bbo/m.toml"), &[])
+            .map(|mut l| l.config.methods.remove(0).algorithm)
+            .map_err(|e| e.to_string())
+    }
+
+    fn err(entry: &str) -> String {
+        match parse(entry) {
+            Ok(a) => panic!("{entry:?} parsed as {a:?}"),
+            Err(e) => e,
+        }
+    }
+
+    #[test]
+    fn each_algorithm_reads_exactly_its_keys() {
+        let steps = |lower_lr, lower_steps| {
+            Algorithm::GradientBbo(GradientBboSettings {
+                upper_lr: 0.1,
+                prior_weight: 0.5,
+                lower_level: LowerLevel::Steps {
+                    lower_lr,
+                    lower_steps,
+                },
+            })
+        };
+        let gradient = "algorithm = \"gradient_bbo\"\nupper_lr = 0.1\nprior_weight = 0.5";
+        assert_eq!(
+            parse(&format!("{gradient}\nlower_lr = 3e-3\nlower_steps = 10")),
+            Ok(steps(3e-3, 10))
+        );
+        assert_eq!(
+            parse(&format!(
+                "{gradient}\nlower_level = \"steps\"\nlower_lr = 3e-3\nlower_steps = 10"
+            )),
+            Ok(steps(3e-3, 10))
+        );
+        assert_eq!(
+            parse(&format!("{gradient}\nlower_level = \"exact_map\"")),
+            Ok(Algorithm::GradientBbo(GradientBboSettings {
+                upper_lr: 0.1,
+                prior_weight: 0.5,
+                lower_level: LowerLevel::ExactMap,
+            }))
+        );
+        assert_eq!(
+            parse("algorithm = \"direct_bbo\"\nlr = 3e-4\nprior_weight = 0.1"),
+            Ok(Algorithm::DirectBbo(DirectBboSettings {
+                lr: 3e-4,
+                prior_weight: 0.1
+            }))
+        );
+        assert_eq!(
+            parse("algorithm = \"td0\"\nlr = 3e-4"),
+            Ok(Algorithm::Td0(Td0Settings { lr: 3e-4 }))
+        );
+        let tdc = TdcSettings {
+            fast_lr: 1e-2,
+            slow_lr: 1e-5,
+        };
+        assert_eq!(
+            parse("algorithm = \"tdc\"\nfast_lr = 1e-2\nslow_lr = 1e-5"),
+            Ok(Algorithm::Tdc(tdc.clone()))
+        );
+        assert_eq!(
+            parse("algorithm = \"gtd2\"\nfast_lr = 1e-2\nslow_lr = 1e-5"),
+            Ok(Algorithm::Gtd2(tdc))
+        );
+    }
+
+    /// Unknown keys, keys of another algorithm, missing keys, wrong types and unknown
+    /// algorithms are errors that name the file, the entry, the algorithm and the key.
+    #[test]
+    fn bad_method_keys_are_errors_naming_the_key() {
+        let e = err("algorithm = \"td0\"\nlr = 0.1\nbogus = 1");
+        assert!(
+            e.contains("runs/bbo/m.toml")
+                && e.contains("key `methods[0]`")
+                && e.contains("algorithm `td0`")
+                && e.contains("unknown field `bogus`, expected `lr`"),
+            "{e}"
+        );
+        let e = err("algorithm = \"td0\"\nlr = 0.1\nfast_lr = 1.0");
+        assert!(e.contains("unknown field `fast_lr`, expected `lr`"), "{e}");
+        let e = err("algorithm = \"tdc\"\nfast_lr = 1.0\nslow_lr = 0.1\nlower_level = \"steps\"");
+        assert!(
+            e.contains("algorithm `tdc`") && e.contains("unknown field `lower_level`"),
+            "{e}"
+        );
+        let e = err("algorithm = \"direct_bbo\"\nlr = 0.1");
+        assert!(
+            e.contains("algorithm `direct_bbo`") && e.contains("missing field `prior_weight`"),
+            "{e}"
+        );
+        let e = err("algorithm = \"tdc\"\nfast_lr = \"fast\"\nslow_lr = 0.1");
+        assert!(
+            e.contains("algorithm `tdc`: key `fast_lr`") && e.contains("expected f64"),
+            "{e}"
+        );
+        let e = err("algorithm = \"sarsa\"\nlr = 0.1");
+        assert!(
+            e.contains("methods[0]")
+                && e.contains("key `algorithm`")
+                && e.contains("unknown variant `sarsa`")
+                && e.contains("`gradient_bbo`, `direct_bbo`, `td0`, `tdc`, `gtd2`"),
+            "{e}"
+        );
+        let e = err("lr = 0.1");
+        assert!(
+            e.contains("methods[0]") && e.contains("missing field `algorithm`"),
+            "{e}"
+        );
+        let e = err("algorithm = 3\nlr = 0.1");
+        assert!(e.contains("key `algorithm`"), "{e}");
+        let e = err("algorithm = \"td0\"\nlr = 0.0");
+        assert!(e.contains("key `methods[0].lr` = 0"), "{e}");
+        // gradient BBO's lower level: `steps` (the default) needs its two keys, `exact_map`
+        // takes neither
+        let gradient = "algorithm = \"gradient_bbo\"\nupper_lr = 0.1\nprior_weight = 0.0";
+        let e = err(&format!("{gradient}\nlower_lr = 0.8"));
+        assert!(
+            e.contains("algorithm `gradient_bbo`: lower_level `steps` (the default)")
+                && e.contains("missing field `lower_steps`"),
+            "{e}"
+        );
+        let e = err(&format!(
+            "{gradient}\nlower_level = \"exact_map\"\nlower_lr = 0.8"
+        ));
+        assert!(
+            e.contains("lower_level `exact_map`")
+                && e.contains("unknown field `lower_lr`, expected `upper_lr` or `prior_weight`"),
+            "{e}"
+        );
+        let e = err(&format!("{gradient}\nlower_level = \"exact\""));
+        assert!(
+            e.contains("key `lower_level`") && e.contains("unknown variant `exact`"),
+            "{e}"
+        );
+        let e = err(&format!("{gradient}\nlower_lr = 0.8\nlower_steps = 1.5"));
+        assert!(
+            e.contains("key `lower_steps`") && e.contains("expected usize"),
+            "{e}"
+        );
+        let e = err(&format!("{gradient}\nlower_lr = 0.8\nlower_steps = 0"));
+        assert!(e.contains("key `methods[0].lower_steps` = 0"), "{e}");
+    }
+
+    /// The config snapshot (`config.toml` of a run) reads back to the same methods, and the
+    /// summary's algorithm name is the config spelling.
+    #[test]
+    fn methods_serialise_back_to_their_keys() {
+        let text = "[[methods]]\nname = \"a\"\nalgorithm = \"gradient_bbo\"\nupper_lr = 0.1\n\
+                    prior_weight = 0.5\nlower_lr = 3e-3\nlower_steps = 10\n\
+                    [[methods]]\nname = \"b\"\nalgorithm = \"gradient_bbo\"\n\
+                    lower_level = \"exact_map\"\nupper_lr = 0.1\nprior_weight = 0.0\n\
+                    [[methods]]\nname = \"c\"\nalgorithm = \"direct_bbo\"\nlr = 1e-3\n\
+                    prior_weight = 3e-4\n\
+                    [[methods]]\nname = \"d\"\nalgorithm = \"td0\"\nlr = 1e-3\n\
+                    [[methods]]\nname = \"e\"\nalgorithm = \"tdc\"\nfast_lr = 1.0\nslow_lr = 0.1\n\
+                    [[methods]]\nname = \"f\"\nalgorithm = \"gtd2\"\nfast_lr = 0.8\nslow_lr = 0.1\n";
+        let path = Path::new("m.toml");
+        let a = from_str::<Methods>(text, path, &[]).unwrap().config;
+        let snapshot = to_toml(&a);
+        let b = from_str::<Methods>(&snapshot, path, &[]).unwrap().config;
+        for (x, y) in a.methods.iter().zip(&b.methods) {
+            assert_eq!(
+                (&x.name, &x.algorithm),
+                (&y.name, &y.algorithm),
+                "{snapshot}"
+            );
+        }
+        assert_eq!(a.methods.len(), b.methods.len());
+        for m in &a.methods {
+            let v = serde_json::to_value(m).unwrap();
+            assert_eq!(v["algorithm"], m.algorithm.name(), "{v}");
+            assert_eq!(v["name"], m.name.as_str(), "{v}");
         }
     }
 }

@@ -17,20 +17,29 @@
 //! Both θ and w go through Adam (A.2.2), w stored as a second network of the same shape.
 //! A.2.2: TDC uses tanh (a ReLU network has `∇²V̂ = 0` almost everywhere in the first layer).
 use burn::optim::{AdamConfig, ModuleOptimizer};
+use serde::{Deserialize, Serialize};
 
 use super::triangle::{normalised_step, transitions_mean, Features};
 use super::value_net::{jvp, ValueNet};
 use super::Batch;
+use crate::config::{Checks, Validate};
 
-/// Hyperparameters (table A.5 row "TDC"; table A.1 for the triangle).
-#[derive(Clone, Debug)]
+/// Hyperparameters, the keys of an `algorithm = "tdc"` or `"gtd2"` entry (table A.5 row "TDC";
+/// table A.1 for the triangle).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TdcSettings {
-    /// Discount γ.
-    pub gamma: f64,
     /// β: the fast timescale (w).
     pub fast_lr: f64,
     /// α: the slow timescale (θ).
     pub slow_lr: f64,
+}
+
+impl Validate for TdcSettings {
+    fn validate(&self, c: &mut Checks) {
+        c.range("fast_lr", self.fast_lr, 1e-12, 10.0);
+        c.range("slow_lr", self.slow_lr, 1e-12, 10.0);
+    }
 }
 
 /// Which of the two gradient-TD updates of θ (they share w's update and the correction h).
@@ -50,11 +59,12 @@ pub struct Tdc {
     w_optim: ModuleOptimizer,
     kind: GradientTd,
     s: TdcSettings,
+    gamma: f64,
 }
 
 impl Tdc {
-    /// θ = `init`, w = 0.
-    pub fn new(init: ValueNet, kind: GradientTd, s: TdcSettings) -> Self {
+    /// θ = `init`, w = 0, discount `gamma`.
+    pub fn new(init: ValueNet, kind: GradientTd, s: TdcSettings, gamma: f64) -> Self {
         let zero = init.theta().detach().scale(0.0);
         let w = init.clone().lerp_towards(&zero, 1.0);
         let adam = || AdamConfig::new().with_epsilon(1e-8).init();
@@ -65,6 +75,7 @@ impl Tdc {
             w_optim: adam(),
             kind,
             s,
+            gamma,
         }
     }
 
@@ -81,7 +92,7 @@ impl Tdc {
         let w = self.w.theta().detach();
         let v = self.theta.forward(b.obs.clone());
         let v_next = self.theta.forward(b.next_obs.clone());
-        let gamma_nd = b.not_done.clone().mul_scalar(self.s.gamma);
+        let gamma_nd = b.not_done.clone().mul_scalar(self.gamma);
         let delta = (b.reward.clone() + gamma_nd.clone() * v_next.clone() - v.clone()).detach();
         let u = jvp(&th, &w, tanh, b.obs.clone()); // φᵀw, differentiable in θ
         let u_sg = u.clone().detach();
@@ -112,16 +123,16 @@ impl Tdc {
 }
 
 /// Both gradient-TD updates on the triangle's scalar model with its closed-form `d²V̂/dω²`
-/// (full batch): updates `(θ, w)` in place.
+/// (full batch, discount `gamma`): updates `(θ, w)` in place.
 ///
 /// w is fitted by normalised LMS on the features `φ̃ = φ/‖φ‖`, so it stores `w̃ = ‖φ‖ w`; the θ
 /// direction is then formed with `w = w̃/‖φ‖` in the doc comment's units (`φᵀw = φ̃ᵀw̃`,
 /// `h = (δ − φᵀw) ∇²V̂ w`). Scaling h consistently matters: with `∇²V̂` divided by `‖φ‖` only
 /// once, h is out of scale with the other terms and θ stalls at a spurious stationary point
 /// (MSE ≈ 0.44). θ takes a normalised step ([`super::triangle`]).
-pub fn triangle_step(theta: &mut f64, w: &mut f64, kind: GradientTd, s: &TdcSettings) {
+pub fn triangle_step(theta: &mut f64, w: &mut f64, kind: GradientTd, s: &TdcSettings, gamma: f64) {
     let f = Features::at(*theta);
-    let g = s.gamma;
+    let g = gamma;
     let w_raw = *w / f.norm;
     let dtheta = transitions_mean(|i, j| {
         let delta = g * f.v[j] - f.v[i];

@@ -5,6 +5,7 @@
 //! reported as diverged at that step; the caller goes on with the other methods.
 use std::time::Instant;
 
+use anyhow::Result;
 use burn::nn::activation::ActivationConfig;
 use burn::prelude::*;
 use envs::policy_eval::{tsitsiklis, EvalSet, Transitions};
@@ -12,11 +13,11 @@ use indicatif::ProgressBar;
 use rand::{rngs::StdRng, SeedableRng};
 use serde::Serialize;
 
-use super::direct_bbo::{self, DirectBbo, DirectBboSettings};
-use super::gradient_bbo::{self, GradientBbo, GradientBboSettings};
-use super::tdc::{self, GradientTd, Tdc, TdcSettings};
+use super::direct_bbo::{self, DirectBbo};
+use super::gradient_bbo::{self, GradientBbo};
+use super::tdc::{self, GradientTd, Tdc};
 use super::value_net::{ValueNet, ValueNetConfig};
-use super::{Algorithm, Batch, MethodConfig};
+use super::{Algorithm, Batch};
 use crate::tensors::matrix;
 
 /// Settings shared by every method of one comparison.
@@ -81,7 +82,7 @@ impl SeedRun {
 }
 
 /// A method's learner on a neural network.
-pub enum Learner {
+pub enum ValueLearner {
     /// [`GradientBbo`].
     Gradient(GradientBbo),
     /// [`DirectBbo`] (also TD(0)).
@@ -90,77 +91,37 @@ pub enum Learner {
     GradTd(Tdc),
 }
 
-fn req(v: Option<f64>, key: &str) -> f64 {
-    v.unwrap_or_else(|| panic!("method config validated: `{key}` present"))
-}
-
-impl Learner {
-    /// The learner of `m`, starting from `init` (validated config: required keys present).
-    pub fn new(m: &MethodConfig, init: ValueNet, gamma: f64) -> Self {
-        match m.algorithm {
-            Algorithm::GradientBbo => {
-                Learner::Gradient(GradientBbo::new(init, gradient_settings(m, gamma)))
+impl ValueLearner {
+    /// The learner of algorithm `a` with discount `gamma`, starting from `init`. Fails for
+    /// gradient BBO's exact lower level, which exists only for the triangle.
+    pub fn new(a: &Algorithm, init: ValueNet, gamma: f64) -> Result<Self> {
+        Ok(match a {
+            Algorithm::GradientBbo(s) => ValueLearner::Gradient(GradientBbo::new(init, s, gamma)?),
+            Algorithm::DirectBbo(s) => ValueLearner::Direct(DirectBbo::new(init, s.clone(), gamma)),
+            Algorithm::Td0(s) => ValueLearner::Direct(DirectBbo::new(init, s.into(), gamma)),
+            Algorithm::Tdc(s) => {
+                ValueLearner::GradTd(Tdc::new(init, GradientTd::Tdc, s.clone(), gamma))
             }
-            Algorithm::DirectBbo | Algorithm::Td0 => {
-                Learner::Direct(DirectBbo::new(init, direct_settings(m, gamma)))
+            Algorithm::Gtd2(s) => {
+                ValueLearner::GradTd(Tdc::new(init, GradientTd::Gtd2, s.clone(), gamma))
             }
-            Algorithm::Tdc => {
-                Learner::GradTd(Tdc::new(init, GradientTd::Tdc, tdc_settings(m, gamma)))
-            }
-            Algorithm::Gtd2 => {
-                Learner::GradTd(Tdc::new(init, GradientTd::Gtd2, tdc_settings(m, gamma)))
-            }
-        }
+        })
     }
     /// One training step.
     pub fn update(&mut self, sample: &mut dyn FnMut() -> Batch) -> f64 {
         match self {
-            Learner::Gradient(l) => l.update(sample),
-            Learner::Direct(l) => l.update(sample),
-            Learner::GradTd(l) => l.update(sample),
+            ValueLearner::Gradient(l) => l.update(sample),
+            ValueLearner::Direct(l) => l.update(sample),
+            ValueLearner::GradTd(l) => l.update(sample),
         }
     }
     /// The current value estimate.
     pub fn value(&self) -> &ValueNet {
         match self {
-            Learner::Gradient(l) => l.value(),
-            Learner::Direct(l) => l.value(),
-            Learner::GradTd(l) => l.value(),
+            ValueLearner::Gradient(l) => l.value(),
+            ValueLearner::Direct(l) => l.value(),
+            ValueLearner::GradTd(l) => l.value(),
         }
-    }
-}
-
-/// Gradient BBO's settings from a validated method config.
-pub fn gradient_settings(m: &MethodConfig, gamma: f64) -> GradientBboSettings {
-    GradientBboSettings {
-        gamma,
-        upper_lr: req(m.upper_lr, "upper_lr"),
-        prior_weight: req(m.prior_weight, "prior_weight"),
-        lower_steps: m.lower_steps.unwrap_or(1),
-        lower_level: m.lower_level.unwrap_or_default(),
-        lower_lr: m.lower_lr.unwrap_or(0.0),
-    }
-}
-
-/// Direct BBO's (or TD(0)'s, prior 0) settings from a validated method config.
-pub fn direct_settings(m: &MethodConfig, gamma: f64) -> DirectBboSettings {
-    DirectBboSettings {
-        gamma,
-        lr: req(m.lr, "lr"),
-        prior_weight: if m.algorithm == Algorithm::Td0 {
-            0.0
-        } else {
-            req(m.prior_weight, "prior_weight")
-        },
-    }
-}
-
-/// TDC's/GTD2's settings from a validated method config.
-pub fn tdc_settings(m: &MethodConfig, gamma: f64) -> TdcSettings {
-    TdcSettings {
-        gamma,
-        fast_lr: req(m.fast_lr, "fast_lr"),
-        slow_lr: req(m.slow_lr, "slow_lr"),
     }
 }
 
@@ -170,11 +131,12 @@ pub fn rmse(net: &ValueNet, obs: &Tensor<2>, values: &Tensor<2>) -> f64 {
     ((v - values.clone()).square().mean().into_scalar::<f32>() as f64).sqrt()
 }
 
-/// Trains method `m` on `data` for one seed and measures it on `eval`. `device` must record
-/// gradients (`Backend::autodiff`). `on_eval(step, rmse)` is called at every evaluation.
+/// Trains algorithm `a` on `data` for one seed and measures it on `eval`. `device` must record
+/// gradients (`Backend::autodiff`). `on_eval(step, rmse)` is called at every evaluation. Fails
+/// only where [`ValueLearner::new`] does.
 #[allow(clippy::too_many_arguments)]
 pub fn train_network(
-    m: &MethodConfig,
+    a: &Algorithm,
     data: &Transitions,
     eval: &EvalSet,
     t: &TrainSettings,
@@ -182,10 +144,10 @@ pub fn train_network(
     device: &Device,
     pb: Option<&ProgressBar>,
     on_eval: &mut dyn FnMut(u64, f64),
-) -> SeedRun {
+) -> Result<SeedRun> {
     let started = Instant::now();
     device.seed(seed);
-    let act = if m.tanh() {
+    let act = if a.tanh() {
         ActivationConfig::Tanh
     } else {
         ActivationConfig::Relu
@@ -194,7 +156,7 @@ pub fn train_network(
         .with_hidden(t.hidden)
         .with_activation(act)
         .init(device);
-    let mut learner = Learner::new(m, init, t.gamma);
+    let mut learner = ValueLearner::new(a, init, t.gamma)?;
     let inner = device.clone().without_autodiff();
     let eval_obs = matrix(eval.obs.clone(), eval.values.len(), eval.obs_dim, &inner);
     let eval_v = matrix(
@@ -210,7 +172,7 @@ pub fn train_network(
     on_eval(0, r0);
     if run.record(0, r0, t.divergence_factor) {
         run.wall_s = started.elapsed().as_secs_f64();
-        return run;
+        return Ok(run);
     }
     for step in 1..=t.steps {
         learner.update(&mut || Batch::sample(data, t.batch_size, &mut rng, device));
@@ -234,14 +196,14 @@ pub fn train_network(
         }
     }
     run.wall_s = started.elapsed().as_secs_f64();
-    run
+    Ok(run)
 }
 
-/// The triangle (A.2.1): the same methods on the scalar spiral model, full-batch normalised
+/// The triangle (A.2.1): the same algorithms on the scalar spiral model, full-batch normalised
 /// gradient steps from ω0 = `omega0` (deterministic: full batches and a fixed start, so every
 /// seed gives the same curve). RMSE against `V^π = 0` is `√MSE(ω)` of [`tsitsiklis::mse`].
 pub fn train_triangle(
-    m: &MethodConfig,
+    a: &Algorithm,
     t: &TrainSettings,
     omega0: f64,
     pb: Option<&ProgressBar>,
@@ -250,11 +212,11 @@ pub fn train_triangle(
     let started = Instant::now();
     let mut run = SeedRun::new(0);
     let (mut main, mut aux) = (omega0, omega0); // (ψ, ω) for gradient BBO, (θ, w) for TDC/GTD2
-    if matches!(m.algorithm, Algorithm::Tdc | Algorithm::Gtd2) {
+    if matches!(a, Algorithm::Tdc(_) | Algorithm::Gtd2(_)) {
         aux = 0.0;
     }
     let estimate = |main: f64, aux: f64| {
-        if m.algorithm == Algorithm::GradientBbo {
+        if matches!(a, Algorithm::GradientBbo(_)) {
             aux
         } else {
             main
@@ -264,28 +226,18 @@ pub fn train_triangle(
     on_eval(0, r0);
     run.record(0, r0, t.divergence_factor);
     for step in 1..=t.steps {
-        match m.algorithm {
-            Algorithm::GradientBbo => gradient_bbo::triangle_step(
-                &mut main,
-                &mut aux,
-                omega0,
-                &gradient_settings(m, t.gamma),
-            ),
-            Algorithm::DirectBbo | Algorithm::Td0 => {
-                direct_bbo::triangle_step(&mut main, omega0, &direct_settings(m, t.gamma))
+        match a {
+            Algorithm::GradientBbo(s) => {
+                gradient_bbo::triangle_step(&mut main, &mut aux, omega0, s, t.gamma)
             }
-            Algorithm::Tdc => tdc::triangle_step(
-                &mut main,
-                &mut aux,
-                GradientTd::Tdc,
-                &tdc_settings(m, t.gamma),
-            ),
-            Algorithm::Gtd2 => tdc::triangle_step(
-                &mut main,
-                &mut aux,
-                GradientTd::Gtd2,
-                &tdc_settings(m, t.gamma),
-            ),
+            Algorithm::DirectBbo(s) => direct_bbo::triangle_step(&mut main, omega0, s, t.gamma),
+            Algorithm::Td0(s) => direct_bbo::triangle_step(&mut main, omega0, &s.into(), t.gamma),
+            Algorithm::Tdc(s) => {
+                tdc::triangle_step(&mut main, &mut aux, GradientTd::Tdc, s, t.gamma)
+            }
+            Algorithm::Gtd2(s) => {
+                tdc::triangle_step(&mut main, &mut aux, GradientTd::Gtd2, s, t.gamma)
+            }
         }
         run.steps_done = step;
         if let Some(pb) = pb {
@@ -301,4 +253,105 @@ pub fn train_triangle(
     }
     run.wall_s = started.elapsed().as_secs_f64();
     run
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bbo::{
+        DirectBboSettings, GradientBboSettings, LowerLevel, Td0Settings, TdcSettings,
+    };
+
+    /// Table A.1's learning rates on the triangle with normalised steps (see
+    /// `src/bbo/triangle.rs`): TD(0)'s error grows past 10× its start within the shipped budget
+    /// (150k steps) and is flagged diverged; TDC, GTD2 and gradient BBO with the exact
+    /// lower-level MAP end below 1e-2 MSE without ever rising above the start; gradient BBO
+    /// whose lower level takes local gradient steps follows TD(0) upwards (its local optimum
+    /// lies on TD's side).
+    #[test]
+    fn triangle_td0_diverges_and_tdc_gtd2_bbo_converge() {
+        let t = |steps| TrainSettings {
+            steps,
+            eval_every: 50,
+            batch_size: 6,
+            gamma: tsitsiklis::GAMMA,
+            hidden: 1,
+            divergence_factor: 10.0,
+        };
+        let mse = |r: &SeedRun| r.curve.last().unwrap().1.powi(2);
+        let td0 = Algorithm::Td0(Td0Settings { lr: 2e-3 });
+        let r = train_triangle(&td0, &t(150_000), 0.0, None, &mut |_, _| {});
+        let start = r.curve[0].1;
+        let step = r.diverged_at_step.expect("TD(0) diverges on the triangle");
+        assert!(
+            r.curve.last().unwrap().1 > 10.0 * start,
+            "{:?}",
+            r.curve.last()
+        );
+        assert!(
+            (100_000..150_000).contains(&step),
+            "TD(0) diverged at step {step}"
+        );
+        let gradient_td = |fast_lr: f64| TdcSettings {
+            fast_lr,
+            slow_lr: 0.1,
+        };
+        let bbo = |lower_level| {
+            Algorithm::GradientBbo(GradientBboSettings {
+                upper_lr: 0.1,
+                prior_weight: 0.0,
+                lower_level,
+            })
+        };
+        for (a, steps) in [
+            (Algorithm::Tdc(gradient_td(1.0)), 10_000),
+            (Algorithm::Gtd2(gradient_td(0.8)), 10_000),
+            (bbo(LowerLevel::ExactMap), 1_000),
+        ] {
+            let name = a.name();
+            let r = train_triangle(&a, &t(steps), 0.0, None, &mut |_, _| {});
+            assert!(r.diverged_at_step.is_none(), "{name} diverged");
+            let max = r.curve.iter().map(|c| c.1).fold(0.0, f64::max);
+            assert!(
+                mse(&r) < 1e-2,
+                "{name}: final MSE {} after {steps} steps",
+                mse(&r)
+            );
+            assert!(
+                max <= start * 1.0001,
+                "{name}: RMSE rose to {max} (start {start})"
+            );
+        }
+        let local = bbo(LowerLevel::Steps {
+            lower_lr: 0.8,
+            lower_steps: 1,
+        });
+        let r = train_triangle(&local, &t(10_000), 0.0, None, &mut |_, _| {});
+        assert!(
+            r.diverged_at_step.is_some(),
+            "gradient BBO with local lower-level steps: {:?}",
+            r.curve.last()
+        );
+    }
+
+    /// TD(0) is direct BBO without the prior, step for step.
+    #[test]
+    fn td0_is_direct_bbo_without_prior() {
+        let t = TrainSettings {
+            steps: 2_000,
+            eval_every: 100,
+            batch_size: 6,
+            gamma: tsitsiklis::GAMMA,
+            hidden: 1,
+            divergence_factor: 10.0,
+        };
+        let td0 = Algorithm::Td0(Td0Settings { lr: 2e-3 });
+        let direct = Algorithm::DirectBbo(DirectBboSettings {
+            lr: 2e-3,
+            prior_weight: 0.0,
+        });
+        let a = train_triangle(&td0, &t, 0.0, None, &mut |_, _| {});
+        let b = train_triangle(&direct, &t, 0.0, None, &mut |_, _| {});
+        assert_eq!(a.curve, b.curve);
+    }
 }

@@ -71,4 +71,27 @@ mod tests {
         assert_eq!(normalised_step(0.1, 0.0), 0.0);
         assert_eq!(normalised_step(0.1, f64::NAN), 0.0);
     }
+
+    /// Why TD(0) diverges on the triangle: its expected update `E[δ ∂V̂/∂ω]` is `e^{2εω}` times
+    /// a positive constant for every ω (the spiral only grows along TD's direction), so no
+    /// finite TD fixed point exists. Catches a transposed kernel or sign error in the spiral.
+    #[test]
+    fn triangle_expected_td_direction_has_one_sign() {
+        use envs::policy_eval::tsitsiklis;
+        let g = |w: f64| {
+            let s = tsitsiklis::spiral(w);
+            let d: f64 = tsitsiklis::TRANSITIONS
+                .iter()
+                .map(|&(i, j)| (tsitsiklis::GAMMA * s.v[j] - s.v[i]) * s.dv[i])
+                .sum::<f64>()
+                / 6.0;
+            d / (2.0 * tsitsiklis::EPSILON * w).exp()
+        };
+        let g0 = g(0.0);
+        assert!(g0 > 0.0);
+        for k in 0..200 {
+            let w = -50.0 + 0.5 * k as f64;
+            assert!((g(w) - g0).abs() < 1e-4 * g0, "ω={w}: {} vs {g0}", g(w));
+        }
+    }
 }

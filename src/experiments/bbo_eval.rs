@@ -15,10 +15,10 @@ use envs::policy_eval::{
 };
 use rand::{rngs::StdRng, SeedableRng};
 use rerun::blueprint::{Blueprint, TimeSeriesView, Vertical};
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::bbo::train::{train_network, train_triangle, SeedRun, TrainSettings};
-use crate::bbo::{LowerLevel, MethodConfig};
+use crate::bbo::{tagged, Algorithm, GradientBboSettings, LowerLevel, MethodConfig};
 use crate::cli::{RunArgs, EXIT_INTERRUPTED};
 use crate::config::{self, Checks, Validate};
 use crate::device::Backend;
@@ -34,51 +34,140 @@ pub const APP_ID: &str = "embodied_bbo_eval";
 /// The default config.
 pub const DEFAULT_CONFIG: &str = "runs/bbo/mountaincar.toml";
 
-/// The four benchmark tasks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TaskName {
+/// `[task]`: which task (`name = "..."`, one of the four benchmarks), with exactly that task's
+/// keys: its dataset and its ground truth (any other key is an error).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "name", rename_all = "snake_case")]
+pub enum TaskConfig {
     /// Tsitsiklis & Van Roy's triangle (A.2.1), scalar spiral model.
-    Tsitsiklis,
+    Tsitsiklis(TsitsiklisTask),
     /// Puddle World, random up/down policy.
-    Puddle,
+    Puddle(PuddleTask),
     /// Mountain Car, push along the velocity.
-    Mountaincar,
+    Mountaincar(MountaincarTask),
     /// The 100-link LQ pendulum, optimal policy.
-    Pendulum,
+    Pendulum(PendulumTask),
 }
 
-/// `[task]`: which task, its dataset and its ground truth. Only the keys the task uses may be
-/// given.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+/// `name = "tsitsiklis"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct TaskConfig {
-    /// The task.
-    pub name: TaskName,
-    /// Transitions in the dataset (A.2.2: 2e4 Puddle World and Mountain Car, 5e4 pendulum).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub transitions: Option<usize>,
-    /// Puddle World / Mountain Car: ground-truth grid side (A.2.2: 25).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub grid: Option<usize>,
-    /// Puddle World / Mountain Car: Monte Carlo rollouts per grid state (A.2.2: 1000).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub mc_rollouts: Option<usize>,
-    /// Puddle World / Mountain Car: steps per rollout at most (A.2.2: 1000).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub mc_horizon: Option<usize>,
-    /// Puddle World: std of the motion noise.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub noise: Option<f64>,
-    /// Pendulum: evaluation states with exact values (A.2.2: 5000).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub eval_states: Option<usize>,
-    /// Pendulum: the LQ system.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub pendulum: Option<LqPendulumConfig>,
-    /// Triangle: the initial parameter ω0.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub omega0: Option<f64>,
+pub struct TsitsiklisTask {
+    /// The initial parameter ω0.
+    pub omega0: f64,
+}
+
+/// `name = "puddle"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PuddleTask {
+    /// Transitions in the dataset (A.2.2: 2e4).
+    pub transitions: usize,
+    /// Ground-truth grid side (A.2.2: 25).
+    pub grid: usize,
+    /// Monte Carlo rollouts per grid state (A.2.2: 1000).
+    pub mc_rollouts: usize,
+    /// Steps per rollout at most (A.2.2: 1000).
+    pub mc_horizon: usize,
+    /// Std of the motion noise.
+    pub noise: f64,
+}
+
+/// `name = "mountaincar"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountaincarTask {
+    /// Transitions in the dataset (A.2.2: 2e4).
+    pub transitions: usize,
+    /// Ground-truth grid side (A.2.2: 25).
+    pub grid: usize,
+    /// Monte Carlo rollouts per grid state (A.2.2: 1000).
+    pub mc_rollouts: usize,
+    /// Steps per rollout at most (A.2.2: 1000).
+    pub mc_horizon: usize,
+}
+
+/// `name = "pendulum"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PendulumTask {
+    /// Transitions in the dataset (A.2.2: 5e4).
+    pub transitions: usize,
+    /// Evaluation states with exact values (A.2.2: 5000).
+    pub eval_states: usize,
+    /// The LQ system.
+    pub pendulum: LqPendulumConfig,
+}
+
+impl<'de> Deserialize<'de> for TaskConfig {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        /// The task names (serde's error lists them).
+        #[derive(Deserialize)]
+        #[serde(rename_all = "snake_case")]
+        enum Tag {
+            Tsitsiklis,
+            Puddle,
+            Mountaincar,
+            Pendulum,
+        }
+        let (tag, keys) = tagged::split(d, "name", "task", None)?;
+        Ok(match tag {
+            Tag::Tsitsiklis => TaskConfig::Tsitsiklis(keys.read()?),
+            Tag::Puddle => TaskConfig::Puddle(keys.read()?),
+            Tag::Mountaincar => TaskConfig::Mountaincar(keys.read()?),
+            Tag::Pendulum => TaskConfig::Pendulum(keys.read()?),
+        })
+    }
+}
+
+impl TaskConfig {
+    /// The config spelling (`name = "..."`), also the run's name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            TaskConfig::Tsitsiklis(_) => "tsitsiklis",
+            TaskConfig::Puddle(_) => "puddle",
+            TaskConfig::Mountaincar(_) => "mountaincar",
+            TaskConfig::Pendulum(_) => "pendulum",
+        }
+    }
+}
+
+/// The Monte Carlo ground-truth keys of Puddle World and Mountain Car.
+fn check_monte_carlo(c: &mut Checks, grid: usize, rollouts: usize, horizon: usize) {
+    c.range("grid", grid, 2, 1000);
+    c.range("mc_rollouts", rollouts, 1, 1_000_000);
+    c.range("mc_horizon", horizon, 1, 1_000_000);
+}
+
+impl Validate for TaskConfig {
+    fn validate(&self, c: &mut Checks) {
+        match self {
+            TaskConfig::Tsitsiklis(t) => c.range("omega0", t.omega0, -1e4, 1e4),
+            TaskConfig::Puddle(t) => {
+                c.range("transitions", t.transitions, 1, 10_000_000);
+                check_monte_carlo(c, t.grid, t.mc_rollouts, t.mc_horizon);
+                c.range("noise", t.noise, 0.0, 1.0);
+            }
+            TaskConfig::Mountaincar(t) => {
+                c.range("transitions", t.transitions, 1, 10_000_000);
+                check_monte_carlo(c, t.grid, t.mc_rollouts, t.mc_horizon);
+            }
+            TaskConfig::Pendulum(t) => {
+                c.range("transitions", t.transitions, 1, 10_000_000);
+                c.range("eval_states", t.eval_states, 1, 1_000_000);
+                let p = &t.pendulum;
+                c.section("pendulum", |c| {
+                    c.range("links", p.links, 1, 500);
+                    c.positive("mass", p.mass);
+                    c.positive("length", p.length);
+                    c.range("dt", p.dt, 1e-6, 1.0);
+                    c.range("noise", p.noise, 0.0, 100.0);
+                    c.positive("penalty", p.penalty);
+                    c.range("action_penalty", p.action_penalty, 0.0, 1e6);
+                });
+            }
+        }
+    }
 }
 
 /// Every setting of a `bbo_eval` run (`runs/bbo/<task>.toml`).
@@ -141,9 +230,13 @@ impl Validate for BboEvalConfig {
                 );
             }
         }
-        if self.task.name != TaskName::Tsitsiklis {
+        if !matches!(self.task, TaskConfig::Tsitsiklis(_)) {
             for (i, m) in self.methods.iter().enumerate() {
-                if m.lower_level == Some(LowerLevel::ExactMap) {
+                if let Algorithm::GradientBbo(GradientBboSettings {
+                    lower_level: LowerLevel::ExactMap,
+                    ..
+                }) = m.algorithm
+                {
                     c.require(
                         false,
                         &format!("methods[{i}].lower_level"),
@@ -153,76 +246,7 @@ impl Validate for BboEvalConfig {
                 }
             }
         }
-        let t = &self.task;
-        let uses: &[&str] = match t.name {
-            TaskName::Tsitsiklis => &["omega0"],
-            TaskName::Puddle => &["transitions", "grid", "mc_rollouts", "mc_horizon", "noise"],
-            TaskName::Mountaincar => &["transitions", "grid", "mc_rollouts", "mc_horizon"],
-            TaskName::Pendulum => &["transitions", "eval_states", "pendulum"],
-        };
-        let given = [
-            ("transitions", t.transitions.is_some()),
-            ("grid", t.grid.is_some()),
-            ("mc_rollouts", t.mc_rollouts.is_some()),
-            ("mc_horizon", t.mc_horizon.is_some()),
-            ("noise", t.noise.is_some()),
-            ("eval_states", t.eval_states.is_some()),
-            ("pendulum", t.pendulum.is_some()),
-            ("omega0", t.omega0.is_some()),
-        ];
-        let task = serde_json::to_value(t.name)
-            .ok()
-            .and_then(|v| v.as_str().map(String::from))
-            .unwrap_or_default();
-        c.section("task", |c| {
-            for (key, present) in given {
-                if uses.contains(&key) != present {
-                    let expected = if present {
-                        format!("no `{key}`: task `{task}` uses only {}", uses.join(", "))
-                    } else {
-                        format!("a value (task `{task}` needs {})", uses.join(", "))
-                    };
-                    c.require(
-                        false,
-                        key,
-                        if present { "(given)" } else { "(missing)" },
-                        &expected,
-                    );
-                }
-            }
-            if let Some(n) = t.transitions {
-                c.range("transitions", n, 1, 10_000_000);
-            }
-            if let Some(n) = t.grid {
-                c.range("grid", n, 2, 1000);
-            }
-            if let Some(n) = t.mc_rollouts {
-                c.range("mc_rollouts", n, 1, 1_000_000);
-            }
-            if let Some(n) = t.mc_horizon {
-                c.range("mc_horizon", n, 1, 1_000_000);
-            }
-            if let Some(v) = t.noise {
-                c.range("noise", v, 0.0, 1.0);
-            }
-            if let Some(n) = t.eval_states {
-                c.range("eval_states", n, 1, 1_000_000);
-            }
-            if let Some(v) = t.omega0 {
-                c.range("omega0", v, -1e4, 1e4);
-            }
-            if let Some(p) = &t.pendulum {
-                c.section("pendulum", |c| {
-                    c.range("links", p.links, 1, 500);
-                    c.positive("mass", p.mass);
-                    c.positive("length", p.length);
-                    c.range("dt", p.dt, 1e-6, 1.0);
-                    c.range("noise", p.noise, 0.0, 100.0);
-                    c.positive("penalty", p.penalty);
-                    c.range("action_penalty", p.action_penalty, 0.0, 1e6);
-                });
-            }
-        });
+        c.section("task", |c| self.task.validate(c));
     }
 }
 
@@ -259,12 +283,11 @@ pub fn slug(name: &str) -> String {
 
 /// The ground-truth evaluation set, cached for the Monte Carlo tasks.
 fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
-    let t = &cfg.task;
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
-    match t.name {
-        TaskName::Tsitsiklis => Ok((
+    match &cfg.task {
+        TaskConfig::Tsitsiklis(_) => Ok((
             EvalSet {
                 obs_dim: 1,
                 obs: vec![],
@@ -272,128 +295,127 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, serde_json::Value)> {
             },
             serde_json::json!({"source": "exact: V = 0"}),
         )),
-        TaskName::Pendulum => {
-            let p = t.pendulum.clone().expect("validated");
-            let sys = LqPendulum::new(p, cfg.gamma).context("LQ pendulum ground truth")?;
+        TaskConfig::Pendulum(t) => {
+            let sys = LqPendulum::new(t.pendulum.clone(), cfg.gamma)
+                .context("LQ pendulum ground truth")?;
             // evaluation states: independent of the training seed
             let mut rng = StdRng::seed_from_u64(0xe7a1_5eed);
-            let set = sys.eval_set(t.eval_states.expect("validated"), 1000, 10, &mut rng);
+            let set = sys.eval_set(t.eval_states, 1000, 10, &mut rng);
             Ok((
                 set,
                 serde_json::json!({"source": "exact: discounted Lyapunov equation of the Riccati-optimal policy", "states": t.eval_states}),
             ))
         }
-        TaskName::Puddle | TaskName::Mountaincar => {
-            let (grid, rollouts, horizon) = (
-                t.grid.expect("validated"),
-                t.mc_rollouts.expect("validated"),
-                t.mc_horizon.expect("validated"),
+        TaskConfig::Puddle(t) => {
+            let (grid, rollouts, horizon) = (t.grid, t.mc_rollouts, t.mc_horizon);
+            let key = format!(
+                "puddle__grid{grid}_r{rollouts}_h{horizon}_g{}_noise{}",
+                cfg.gamma, t.noise
             );
-            let key = match t.name {
-                TaskName::Puddle => {
-                    format!(
-                        "puddle__grid{grid}_r{rollouts}_h{horizon}_g{}_noise{}",
-                        cfg.gamma,
-                        t.noise.expect("validated")
-                    )
-                }
-                _ => format!(
-                    "mountaincar__grid{grid}_r{rollouts}_h{horizon}_g{}",
-                    cfg.gamma
-                ),
-            };
-            let dir = PathBuf::from(DEFAULT_OUT_ROOT).join("bbo_ground_truth");
-            let file = dir.join(format!("{key}.json"));
-            if let Ok(text) = std::fs::read_to_string(&file) {
-                if let Ok(set) = serde_json::from_str::<CachedSet>(&text) {
-                    println!("ground truth: cached {}", file.display());
-                    return Ok((
-                        EvalSet {
-                            obs_dim: 2,
-                            obs: set.obs,
-                            values: set.values,
-                        },
-                        serde_json::json!({"source": "monte carlo (cached)", "cache": file}),
-                    ));
-                }
-            }
-            let pb = bar((grid * grid) as u64, "ground truth");
-            let on_state = || pb.inc(1);
-            let started = std::time::Instant::now();
-            let (obs, values) = match t.name {
-                TaskName::Puddle => {
-                    let states =
-                        policy_eval::grid_states(grid, PuddleWorld::LOW, PuddleWorld::HIGH);
-                    let w = PuddleWorld {
-                        noise: t.noise.expect("validated"),
-                    };
-                    let v = policy_eval::monte_carlo_values(
-                        &states,
-                        rollouts,
-                        horizon,
-                        cfg.gamma,
-                        1,
-                        threads,
-                        |s, rng| w.step(*s, rng),
-                        &on_state,
-                    );
-                    (
-                        states
-                            .iter()
-                            .flat_map(|s| PuddleWorld::observe(*s))
-                            .collect::<Vec<f32>>(),
-                        v,
-                    )
-                }
-                _ => {
-                    let states: Vec<[f32; 2]> = policy_eval::grid_states(grid, mc::LOW, mc::HIGH)
+            monte_carlo(&key, grid, threads, |on_state| {
+                let states = policy_eval::grid_states(grid, PuddleWorld::LOW, PuddleWorld::HIGH);
+                let w = PuddleWorld { noise: t.noise };
+                let v = policy_eval::monte_carlo_values(
+                    &states,
+                    rollouts,
+                    horizon,
+                    cfg.gamma,
+                    1,
+                    threads,
+                    |s, rng| w.step(*s, rng),
+                    on_state,
+                );
+                (
+                    states
                         .iter()
-                        .map(|s| [s[0] as f32, s[1] as f32])
-                        .collect();
-                    let v = policy_eval::monte_carlo_values(
-                        &states,
-                        rollouts,
-                        horizon,
-                        cfg.gamma,
-                        1,
-                        threads,
-                        |s, _| mc::step(*s),
-                        &on_state,
-                    );
-                    (
-                        states
-                            .iter()
-                            .flat_map(|s| mc::observe(*s))
-                            .collect::<Vec<f32>>(),
-                        v,
-                    )
-                }
-            };
-            pb.finish_and_clear();
-            let secs = started.elapsed().as_secs_f64();
-            println!(
-                "ground truth: {} states by Monte Carlo in {secs:.1} s on {threads} threads -> {}",
-                grid * grid,
-                file.display()
+                        .flat_map(|s| PuddleWorld::observe(*s))
+                        .collect::<Vec<f32>>(),
+                    v,
+                )
+            })
+        }
+        TaskConfig::Mountaincar(t) => {
+            let (grid, rollouts, horizon) = (t.grid, t.mc_rollouts, t.mc_horizon);
+            let key = format!(
+                "mountaincar__grid{grid}_r{rollouts}_h{horizon}_g{}",
+                cfg.gamma
             );
-            std::fs::create_dir_all(&dir)
-                .with_context(|| format!("cannot create {}", dir.display()))?;
-            let cached = CachedSet {
-                key: key.clone(),
-                obs: obs.clone(),
-                values: values.clone(),
-            };
-            write_atomic(&file, serde_json::to_string(&cached)?.as_bytes())?;
-            Ok((
-                EvalSet {
-                    obs_dim: 2,
-                    obs,
-                    values,
-                },
-                serde_json::json!({"source": "monte carlo", "cache": file, "seconds": secs, "threads": threads}),
-            ))
+            monte_carlo(&key, grid, threads, |on_state| {
+                let states: Vec<[f32; 2]> = policy_eval::grid_states(grid, mc::LOW, mc::HIGH)
+                    .iter()
+                    .map(|s| [s[0] as f32, s[1] as f32])
+                    .collect();
+                let v = policy_eval::monte_carlo_values(
+                    &states,
+                    rollouts,
+                    horizon,
+                    cfg.gamma,
+                    1,
+                    threads,
+                    |s, _| mc::step(*s),
+                    on_state,
+                );
+                (
+                    states
+                        .iter()
+                        .flat_map(|s| mc::observe(*s))
+                        .collect::<Vec<f32>>(),
+                    v,
+                )
+            })
         }
     }
+}
+
+/// A Monte Carlo ground truth on a `grid × grid` state grid, read from the cache under `key`
+/// or computed by `compute(on_state)` (`(observations, values)`) and cached.
+fn monte_carlo(
+    key: &str,
+    grid: usize,
+    threads: usize,
+    compute: impl FnOnce(&(dyn Fn() + Sync)) -> (Vec<f32>, Vec<f64>),
+) -> Result<(EvalSet, serde_json::Value)> {
+    let dir = PathBuf::from(DEFAULT_OUT_ROOT).join("bbo_ground_truth");
+    let file = dir.join(format!("{key}.json"));
+    if let Ok(text) = std::fs::read_to_string(&file) {
+        if let Ok(set) = serde_json::from_str::<CachedSet>(&text) {
+            println!("ground truth: cached {}", file.display());
+            return Ok((
+                EvalSet {
+                    obs_dim: 2,
+                    obs: set.obs,
+                    values: set.values,
+                },
+                serde_json::json!({"source": "monte carlo (cached)", "cache": file}),
+            ));
+        }
+    }
+    let pb = bar((grid * grid) as u64, "ground truth");
+    let on_state = || pb.inc(1);
+    let started = std::time::Instant::now();
+    let (obs, values) = compute(&on_state);
+    pb.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    println!(
+        "ground truth: {} states by Monte Carlo in {secs:.1} s on {threads} threads -> {}",
+        grid * grid,
+        file.display()
+    );
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let cached = CachedSet {
+        key: key.to_string(),
+        obs: obs.clone(),
+        values: values.clone(),
+    };
+    write_atomic(&file, serde_json::to_string(&cached)?.as_bytes())?;
+    Ok((
+        EvalSet {
+            obs_dim: 2,
+            obs,
+            values,
+        },
+        serde_json::json!({"source": "monte carlo", "cache": file, "seconds": secs, "threads": threads}),
+    ))
 }
 
 #[derive(Serialize, Deserialize)]
@@ -405,26 +427,22 @@ struct CachedSet {
 
 /// The training dataset of one seed.
 fn dataset(cfg: &BboEvalConfig, seed: u64) -> Result<Transitions> {
-    let t = &cfg.task;
     let mut rng = StdRng::seed_from_u64(seed ^ 0xda7a_5e7);
-    let n = t.transitions.unwrap_or(0);
-    Ok(match t.name {
-        TaskName::Tsitsiklis => Transitions::new(1),
-        TaskName::Puddle => PuddleWorld {
-            noise: t.noise.expect("validated"),
+    Ok(match &cfg.task {
+        TaskConfig::Tsitsiklis(_) => Transitions::new(1),
+        TaskConfig::Puddle(t) => PuddleWorld { noise: t.noise }.dataset(t.transitions, &mut rng),
+        TaskConfig::Mountaincar(t) => mc::dataset(t.transitions, &mut rng),
+        TaskConfig::Pendulum(t) => {
+            LqPendulum::new(t.pendulum.clone(), cfg.gamma)?.dataset(t.transitions, 1000, &mut rng)
         }
-        .dataset(n, &mut rng),
-        TaskName::Mountaincar => mc::dataset(n, &mut rng),
-        TaskName::Pendulum => LqPendulum::new(t.pendulum.clone().expect("validated"), cfg.gamma)?
-            .dataset(n, 1000, &mut rng),
     })
 }
 
 /// One method's result over all seeds (an entry of `summary.json["methods"]`).
 #[derive(Debug, Serialize)]
 pub struct MethodSummary {
-    /// The algorithm.
-    pub algorithm: crate::bbo::Algorithm,
+    /// The algorithm (its config spelling, e.g. `gradient_bbo`).
+    pub algorithm: &'static str,
     /// Mean over the seeds that did not diverge of the last RMSE (null if all diverged).
     pub final_rmse_mean: Option<f64>,
     /// Population std of the same.
@@ -463,7 +481,7 @@ fn summarise(m: &MethodConfig, runs: &[SeedRun]) -> MethodSummary {
         .map(|r| r.wall_s / r.steps_done as f64 * 1e5)
         .collect();
     MethodSummary {
-        algorithm: m.algorithm,
+        algorithm: m.algorithm.name(),
         final_rmse_mean: mean,
         final_rmse_std: std,
         diverged: runs.iter().any(|r| r.diverged_at_step.is_some()),
@@ -519,10 +537,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         anyhow::bail!("bbo_eval has no checkpoints to resume from; rerun with a shorter `--set steps=N` instead");
     }
     install_stop_handler();
-    let task = serde_json::to_value(cfg.task.name)?
-        .as_str()
-        .unwrap_or("task")
-        .to_string();
+    let task = cfg.task.name().to_string();
     let run = Run::create(EXPERIMENT, &task, cfg.seed, args.out.as_deref())?;
     run.write_config(&config::to_toml(&cfg))?;
     println!("run folder: {}", run.dir.display());
@@ -557,20 +572,15 @@ pub fn run(args: &RunArgs) -> Result<i32> {
                     let _ = viz.scalar(&entity, r);
                 }
             };
-            let r = match cfg.task.name {
-                TaskName::Tsitsiklis => {
-                    let mut r = train_triangle(
-                        m,
-                        &settings,
-                        cfg.task.omega0.expect("validated"),
-                        Some(&pb),
-                        &mut on_eval,
-                    );
+            let r = match &cfg.task {
+                TaskConfig::Tsitsiklis(t) => {
+                    let mut r =
+                        train_triangle(&m.algorithm, &settings, t.omega0, Some(&pb), &mut on_eval);
                     r.seed = seed;
                     r
                 }
                 _ => train_network(
-                    m,
+                    &m.algorithm,
                     &datasets[k],
                     &eval,
                     &settings,
@@ -578,7 +588,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
                     &device,
                     Some(&pb),
                     &mut on_eval,
-                ),
+                )?,
             };
             pb.finish_and_clear();
             let fin = r.curve.last().map(|c| c.1).unwrap_or(f64::NAN);
@@ -721,4 +731,57 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     });
     run.write_summary(&summary)?;
     Ok(if interrupted { EXIT_INTERRUPTED } else { 0 })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    /// Every shipped config loads, and its snapshot (the run folder's `config.toml`) loads back
+    /// to the same config.
+    #[test]
+    fn shipped_configs_load_and_their_snapshots_read_back() {
+        for name in ["tsitsiklis", "puddle", "mountaincar", "pendulum100"] {
+            let path = PathBuf::from(format!("runs/bbo/{name}.toml"));
+            let cfg: BboEvalConfig = config::load(&path, &[]).unwrap().config;
+            let snapshot = config::to_toml(&cfg);
+            let again: BboEvalConfig = config::from_str(&snapshot, &path, &[])
+                .unwrap_or_else(|e| panic!("{e}\n{snapshot}"))
+                .config;
+            assert_eq!(cfg.task, again.task, "{snapshot}");
+            assert_eq!(cfg.methods.len(), again.methods.len());
+            for (a, b) in cfg.methods.iter().zip(&again.methods) {
+                assert_eq!(
+                    (&a.name, &a.algorithm),
+                    (&b.name, &b.algorithm),
+                    "{snapshot}"
+                );
+            }
+            assert_eq!(snapshot, config::to_toml(&again));
+            let json = serde_json::to_value(&cfg).unwrap();
+            assert_eq!(json["task"]["name"], cfg.task.name(), "{json}");
+        }
+    }
+
+    /// The exact lower level is refused for the network tasks (before any training).
+    #[test]
+    fn exact_map_is_only_for_the_triangle() {
+        let path = Path::new("runs/bbo/puddle.toml");
+        let text = std::fs::read_to_string(path)
+            .unwrap()
+            .replace(
+                "lower_lr = 1e-2\nprior_weight",
+                "lower_level = \"exact_map\"\nprior_weight",
+            )
+            .replacen("lower_steps = 10\n", "", 2);
+        let e = config::from_str::<BboEvalConfig>(&text, path, &[])
+            .expect_err("exact_map on puddle is an error")
+            .to_string();
+        assert!(
+            e.contains("methods[0].lower_level") && e.contains("triangle"),
+            "{e}"
+        );
+    }
 }
