@@ -137,7 +137,9 @@ fn bbo_eval_smoke_run_is_complete_and_deterministic() {
         .unwrap()
         .to_string();
     assert!(
-        header.contains("rmse/gradient_bbo_w_prior/seed_1") && header.contains("rmse/td_0/mean"),
+        header.contains("eval/rmse/gradient_bbo_w_prior/seed_1")
+            && header.contains("eval/rmse/td_0/mean")
+            && !header.contains(",rmse/"),
         "{header}"
     );
     assert_eq!(

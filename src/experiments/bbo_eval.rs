@@ -250,17 +250,43 @@ impl Validate for BboEvalConfig {
     }
 }
 
-/// The default viewer layout: the RMSE curves of all methods together (mean over seeds), and
-/// every seed's curve below.
-pub fn blueprint() -> Blueprint {
+/// The viewer layout of a run of `methods`: the RMSE curves of all methods together (mean
+/// over seeds, `eval/rmse/<method>/mean`), and every seed's curve below
+/// (`eval/rmse/<method>/seed_<k>`). rerun's entity filters match one path or a whole subtree,
+/// so the first view lists the methods' means and the second takes `eval/rmse` without them.
+pub fn blueprint_of(methods: &[MethodConfig]) -> Blueprint {
+    let means: Vec<String> = methods
+        .iter()
+        .map(|m| format!("/eval/rmse/{}/mean", slug(&m.name)))
+        .collect();
+    let all = "+ /eval/rmse/**".to_string();
+    let (mean_view, seed_view) = if means.is_empty() {
+        (vec![all.clone()], vec![all])
+    } else {
+        (
+            means.iter().map(|p| format!("+ {p}")).collect(),
+            std::iter::once(all)
+                .chain(means.iter().map(|p| format!("- {p}")))
+                .collect::<Vec<_>>(),
+        )
+    };
     Blueprint::new(Vertical::new([
         TimeSeriesView::new("RMSE(V̂, V^π), mean over seeds")
-            .with_origin("rmse_mean")
+            .with_origin("eval/rmse")
+            .with_contents(mean_view)
             .into(),
         TimeSeriesView::new("RMSE per method and seed")
-            .with_origin("rmse")
+            .with_origin("eval/rmse")
+            .with_contents(seed_view)
             .into(),
     ]))
+}
+
+/// The default viewer layout (`rerun_blueprints/bbo_eval.rbl`), for any config: without the
+/// method names both views show every curve under `eval/rmse` (a run sends
+/// [`blueprint_of`] its methods).
+pub fn blueprint() -> Blueprint {
+    blueprint_of(&[])
 }
 
 /// `name` as an entity-path / CSV-column segment.
@@ -542,7 +568,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     run.write_config(&config::to_toml(&cfg))?;
     println!("run folder: {}", run.dir.display());
     let viz = Viz::create(APP_ID, &run.name, &run.path("recording.rrd"), &args.live())?;
-    viz.blueprint(&blueprint())?;
+    viz.blueprint(&blueprint_of(&cfg.methods))?;
 
     let (eval, gt_info) = ground_truth(&cfg)?;
     let seeds: Vec<u64> = (0..cfg.seeds as u64).map(|k| cfg.seed + k).collect();
@@ -565,7 +591,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         let mut runs = Vec::new();
         for (k, &seed) in seeds.iter().enumerate() {
             let pb = bar(cfg.steps, &format!("{} s{seed}", m.name));
-            let entity = format!("rmse/{}/seed_{seed}", slug(&m.name));
+            let entity = format!("eval/rmse/{}/seed_{seed}", slug(&m.name));
             let mut on_eval = |step: u64, r: f64| {
                 viz.set_step("global_step", step as i64);
                 if r.is_finite() {
@@ -620,7 +646,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         if let Some(c) = curve(&m.name, runs) {
             for (x, y) in c.x.iter().zip(&c.mean) {
                 viz.set_step("global_step", *x as i64);
-                viz.scalar(&format!("rmse_mean/{}", slug(&m.name)), *y)?;
+                viz.scalar(&format!("eval/rmse/{}/mean", slug(&m.name)), *y)?;
             }
             curves.push(c);
         }
@@ -635,10 +661,10 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     let mut metrics = Metrics::open(&run.dir, None)?;
     let mut names: Vec<String> = Vec::new();
     for (m, runs) in methods.iter().zip(&results) {
-        names.push(format!("rmse/{}/mean", slug(&m.name)));
+        names.push(format!("eval/rmse/{}/mean", slug(&m.name)));
         names.extend(
             runs.iter()
-                .map(|r| format!("rmse/{}/seed_{}", slug(&m.name), r.seed)),
+                .map(|r| format!("eval/rmse/{}/seed_{}", slug(&m.name), r.seed)),
         );
     }
     for &step in &steps {
@@ -783,5 +809,19 @@ mod tests {
             e.contains("methods[0].lower_level") && e.contains("triangle"),
             "{e}"
         );
+    }
+
+    /// Both layouts build; method names become lower-case `_`-separated path segments.
+    #[test]
+    fn blueprints_build_and_names_slug() {
+        let path = Path::new("runs/bbo/tsitsiklis.toml");
+        let cfg: BboEvalConfig = config::load(path, &[]).unwrap().config;
+        let _ = blueprint_of(&cfg.methods);
+        let _ = blueprint();
+        assert_eq!(
+            slug("gradient BBO (local steps)"),
+            "gradient_bbo_local_steps"
+        );
+        assert_eq!(slug("TD(0)"), "td_0");
     }
 }
