@@ -50,8 +50,7 @@ fn bbac_binary_summary_pictures_and_exact_resume() {
     let full = dir.path().join("full");
     let o = tiny_run(&full, "rpbbac", &[]);
     assert!(o.status.success(), "{}", text(&o));
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(full.join("summary.json")).unwrap()).unwrap();
+    let s = common::summary(&full);
     for k in [
         "solved_seeds",
         "n_seeds",
@@ -121,18 +120,19 @@ fn bbac_resume_after_sigkill_is_exact() {
     assert!(o.status.success(), "{}", text(&o));
     // the same run with a far horizon, killed hard once both seeds have a checkpoint
     let part = dir.path().join("part");
-    let mut args = tiny_args(&part, "rpbbac");
-    args.extend(
-        [
-            "--set",
-            "train.checkpoint_every=50",
-            "--set",
-            "train.total_steps=100000",
-        ]
-        .map(String::from),
-    );
+    let far = |extra: &[&str]| {
+        let mut args = tiny_args(&part, "rpbbac");
+        let horizon = ["train.checkpoint_every=50", "train.total_steps=100000"];
+        args.extend(
+            horizon
+                .iter()
+                .flat_map(|s| ["--set".to_string(), s.to_string()]),
+        );
+        args.extend(extra.iter().map(|s| s.to_string()));
+        args
+    };
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_bbac"))
-        .args(&args)
+        .args(far(&[]))
         .current_dir(common::root())
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -154,17 +154,7 @@ fn bbac_resume_after_sigkill_is_exact() {
         assert!(step < 300, "{s}: killed too late (checkpoint at {step})");
     }
     // resume to the full run's 300 steps, then stop as the full run did at its end
-    let mut args = tiny_args(&part, "rpbbac");
-    args.extend(
-        [
-            "--set",
-            "train.checkpoint_every=50",
-            "--set",
-            "train.total_steps=100000",
-        ]
-        .map(String::from),
-    );
-    args.extend(["--resume", "--stop-after", "300"].map(String::from));
+    let args = far(&["--resume", "--stop-after", "300"]);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let o = common::run(env!("CARGO_BIN_EXE_bbac"), &args);
     assert_eq!(o.status.code(), Some(130), "{}", text(&o));

@@ -107,8 +107,7 @@ fn bbo_eval_smoke_run_is_complete_and_deterministic() {
         let o = bbo_eval(&cfg, out, sets);
         assert_eq!(o.status.code(), Some(0), "{}", common::text(&o));
     }
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&a);
     let methods = summary["methods"].as_object().unwrap();
     assert_eq!(methods.len(), 6);
     for (name, m) in methods {
@@ -162,9 +161,7 @@ fn bbo_eval_reports_td0_divergence_without_stopping() {
     );
     let t = common::text(&o);
     assert_eq!(o.status.code(), Some(0), "{t}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("t/summary.json")).unwrap())
-            .unwrap();
+    let summary = common::summary(&dir.path().join("t"));
     let td = &summary["methods"]["TD(0)"];
     assert_eq!(td["diverged"], true, "{td}");
     assert!(td["diverged_at_step"].as_u64().unwrap() > 0);
@@ -185,140 +182,133 @@ fn bbo_eval_reports_td0_divergence_without_stopping() {
 #[test]
 fn bbo_eval_config_errors_name_the_key() {
     let dir = tempfile::tempdir().unwrap();
-    let mut n = 0;
-    let mut run = |cfg: &Path, sets: &[&str]| {
-        n += 1;
-        let o = bbo_eval(cfg, &dir.path().join(format!("o{n}")), sets);
-        let t = common::text(&o);
-        assert_eq!(o.status.code(), Some(2), "{t}");
-        assert!(!t.contains("panicked"), "{t}");
-        t
-    };
-    let cfg = common::root().join("runs/bbo/tsitsiklis.toml");
-    let text = std::fs::read_to_string(&cfg).unwrap();
-    let bad = dir.path().join("bad.toml");
-    // a key of another algorithm
-    std::fs::write(
-        &bad,
-        text.replacen("lr = 2e-3", "lr = 2e-3\nfast_lr = 1.0", 1),
-    )
-    .unwrap();
-    let t = run(&bad, &[]);
-    assert!(
-        t.contains("bad.toml")
-            && t.contains("key `methods[2]`")
-            && t.contains("algorithm `td0`")
-            && t.contains("unknown field `fast_lr`, expected `lr`"),
-        "{t}"
+    let read = |name: &str| std::fs::read_to_string(common::root().join(name)).unwrap();
+    let triangle = read("runs/bbo/tsitsiklis.toml");
+    let (puddle, mc) = (
+        read("runs/bbo/puddle.toml"),
+        read("runs/bbo/mountaincar.toml"),
     );
-    // an unknown key in a method
-    std::fs::write(
-        &bad,
-        text.replacen("slow_lr = 0.1", "slow_lr = 0.1\nslow_rate = 0.1", 1),
-    )
-    .unwrap();
-    let t = run(&bad, &[]);
-    assert!(
-        t.contains("key `methods[3]`")
-            && t.contains("algorithm `tdc`")
-            && t.contains("unknown field `slow_rate`"),
-        "{t}"
+    let cut = mc.find("mc_horizon = 1000").unwrap();
+    let line_end = cut + mc[cut..].find('\n').unwrap() + 1;
+    let exact_map = puddle.replacen(
+        "algorithm = \"gradient_bbo\"",
+        "algorithm = \"gradient_bbo\"\nlower_level = \"exact_map\"",
+        1,
     );
-    // a missing key
-    std::fs::write(&bad, text.replacen("lr = 2e-3", "", 1)).unwrap();
-    let t = run(&bad, &[]);
-    assert!(
-        t.contains("key `methods[2]`") && t.contains("missing field `lr`"),
-        "{t}"
-    );
-    // a wrong type names the key inside the method
-    std::fs::write(&bad, text.replacen("lr = 2e-3", "lr = \"fast\"", 1)).unwrap();
-    let t = run(&bad, &[]);
-    assert!(
-        t.contains("key `methods[2]`: algorithm `td0`: key `lr`") && t.contains("expected f64"),
-        "{t}"
-    );
-    // an unknown algorithm
-    std::fs::write(
-        &bad,
-        text.replacen("algorithm = \"td0\"", "algorithm = \"sarsa\"", 1),
-    )
-    .unwrap();
-    let t = run(&bad, &[]);
-    assert!(
-        t.contains("key `methods[2]`")
-            && t.contains("unknown variant `sarsa`")
-            && t.contains("`gradient_bbo`, `direct_bbo`, `td0`, `tdc`, `gtd2`"),
-        "{t}"
-    );
-    // a key of another task in [task]
-    let t = run(&cfg, &["task.grid=25"]);
-    assert!(
-        t.contains("key `task`")
-            && t.contains("task `tsitsiklis`")
-            && t.contains("unknown field `grid`, expected `omega0`"),
-        "{t}"
-    );
-    let mountaincar = common::root().join("runs/bbo/mountaincar.toml");
-    let t = run(&mountaincar, &["task.noise=0.01"]);
-    assert!(
-        t.contains("task `mountaincar`") && t.contains("unknown field `noise`"),
-        "{t}"
-    );
-    // a missing task key, a wrong type in [task], an unknown task
-    let mc_text = std::fs::read_to_string(&mountaincar).unwrap();
-    let cut = mc_text.find("mc_horizon = 1000").unwrap();
-    let line_end = cut + mc_text[cut..].find('\n').unwrap() + 1;
-    std::fs::write(&bad, format!("{}{}", &mc_text[..cut], &mc_text[line_end..])).unwrap();
-    let t = run(&bad, &[]);
-    assert!(
-        t.contains("key `task`")
-            && t.contains("task `mountaincar`")
-            && t.contains("missing field `mc_horizon`"),
-        "{t}"
-    );
-    let t = run(&mountaincar, &["task.grid=\"big\""]);
-    assert!(
-        t.contains("task `mountaincar`: key `grid`") && t.contains("expected usize"),
-        "{t}"
-    );
-    let t = run(&mountaincar, &["task.name=cartpole"]);
-    assert!(
-        t.contains("key `task`") && t.contains("unknown variant `cartpole`"),
-        "{t}"
-    );
-    // out of range, and not a table
-    let t = run(&cfg, &["steps=0"]);
-    assert!(t.contains("key `steps` = 0"), "{t}");
-    let t = run(&mountaincar, &["task.grid=1"]);
-    assert!(t.contains("key `task.grid` = 1"), "{t}");
-    run(&cfg, &["methods=3"]);
-    // the exact lower level exists only for the scalar triangle, and drops the step keys
-    let puddle = std::fs::read_to_string(common::root().join("runs/bbo/puddle.toml")).unwrap();
-    std::fs::write(
-        &bad,
-        puddle.replacen(
-            "algorithm = \"gradient_bbo\"",
-            "algorithm = \"gradient_bbo\"\nlower_level = \"exact_map\"",
-            1,
+    // (config text, --set overrides, what the message must say); every case exits 2, no panic
+    let cases: Vec<(String, Vec<&str>, Vec<&str>)> = vec![
+        // a key of another algorithm
+        (
+            triangle.replacen("lr = 2e-3", "lr = 2e-3\nfast_lr = 1.0", 1),
+            vec![],
+            vec![
+                "bad.toml",
+                "key `methods[2]`",
+                "algorithm `td0`",
+                "unknown field `fast_lr`, expected `lr`",
+            ],
         ),
-    )
-    .unwrap();
-    let t = run(&bad, &[]);
-    assert!(
-        t.contains("key `methods[0]`")
-            && t.contains("lower_level `exact_map`")
-            && t.contains("unknown field `lower_lr`, expected `upper_lr` or `prior_weight`"),
-        "{t}"
-    );
-    let text = std::fs::read_to_string(&bad)
-        .unwrap()
-        .replacen("lower_lr = 1e-2\n", "", 1)
-        .replacen("lower_steps = 10\n", "", 1);
-    std::fs::write(&bad, text).unwrap();
-    let t = run(&bad, &[]);
-    assert!(
-        t.contains("methods[0].lower_level") && t.contains("triangle"),
-        "{t}"
-    );
+        // an unknown key in a method
+        (
+            triangle.replacen("slow_lr = 0.1", "slow_lr = 0.1\nslow_rate = 0.1", 1),
+            vec![],
+            vec![
+                "key `methods[3]`",
+                "algorithm `tdc`",
+                "unknown field `slow_rate`",
+            ],
+        ),
+        // a missing key
+        (
+            triangle.replacen("lr = 2e-3", "", 1),
+            vec![],
+            vec!["key `methods[2]`", "missing field `lr`"],
+        ),
+        // a wrong type names the key inside the method
+        (
+            triangle.replacen("lr = 2e-3", "lr = \"fast\"", 1),
+            vec![],
+            vec![
+                "key `methods[2]`: algorithm `td0`: key `lr`",
+                "expected f64",
+            ],
+        ),
+        // an unknown algorithm
+        (
+            triangle.replacen("algorithm = \"td0\"", "algorithm = \"sarsa\"", 1),
+            vec![],
+            vec![
+                "key `methods[2]`",
+                "unknown variant `sarsa`",
+                "`gradient_bbo`, `direct_bbo`, `td0`, `tdc`, `gtd2`",
+            ],
+        ),
+        // a key of another task in [task]
+        (
+            triangle.clone(),
+            vec!["task.grid=25"],
+            vec![
+                "key `task`",
+                "task `tsitsiklis`",
+                "unknown field `grid`, expected `omega0`",
+            ],
+        ),
+        (
+            mc.clone(),
+            vec!["task.noise=0.01"],
+            vec!["task `mountaincar`", "unknown field `noise`"],
+        ),
+        // a missing task key, a wrong type in [task], an unknown task
+        (
+            format!("{}{}", &mc[..cut], &mc[line_end..]),
+            vec![],
+            vec![
+                "key `task`",
+                "task `mountaincar`",
+                "missing field `mc_horizon`",
+            ],
+        ),
+        (
+            mc.clone(),
+            vec!["task.grid=\"big\""],
+            vec!["task `mountaincar`: key `grid`", "expected usize"],
+        ),
+        (
+            mc.clone(),
+            vec!["task.name=cartpole"],
+            vec!["key `task`", "unknown variant `cartpole`"],
+        ),
+        // out of range, and not a table
+        (triangle.clone(), vec!["steps=0"], vec!["key `steps` = 0"]),
+        (mc.clone(), vec!["task.grid=1"], vec!["key `task.grid` = 1"]),
+        (triangle.clone(), vec!["methods=3"], vec!["methods"]),
+        // the exact lower level drops the step keys, and exists only for the scalar triangle
+        (
+            exact_map.clone(),
+            vec![],
+            vec![
+                "key `methods[0]`",
+                "lower_level `exact_map`",
+                "unknown field `lower_lr`, expected `upper_lr` or `prior_weight`",
+            ],
+        ),
+        (
+            exact_map
+                .replacen("lower_lr = 1e-2\n", "", 1)
+                .replacen("lower_steps = 10\n", "", 1),
+            vec![],
+            vec!["methods[0].lower_level", "triangle"],
+        ),
+    ];
+    let bad = dir.path().join("bad.toml");
+    for (n, (text, sets, expected)) in cases.into_iter().enumerate() {
+        std::fs::write(&bad, text).unwrap();
+        let o = bbo_eval(&bad, &dir.path().join(format!("o{n}")), &sets);
+        let t = common::text(&o);
+        assert_eq!(o.status.code(), Some(2), "case {n}: {t}");
+        assert!(!t.contains("panicked"), "case {n}: {t}");
+        for e in expected {
+            assert!(t.contains(e), "case {n}: no `{e}` in:\n{t}");
+        }
+    }
 }

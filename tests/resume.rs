@@ -19,8 +19,7 @@ fn resume_after_interruption_reproduces_the_uninterrupted_run() {
     ] {
         assert!(full.join(f).exists(), "missing {f}");
     }
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(full.join("summary.json")).unwrap()).unwrap();
+    let summary = common::summary(&full);
     assert_eq!(summary["dynamics_model"]["steps_done"], 300);
     let eval = summary["dynamics_model"]["final_eval_loss"]
         .as_f64()
@@ -74,8 +73,7 @@ fn same_seed_same_numbers_and_ndarray_backend_works() {
     assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
     let o = tiny_demo(&c, &["--device", "ndarray"]);
     assert!(o.status.success(), "{}", text(&o));
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(c.join("summary.json")).unwrap()).unwrap();
+    let s = common::summary(&c);
     assert_eq!(s["device"], "ndarray");
 }
 

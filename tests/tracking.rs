@@ -2,7 +2,7 @@
 //! a short MPC run tracks the walk. The clips are found through `$EMBODIED_MOTIONS` (default
 //! `../shared/motions/cmu`); tests that need them skip with a message when they are absent.
 mod common;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use common::{run, text};
 use embodied::experiments::track::{self, TrackConfig};
@@ -28,6 +28,14 @@ fn config() -> TrackConfig {
     embodied::config::load(&common::root().join(TrackConfig::DEFAULT_CONFIG), &[])
         .unwrap()
         .config
+}
+
+/// `track --motion MOTION --seconds S --out OUT EXTRA...`, which must succeed.
+fn track_walk(motion: &Path, seconds: &str, out: &Path, extra: &[&str]) {
+    let (motion, out) = (motion.to_str().unwrap(), out.to_str().unwrap());
+    let mut args = vec!["--motion", motion, "--seconds", seconds, "--out", out];
+    args.extend_from_slice(extra);
+    common::run_ok(env!("CARGO_BIN_EXE_track"), &args);
 }
 
 #[test]
@@ -74,20 +82,8 @@ fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
     let tmp = tempfile::tempdir().unwrap();
     let walk = dir.join("CMU-CMU-137-137_40_poses.xml");
     let out = tmp.path().join("ilqg");
-    let o = run(
-        env!("CARGO_BIN_EXE_track"),
-        &[
-            "--motion",
-            walk.to_str().unwrap(),
-            "--seconds",
-            "0.4",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
-    assert!(o.status.success(), "{}", text(&o));
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    track_walk(&walk, "0.4", &out, &[]);
+    let s = common::summary(&out);
     let walk_s = &s["clips"]["walk"];
     assert_eq!(walk_s["planner"], "ilqg");
     assert!(walk_s["mpjpe_g"].as_f64().unwrap() < 0.08, "{walk_s}");
@@ -103,21 +99,13 @@ fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
         assert!(out.join(f).exists(), "missing {f}");
     }
     let out = tmp.path().join("sampling");
-    let o = run(
-        env!("CARGO_BIN_EXE_track"),
-        &[
-            "runs/track/sampling.toml",
-            "--motion",
-            "walk",
-            "--seconds",
-            "0.2",
-            "--out",
-            out.to_str().unwrap(),
-        ],
+    track_walk(
+        Path::new("walk"),
+        "0.2",
+        &out,
+        &["runs/track/sampling.toml"],
     );
-    assert!(o.status.success(), "{}", text(&o));
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s = common::summary(&out);
     assert_eq!(s["clips"]["walk"]["planner"], "sampling");
 }
 
@@ -189,8 +177,7 @@ fn async_mode_and_a_custom_site_map_run() {
         ],
     );
     assert!(o.status.success(), "{}", text(&o));
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s = common::summary(&out);
     assert_eq!(s["mode"], "async");
     assert_eq!(s["config"]["site_map"].as_object().unwrap().len(), 5);
     let w = &s["clips"]["walk"];
@@ -230,18 +217,7 @@ fn sync_mode_is_deterministic() {
     let walk = dir.join("CMU-CMU-137-137_40_poses.xml");
     let errors = |name: &str| -> Vec<String> {
         let out = tmp.path().join(name);
-        let o = run(
-            env!("CARGO_BIN_EXE_track"),
-            &[
-                "--motion",
-                walk.to_str().unwrap(),
-                "--seconds",
-                "0.2",
-                "--out",
-                out.to_str().unwrap(),
-            ],
-        );
-        assert!(o.status.success(), "{}", text(&o));
+        track_walk(&walk, "0.2", &out, &[]);
         // the step, the site errors and the costs (not the wall-time or timing columns)
         let text = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
         let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();

@@ -90,13 +90,7 @@ impl DirectBbo {
     /// the target is held fixed). Returns the loss.
     pub fn update(&mut self, sample: &mut dyn FnMut() -> Batch) -> f64 {
         let b = sample();
-        let y = (b.reward.clone()
-            + b.not_done.clone()
-                * self
-                    .omega
-                    .forward(b.next_obs.clone())
-                    .mul_scalar(self.gamma))
-        .detach();
+        let y = b.td_target(&self.omega, self.gamma);
         let mut loss = (y - self.omega.forward(b.obs.clone())).square().mean();
         if self.s.prior_weight > 0.0 {
             loss = loss

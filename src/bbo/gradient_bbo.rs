@@ -181,13 +181,7 @@ impl GradientBbo {
 
     /// [`GradientBbo::loss`] at operator parameters `psi` (for gradient checks).
     pub fn loss_at(&self, psi: &Theta, b: &Batch) -> Tensor<1> {
-        let y = (b.reward.clone()
-            + b.not_done.clone()
-                * self
-                    .omega
-                    .forward(b.next_obs.clone())
-                    .mul_scalar(self.gamma))
-        .detach();
+        let y = b.td_target(&self.omega, self.gamma);
         let nll = (y - super::value_net::forward(psi, self.psi.is_tanh(), b.obs.clone()))
             .square()
             .mean();

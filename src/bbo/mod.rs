@@ -136,6 +136,13 @@ pub struct Batch {
 }
 
 impl Batch {
+    /// The bootstrapped target `r + γ(1 − d) V̂(s')` of every transition, held fixed
+    /// (no gradient): `[batch, 1]`.
+    pub fn td_target(&self, v: &value_net::ValueNet, gamma: f64) -> Tensor<2> {
+        let next = v.forward(self.next_obs.clone()).mul_scalar(gamma);
+        (self.reward.clone() + self.not_done.clone() * next).detach()
+    }
+
     /// `size` transitions drawn uniformly with replacement from `data`.
     pub fn sample(data: &Transitions, size: usize, rng: &mut StdRng, device: &Device) -> Batch {
         let d = data.obs_dim;

@@ -304,6 +304,13 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, GroundTruthInfo)> {
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
+    let estimator_for = |rollouts, horizon| MonteCarlo {
+        key: String::new(),
+        rollouts,
+        horizon,
+        gamma: cfg.gamma,
+        threads,
+    };
     match &cfg.task {
         TaskConfig::Tsitsiklis(_) => Ok((
             EvalSet {
@@ -335,27 +342,13 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, GroundTruthInfo)> {
                 "puddle__grid{grid}_r{rollouts}_h{horizon}_g{}_noise{}",
                 cfg.gamma, t.noise
             );
-            monte_carlo(&key, grid, threads, |on_state| {
-                let states = policy_eval::grid_states(grid, PuddleWorld::LOW, PuddleWorld::HIGH);
-                let w = PuddleWorld { noise: t.noise };
-                let v = policy_eval::monte_carlo_values(
-                    &states,
-                    rollouts,
-                    horizon,
-                    cfg.gamma,
-                    1,
-                    threads,
-                    |s, rng| w.step(*s, rng),
-                    on_state,
-                );
-                (
-                    states
-                        .iter()
-                        .flat_map(|s| PuddleWorld::observe(*s))
-                        .collect::<Vec<f32>>(),
-                    v,
-                )
-            })
+            let w = PuddleWorld { noise: t.noise };
+            let estimator = MonteCarlo {
+                key,
+                ..estimator_for(rollouts, horizon)
+            };
+            let states = policy_eval::grid_states(grid, PuddleWorld::LOW, PuddleWorld::HIGH);
+            estimator.values(&states, |s, rng| w.step(*s, rng), PuddleWorld::observe)
         }
         TaskConfig::Mountaincar(t) => {
             let (grid, rollouts, horizon) = (t.grid, t.mc_rollouts, t.mc_horizon);
@@ -363,38 +356,59 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, GroundTruthInfo)> {
                 "mountaincar__grid{grid}_r{rollouts}_h{horizon}_g{}",
                 cfg.gamma
             );
-            monte_carlo(&key, grid, threads, |on_state| {
-                let states: Vec<[f32; 2]> = policy_eval::grid_states(grid, mc::LOW, mc::HIGH)
-                    .iter()
-                    .map(|s| [s[0] as f32, s[1] as f32])
-                    .collect();
-                let v = policy_eval::monte_carlo_values(
-                    &states,
-                    rollouts,
-                    horizon,
-                    cfg.gamma,
-                    1,
-                    threads,
-                    |s, _| mc::step(*s),
-                    on_state,
-                );
-                (
-                    states
-                        .iter()
-                        .flat_map(|s| mc::observe(*s))
-                        .collect::<Vec<f32>>(),
-                    v,
-                )
-            })
+            let estimator = MonteCarlo {
+                key,
+                ..estimator_for(rollouts, horizon)
+            };
+            let states: Vec<[f32; 2]> = policy_eval::grid_states(grid, mc::LOW, mc::HIGH)
+                .iter()
+                .map(|s| [s[0] as f32, s[1] as f32])
+                .collect();
+            estimator.values(&states, |s, _| mc::step(*s), mc::observe)
         }
     }
 }
 
-/// A Monte Carlo ground truth on a `grid × grid` state grid, read from the cache under `key`
+/// A Monte Carlo ground truth: its cache key and estimator settings.
+struct MonteCarlo {
+    key: String,
+    rollouts: usize,
+    horizon: usize,
+    gamma: f64,
+    threads: usize,
+}
+
+impl MonteCarlo {
+    /// `V^π` at `states` (observed through `observe`) from the cache, or estimated by
+    /// rollouts of `step` and cached.
+    fn values<S: Clone + Sync, O: IntoIterator<Item = f32>>(
+        &self,
+        states: &[S],
+        step: impl Fn(&S, &mut StdRng) -> (S, f64, bool) + Sync,
+        observe: impl Fn(S) -> O,
+    ) -> Result<(EvalSet, GroundTruthInfo)> {
+        monte_carlo(&self.key, states.len(), self.threads, |on_state| {
+            let v = policy_eval::monte_carlo_values(
+                states,
+                self.rollouts,
+                self.horizon,
+                self.gamma,
+                1,
+                self.threads,
+                step,
+                on_state,
+            );
+            let obs = states.iter().flat_map(|s| observe(s.clone())).collect();
+            (obs, v)
+        })
+    }
+}
+
+/// A Monte Carlo ground truth on `states` states, read from the cache under `key`
 /// or computed by `compute(on_state)` (`(observations, values)`) and cached.
 fn monte_carlo(
     key: &str,
-    grid: usize,
+    states: usize,
     threads: usize,
     compute: impl FnOnce(&(dyn Fn() + Sync)) -> (Vec<f32>, Vec<f64>),
 ) -> Result<(EvalSet, GroundTruthInfo)> {
@@ -416,7 +430,7 @@ fn monte_carlo(
             ));
         }
     }
-    let pb = bar((grid * grid) as u64, "ground truth");
+    let pb = bar(states as u64, "ground truth");
     let on_state = || pb.inc(1);
     let started = std::time::Instant::now();
     let (obs, values) = compute(&on_state);
@@ -424,7 +438,7 @@ fn monte_carlo(
     let secs = started.elapsed().as_secs_f64();
     println!(
         "ground truth: {} states by Monte Carlo in {secs:.1} s on {threads} threads -> {}",
-        grid * grid,
+        states,
         file.display()
     );
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;

@@ -42,6 +42,20 @@ pub fn tiny_demo(out: &Path, extra: &[&str]) -> Output {
     run(env!("CARGO_BIN_EXE_demo"), &args)
 }
 
+/// A run folder's `summary.json`.
+pub fn summary(run_dir: &Path) -> serde_json::Value {
+    let p = run_dir.join("summary.json");
+    let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Runs `bin` with `args` and asserts that it succeeded.
+pub fn run_ok(bin: &str, args: &[&str]) -> Output {
+    let o = run(bin, args);
+    assert!(o.status.success(), "{}", text(&o));
+    o
+}
+
 /// stdout + stderr as text.
 pub fn text(o: &Output) -> String {
     format!(
