@@ -38,3 +38,14 @@ pub mod tracking;
 pub mod viz;
 
 pub use device::Backend;
+
+/// Helpers of the unit tests.
+#[cfg(test)]
+pub(crate) mod test_util {
+    /// Asserts that `text` (an error message) contains every one of `parts`.
+    pub fn says(text: &str, parts: &[&str]) {
+        for p in parts {
+            assert!(text.contains(p), "no `{p}` in:\n{text}");
+        }
+    }
+}

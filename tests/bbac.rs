@@ -62,16 +62,17 @@ fn bbac_binary_summary_pictures_and_exact_resume() {
     }
     assert_eq!(s["n_seeds"], 2);
     assert_eq!(s["env_steps"], 300);
-    for f in [
-        "learning_curve.png",
-        "value_maps_seed0.png",
-        "value_maps_seed1.png",
-        "recording.rrd",
-        "seed0/metrics.csv",
-        "seed1/checkpoints/latest",
-    ] {
-        assert!(full.join(f).exists(), "missing {f}");
-    }
+    common::has_files(
+        &full,
+        &[
+            "learning_curve.png",
+            "value_maps_seed0.png",
+            "value_maps_seed1.png",
+            "recording.rrd",
+            "seed0/metrics.csv",
+            "seed1/checkpoints/latest",
+        ],
+    );
     let part = dir.path().join("part");
     let o = tiny_run(&part, "rpbbac", &["--stop-after", "170"]);
     assert_eq!(o.status.code(), Some(130), "{}", text(&o));
@@ -95,10 +96,7 @@ fn bbac_binary_summary_pictures_and_exact_resume() {
     );
     assert!(o.status.success(), "{}", text(&o));
     let t = text(&o);
-    assert!(
-        t.contains("| rpbbac | ") && t.contains("| sac_icm | "),
-        "{t}"
-    );
+    common::says(&t, &["| rpbbac | ", "| sac_icm | "]);
     assert!(full.join("comparison.png").exists());
 }
 
@@ -131,25 +129,13 @@ fn bbac_resume_after_sigkill_is_exact() {
         args.extend(extra.iter().map(|s| s.to_string()));
         args
     };
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_bbac"))
-        .args(far(&[]))
-        .current_dir(common::root())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let t0 = std::time::Instant::now();
-    while !["seed0", "seed1"]
-        .iter()
-        .all(|s| part.join(s).join("checkpoints/latest").exists())
-    {
-        assert!(t0.elapsed().as_secs() < 300, "no checkpoints within 300 s");
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
+    let mut child = common::spawn(env!("CARGO_BIN_EXE_bbac"), &far(&[]));
+    let latest = |s: &str| part.join(s).join("checkpoints/latest");
+    common::wait_for(&[latest("seed0"), latest("seed1")], 300);
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     for s in ["seed0", "seed1"] {
-        let latest = std::fs::read_to_string(part.join(s).join("checkpoints/latest")).unwrap();
+        let latest = std::fs::read_to_string(latest(s)).unwrap();
         let step: u64 = latest.trim().trim_start_matches("step_").parse().unwrap();
         assert!(step < 300, "{s}: killed too late (checkpoint at {step})");
     }

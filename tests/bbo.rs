@@ -174,7 +174,7 @@ fn bbo_eval_reports_td0_divergence_without_stopping() {
         assert_eq!(m["diverged"], false, "{name}: {m}");
         assert!(m["final_rmse_mean"].as_f64().unwrap() < 1e-1, "{name}: {m}");
     }
-    assert!(t.contains("TD(0)") && t.contains("diverged at step"), "{t}");
+    common::says(&t, &["TD(0)", "diverged at step"]);
 }
 
 /// Bad `[task]` and `[[methods]]` keys: exit 2 with the file, the key and the expected form,

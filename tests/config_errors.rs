@@ -21,42 +21,27 @@ fn demo_with_config(body: &str, extra: &[&str]) -> (i32, String) {
 fn unknown_key_names_file_and_key() {
     let (code, t) = demo_with_config("[extra]\nlearning_rate = 3\n", &[]);
     assert_eq!(code, 2, "{t}");
-    assert!(
-        t.contains("bad.toml") && t.contains("unknown field `extra`"),
-        "{t}"
-    );
+    common::says(&t, &["bad.toml", "unknown field `extra`"]);
     let (code, t) = demo_with_config("", &["--set", "model.lr_typo=1"]);
     assert_eq!(code, 2, "{t}");
-    assert!(
-        t.contains("model") && t.contains("unknown field `lr_typo`"),
-        "{t}"
-    );
+    common::says(&t, &["model", "unknown field `lr_typo`"]);
 }
 
 #[test]
 fn wrong_type_names_key_and_expected_type() {
     let (code, t) = demo_with_config("", &["--set", "model.steps=\"many\""]);
     assert_eq!(code, 2, "{t}");
-    assert!(
-        t.contains("bad.toml") && t.contains("model.steps") && t.contains("expected u64"),
-        "{t}"
-    );
+    common::says(&t, &["bad.toml", "model.steps", "expected u64"]);
     let (code, t) = demo_with_config("", &["--set", "device=gpu"]);
     assert_eq!(code, 2, "{t}");
-    assert!(
-        t.contains("device") && t.contains("flex") && t.contains("ndarray"),
-        "{t}"
-    );
+    common::says(&t, &["device", "flex", "ndarray"]);
 }
 
 #[test]
 fn out_of_range_value_names_key_and_range() {
     let (code, t) = demo_with_config("", &["--set", "model.lr=5"]);
     assert_eq!(code, 2, "{t}");
-    assert!(
-        t.contains("model.lr") && t.contains("[0.00000001, 1]"),
-        "{t}"
-    );
+    common::says(&t, &["model.lr", "[0.00000001, 1]"]);
     let (code, t) = demo_with_config("", &["--set", "model.batch_size=0"]);
     assert_eq!(code, 2, "{t}");
     assert!(t.contains("model.batch_size"), "{t}");
@@ -66,10 +51,7 @@ fn out_of_range_value_names_key_and_range() {
 fn malformed_toml_and_missing_file_and_bad_cli_values() {
     let (code, t) = demo_with_config("[model\n", &[]);
     assert_eq!(code, 2, "{t}");
-    assert!(
-        t.contains("not valid TOML") && t.contains("bad.toml"),
-        "{t}"
-    );
+    common::says(&t, &["not valid TOML", "bad.toml"]);
     let o = run(env!("CARGO_BIN_EXE_demo"), &["runs/demo/nope.toml"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(text(&o).contains("runs/demo/nope.toml") && text(&o).contains("cannot be read"));
@@ -119,11 +101,8 @@ fn track_site_maps_are_validated_however_they_arrive() {
     std::fs::write(&map, "pelvis = 3\nhead = \"tracking[head]\"\n").unwrap();
     let (code, t) = track(&["--site-map", map.to_str().unwrap()]);
     assert_eq!(code, 2, "{t}");
-    assert!(
-        t.contains("bad.toml") && t.contains("pelvis") && t.contains("site name"),
-        "{t}"
-    );
+    common::says(&t, &["bad.toml", "pelvis", "site name"]);
     let (code, t) = track(&["--seconds=-1"]);
     assert_eq!(code, 2, "{t}");
-    assert!(t.contains("seconds") && t.contains(">= 0"), "{t}");
+    common::says(&t, &["seconds", ">= 0"]);
 }

@@ -9,16 +9,17 @@ fn resume_after_interruption_reproduces_the_uninterrupted_run() {
     let full = dir.path().join("full");
     let o = tiny_demo(&full, &[]);
     assert!(o.status.success(), "{}", text(&o));
-    for f in [
-        "config.toml",
-        "metrics.csv",
-        "summary.json",
-        "recording.rrd",
-        "checkpoints/latest",
-        "plots/losses_train_mse.png",
-    ] {
-        assert!(full.join(f).exists(), "missing {f}");
-    }
+    common::has_files(
+        &full,
+        &[
+            "config.toml",
+            "metrics.csv",
+            "summary.json",
+            "recording.rrd",
+            "checkpoints/latest",
+            "plots/losses_train_mse.png",
+        ],
+    );
     let summary = common::summary(&full);
     assert_eq!(summary["dynamics_model"]["steps_done"], 300);
     let eval = summary["dynamics_model"]["final_eval_loss"]
@@ -90,18 +91,8 @@ fn sigint_writes_a_checkpoint_and_exits_cleanly() {
         args.push(s.to_string());
     }
     args.extend(["--set".into(), "model.steps=100000000".into()]);
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_demo"))
-        .args(&args)
-        .current_dir(common::root())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let t0 = std::time::Instant::now();
-    while !out.join("checkpoints/latest").exists() {
-        assert!(t0.elapsed().as_secs() < 120, "no checkpoint within 120 s");
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
+    let child = common::spawn(env!("CARGO_BIN_EXE_demo"), &args);
+    common::wait_for(&[out.join("checkpoints/latest")], 120);
     let ok = std::process::Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
@@ -111,8 +102,6 @@ fn sigint_writes_a_checkpoint_and_exits_cleanly() {
     assert_eq!(o.status.code(), Some(130), "{}", text(&o));
     let latest = std::fs::read_to_string(out.join("checkpoints/latest")).unwrap();
     let dir = out.join("checkpoints").join(latest.trim());
-    for f in ["model.bpk", "optim.bpk", "state.toml"] {
-        assert!(dir.join(f).exists(), "{f} missing in {}", dir.display());
-    }
+    common::has_files(&dir, &["model.bpk", "optim.bpk", "state.toml"]);
     assert!(text(&o).contains("resume with --resume"), "{}", text(&o));
 }

@@ -88,16 +88,17 @@ fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
     assert_eq!(walk_s["planner"], "ilqg");
     assert!(walk_s["mpjpe_g"].as_f64().unwrap() < 0.08, "{walk_s}");
     assert_eq!(walk_s["success_max_0_5"], true);
-    for f in [
-        "metrics.csv",
-        "recording.rrd",
-        "results.csv",
-        "per_clip_errors.csv",
-        "success_vs_tau.csv",
-        "plots/success_vs_tau.png",
-    ] {
-        assert!(out.join(f).exists(), "missing {f}");
-    }
+    common::has_files(
+        &out,
+        &[
+            "metrics.csv",
+            "recording.rrd",
+            "results.csv",
+            "per_clip_errors.csv",
+            "success_vs_tau.csv",
+            "plots/success_vs_tau.png",
+        ],
+    );
     let out = tmp.path().join("sampling");
     track_walk(
         Path::new("walk"),
@@ -115,36 +116,21 @@ fn bad_motion_inputs_are_clear_errors() {
     let bad = tmp.path().join("bad.xml");
     std::fs::write(&bad, "<mujoco><keyframe><key name=\"x_1\" mpos=\"1 2 3\"/><key name=\"x_2\" mpos=\"1 2 3\"/></keyframe></mujoco>")
         .unwrap();
-    let o = run(
-        env!("CARGO_BIN_EXE_track"),
-        &[
-            "--motion",
-            bad.to_str().unwrap(),
-            "--out",
-            tmp.path().join("o").to_str().unwrap(),
-        ],
-    );
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(
-        text(&o).contains("bad.xml") && text(&o).contains("expected 48"),
-        "{}",
-        text(&o)
-    );
-    let o = run(
-        env!("CARGO_BIN_EXE_track"),
-        &[
-            "--motion",
-            "no_such_clip",
-            "--out",
-            tmp.path().join("p").to_str().unwrap(),
-        ],
-    );
-    assert!(
-        !o.status.success() && text(&o).contains("no_such_clip"),
-        "{}",
-        text(&o)
-    );
-    assert!(!text(&o).contains("panicked"));
+    let (code, t) = track_fails(&["--motion", bad.to_str().unwrap()], &tmp.path().join("o"));
+    assert_eq!(code, 2, "{t}");
+    common::says(&t, &["bad.xml", "expected 48"]);
+    let (code, t) = track_fails(&["--motion", "no_such_clip"], &tmp.path().join("p"));
+    assert!(code != 0 && t.contains("no_such_clip"), "{t}");
+}
+
+/// `track ARGS --out OUT`, which must fail without a panic: its exit code and output.
+fn track_fails(args: &[&str], out: &Path) -> (i32, String) {
+    let mut all = args.to_vec();
+    all.extend(["--out", out.to_str().unwrap()]);
+    let o = run(env!("CARGO_BIN_EXE_track"), &all);
+    let t = text(&o);
+    assert!(!o.status.success() && !t.contains("panicked"), "{t}");
+    (o.status.code().unwrap_or(-1), t)
 }
 
 #[test]
@@ -189,25 +175,15 @@ fn async_mode_and_a_custom_site_map_run() {
         "pelvis = \"no_such_site\"\nhead = \"tracking[head]\"\n",
     )
     .unwrap();
-    let o = run(
-        env!("CARGO_BIN_EXE_track"),
-        &[
-            "--motion",
-            walk.to_str().unwrap(),
-            "--model",
-            model.to_str().unwrap(),
-            "--site-map",
-            map.to_str().unwrap(),
-            "--out",
-            tmp.path().join("x").to_str().unwrap(),
-        ],
+    let (walk, model, map) = (
+        walk.to_str().unwrap(),
+        model.to_str().unwrap(),
+        map.to_str().unwrap(),
     );
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(
-        text(&o).contains("no site named 'no_such_site'"),
-        "{}",
-        text(&o)
-    );
+    let args = ["--motion", walk, "--model", model, "--site-map", map];
+    let (code, t) = track_fails(&args, &tmp.path().join("x"));
+    assert_eq!(code, 2, "{t}");
+    common::says(&t, &["no site named 'no_such_site'"]);
 }
 
 #[test]

@@ -23,18 +23,14 @@ fn recording_and_blueprint_files_verify() {
     let out = dir.path().join("run");
     let o = tiny_demo(&out, &[]);
     assert!(o.status.success(), "{}", text(&o));
-    let v = Command::new(&rerun)
-        .args(["rrd", "verify"])
-        .arg(out.join("recording.rrd"))
-        .output()
-        .unwrap();
-    assert!(v.status.success(), "rrd verify: {}", text(&v));
-    let s = Command::new(&rerun)
-        .args(["rrd", "stats"])
-        .arg(out.join("recording.rrd"))
-        .output()
-        .unwrap();
-    assert!(s.status.success(), "rrd stats: {}", text(&s));
+    for check in ["verify", "stats"] {
+        let v = Command::new(&rerun)
+            .args(["rrd", check])
+            .arg(out.join("recording.rrd"))
+            .output()
+            .unwrap();
+        assert!(v.status.success(), "rrd {check}: {}", text(&v));
+    }
 
     // the shipped layout file is a valid blueprint, and `embodied blueprints` regenerates it
     let bp = dir.path().join("bp");

@@ -174,6 +174,7 @@ mod tests {
 
     use super::*;
     use crate::config::{from_str, to_toml};
+    use crate::test_util::says;
 
     /// A `[[methods]]` array, as in `runs/bbo/*.toml`.
     #[derive(Debug, Serialize, Deserialize)]
@@ -265,43 +266,38 @@ mod tests {
     #[test]
     fn bad_method_keys_are_errors_naming_the_key() {
         let e = err("algorithm = \"td0\"\nlr = 0.1\nbogus = 1");
-        assert!(
-            e.contains("runs/bbo/m.toml")
-                && e.contains("key `methods[0]`")
-                && e.contains("algorithm `td0`")
-                && e.contains("unknown field `bogus`, expected `lr`"),
-            "{e}"
+        says(
+            &e,
+            &[
+                "runs/bbo/m.toml",
+                "key `methods[0]`",
+                "algorithm `td0`",
+                "unknown field `bogus`, expected `lr`",
+            ],
         );
         let e = err("algorithm = \"td0\"\nlr = 0.1\nfast_lr = 1.0");
         assert!(e.contains("unknown field `fast_lr`, expected `lr`"), "{e}");
         let e = err("algorithm = \"tdc\"\nfast_lr = 1.0\nslow_lr = 0.1\nlower_level = \"steps\"");
-        assert!(
-            e.contains("algorithm `tdc`") && e.contains("unknown field `lower_level`"),
-            "{e}"
-        );
+        says(&e, &["algorithm `tdc`", "unknown field `lower_level`"]);
         let e = err("algorithm = \"direct_bbo\"\nlr = 0.1");
-        assert!(
-            e.contains("algorithm `direct_bbo`") && e.contains("missing field `prior_weight`"),
-            "{e}"
+        says(
+            &e,
+            &["algorithm `direct_bbo`", "missing field `prior_weight`"],
         );
         let e = err("algorithm = \"tdc\"\nfast_lr = \"fast\"\nslow_lr = 0.1");
-        assert!(
-            e.contains("algorithm `tdc`: key `fast_lr`") && e.contains("expected f64"),
-            "{e}"
-        );
+        says(&e, &["algorithm `tdc`: key `fast_lr`", "expected f64"]);
         let e = err("algorithm = \"sarsa\"\nlr = 0.1");
-        assert!(
-            e.contains("methods[0]")
-                && e.contains("key `algorithm`")
-                && e.contains("unknown variant `sarsa`")
-                && e.contains("`gradient_bbo`, `direct_bbo`, `td0`, `tdc`, `gtd2`"),
-            "{e}"
+        says(
+            &e,
+            &[
+                "methods[0]",
+                "key `algorithm`",
+                "unknown variant `sarsa`",
+                "`gradient_bbo`, `direct_bbo`, `td0`, `tdc`, `gtd2`",
+            ],
         );
         let e = err("lr = 0.1");
-        assert!(
-            e.contains("methods[0]") && e.contains("missing field `algorithm`"),
-            "{e}"
-        );
+        says(&e, &["methods[0]", "missing field `algorithm`"]);
         let e = err("algorithm = 3\nlr = 0.1");
         assert!(e.contains("key `algorithm`"), "{e}");
         let e = err("algorithm = \"td0\"\nlr = 0.0");
@@ -310,29 +306,27 @@ mod tests {
         // takes neither
         let gradient = "algorithm = \"gradient_bbo\"\nupper_lr = 0.1\nprior_weight = 0.0";
         let e = err(&format!("{gradient}\nlower_lr = 0.8"));
-        assert!(
-            e.contains("algorithm `gradient_bbo`: lower_level `steps` (the default)")
-                && e.contains("missing field `lower_steps`"),
-            "{e}"
+        says(
+            &e,
+            &[
+                "algorithm `gradient_bbo`: lower_level `steps` (the default)",
+                "missing field `lower_steps`",
+            ],
         );
         let e = err(&format!(
             "{gradient}\nlower_level = \"exact_map\"\nlower_lr = 0.8"
         ));
-        assert!(
-            e.contains("lower_level `exact_map`")
-                && e.contains("unknown field `lower_lr`, expected `upper_lr` or `prior_weight`"),
-            "{e}"
+        says(
+            &e,
+            &[
+                "lower_level `exact_map`",
+                "unknown field `lower_lr`, expected `upper_lr` or `prior_weight`",
+            ],
         );
         let e = err(&format!("{gradient}\nlower_level = \"exact\""));
-        assert!(
-            e.contains("key `lower_level`") && e.contains("unknown variant `exact`"),
-            "{e}"
-        );
+        says(&e, &["key `lower_level`", "unknown variant `exact`"]);
         let e = err(&format!("{gradient}\nlower_lr = 0.8\nlower_steps = 1.5"));
-        assert!(
-            e.contains("key `lower_steps`") && e.contains("expected usize"),
-            "{e}"
-        );
+        says(&e, &["key `lower_steps`", "expected usize"]);
         let e = err(&format!("{gradient}\nlower_lr = 0.8\nlower_steps = 0"));
         assert!(e.contains("key `methods[0].lower_steps` = 0"), "{e}");
     }

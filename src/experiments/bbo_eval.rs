@@ -851,6 +851,7 @@ mod tests {
 
     use super::*;
     use crate::config;
+    use crate::test_util::says;
 
     /// Every shipped config loads, and its snapshot (the run folder's `config.toml`) loads back
     /// to the same config.
@@ -892,10 +893,7 @@ mod tests {
         let e = config::from_str::<BboEvalConfig>(&text, path, &[])
             .expect_err("exact_map on puddle is an error")
             .to_string();
-        assert!(
-            e.contains("methods[0].lower_level") && e.contains("triangle"),
-            "{e}"
-        );
+        says(&e, &["methods[0].lower_level", "triangle"]);
     }
 
     /// Both layouts build; method names become lower-case `_`-separated path segments.

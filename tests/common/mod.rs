@@ -56,6 +56,43 @@ pub fn run_ok(bin: &str, args: &[&str]) -> Output {
     o
 }
 
+/// Asserts that `text` (an error message, a program's output) contains every one of `parts`.
+pub fn says(text: &str, parts: &[&str]) {
+    for p in parts {
+        assert!(text.contains(p), "no `{p}` in:\n{text}");
+    }
+}
+
+/// Asserts that every one of `files` exists under `dir`.
+pub fn has_files(dir: &Path, files: &[&str]) {
+    for f in files {
+        assert!(dir.join(f).exists(), "missing {f} in {}", dir.display());
+    }
+}
+
+/// Starts `bin` with `args` from the repository root, output captured.
+pub fn spawn(bin: &str, args: &[String]) -> std::process::Child {
+    Command::new(bin)
+        .args(args)
+        .current_dir(root())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("binary starts")
+}
+
+/// Waits until every one of `paths` exists (a running binary's checkpoints).
+pub fn wait_for(paths: &[PathBuf], secs: u64) {
+    let t0 = std::time::Instant::now();
+    while !paths.iter().all(|p| p.exists()) {
+        assert!(
+            t0.elapsed().as_secs() < secs,
+            "no {paths:?} within {secs} s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
 /// stdout + stderr as text.
 pub fn text(o: &Output) -> String {
     format!(
