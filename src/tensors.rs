@@ -2,6 +2,24 @@
 //! in this crate: `envs` has no burn dependency).
 use burn::prelude::*;
 
+/// A minibatch of transitions `(s, a, r, s', 1 − terminated)` on a learner's device, one
+/// row per transition: every learner's input. `A` is the actions' type: `Tensor<2>` for
+/// control (`[batch, act_dim]`), `()` for policy evaluation, whose data carry no actions.
+#[derive(Clone, Debug)]
+pub struct Batch<A = Tensor<2>> {
+    /// States // [batch, obs_dim]
+    pub obs: Tensor<2>,
+    /// Actions // [batch, act_dim]
+    pub act: A,
+    /// Rewards // [batch, 1]
+    pub reward: Tensor<2>,
+    /// `1 − terminated`: 0 where s' is terminal (no bootstrap), else 1 (a truncated
+    /// transition bootstraps) // [batch, 1]
+    pub not_done: Tensor<2>,
+    /// Next states // [batch, obs_dim]
+    pub next_obs: Tensor<2>,
+}
+
 /// Row-major `rows x cols` floats to a `[rows, cols]` tensor.
 ///
 /// # Panics

@@ -24,6 +24,14 @@ fn motions() -> Option<PathBuf> {
     }
 }
 
+/// The shared walk clip (CMU 137_40).
+const WALK: &str = "CMU-CMU-137-137_40_poses.xml";
+
+/// The walk clip and a scratch folder, or `None` (and a SKIPPED line) without the clips.
+fn walk_and_scratch() -> Option<(PathBuf, tempfile::TempDir)> {
+    Some((motions()?.join(WALK), tempfile::tempdir().unwrap()))
+}
+
 fn config() -> TrackConfig {
     embodied::config::load(&common::root().join(TrackConfig::DEFAULT_CONFIG), &[])
         .unwrap()
@@ -69,7 +77,7 @@ fn ik_reproduces_the_first_frame_of_walk() {
     let Some(dir) = motions() else { return };
     let mut cfg = config();
     cfg.model = common::root().join(&cfg.model);
-    let ep = track::episode(&cfg, &dir.join("CMU-CMU-137-137_40_poses.xml")).unwrap();
+    let ep = track::episode(&cfg, &dir.join(WALK)).unwrap();
     let (mean, max) = ep.ik_error;
     eprintln!("walk frame 0 IK: mean {mean:.4} m, max {max:.4} m");
     assert!(mean < 0.02, "mean site error {mean} m >= 2 cm");
@@ -78,9 +86,9 @@ fn ik_reproduces_the_first_frame_of_walk() {
 
 #[test]
 fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
-    let Some(dir) = motions() else { return };
-    let tmp = tempfile::tempdir().unwrap();
-    let walk = dir.join("CMU-CMU-137-137_40_poses.xml");
+    let Some((walk, tmp)) = walk_and_scratch() else {
+        return;
+    };
     let out = tmp.path().join("ilqg");
     track_walk(&walk, "0.4", &out, &[]);
     let s = common::summary(&out);
@@ -135,9 +143,9 @@ fn track_fails(args: &[&str], out: &Path) -> (i32, String) {
 
 #[test]
 fn async_mode_and_a_custom_site_map_run() {
-    let Some(dir) = motions() else { return };
-    let tmp = tempfile::tempdir().unwrap();
-    let walk = dir.join("CMU-CMU-137-137_40_poses.xml");
+    let Some((walk, tmp)) = walk_and_scratch() else {
+        return;
+    };
     // the same humanoid given as "another model" with a 5-marker site map
     let map = tmp.path().join("map.toml");
     std::fs::write(&map, "pelvis = \"tracking[pelvis]\"\nhead = \"tracking[head]\"\nlhand = \"tracking[lhand]\"\nrhand = \"tracking[rhand]\"\nltoe = \"tracking[ltoe]\"\n").unwrap();
@@ -188,9 +196,9 @@ fn async_mode_and_a_custom_site_map_run() {
 
 #[test]
 fn sync_mode_is_deterministic() {
-    let Some(dir) = motions() else { return };
-    let tmp = tempfile::tempdir().unwrap();
-    let walk = dir.join("CMU-CMU-137-137_40_poses.xml");
+    let Some((walk, tmp)) = walk_and_scratch() else {
+        return;
+    };
     let errors = |name: &str| -> Vec<String> {
         let out = tmp.path().join(name);
         track_walk(&walk, "0.2", &out, &[]);

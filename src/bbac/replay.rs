@@ -9,21 +9,7 @@ use rand::rngs::StdRng;
 use rand::Rng;
 
 use crate::tensors::matrix;
-
-/// A minibatch as tensors on the learner's device.
-#[derive(Clone, Debug)]
-pub struct Batch {
-    /// States // [B, obs]
-    pub obs: Tensor<2>,
-    /// Actions // [B, act]
-    pub act: Tensor<2>,
-    /// Rewards // [B, 1]
-    pub reward: Tensor<2>,
-    /// `1 − terminated` (truncated transitions bootstrap) // [B, 1]
-    pub not_done: Tensor<2>,
-    /// Next states // [B, obs]
-    pub next_obs: Tensor<2>,
-}
+pub use crate::tensors::Batch;
 
 /// Ring buffer of transitions.
 #[derive(Clone, Debug)]

@@ -23,7 +23,7 @@ pub mod value_net;
 use burn::prelude::*;
 use envs::policy_eval::Transitions;
 use rand::{rngs::StdRng, Rng};
-use serde::{Deserialize, Deserializer, Serialize};
+use serde::{Deserialize, Serialize};
 
 use crate::config::{Checks, Validate};
 use crate::tensors::matrix;
@@ -58,41 +58,15 @@ pub enum Algorithm {
     Gtd2(TdcSettings),
 }
 
-impl<'de> Deserialize<'de> for Algorithm {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        /// The variant names (serde's error lists them).
-        #[derive(Deserialize)]
-        #[serde(rename_all = "snake_case")]
-        enum Tag {
-            GradientBbo,
-            DirectBbo,
-            Td0,
-            Tdc,
-            Gtd2,
-        }
-        let (tag, keys) = tagged::split(d, "algorithm", "algorithm", None)?;
-        Ok(match tag {
-            Tag::GradientBbo => Algorithm::GradientBbo(keys.read()?),
-            Tag::DirectBbo => Algorithm::DirectBbo(keys.read()?),
-            Tag::Td0 => Algorithm::Td0(keys.read()?),
-            Tag::Tdc => Algorithm::Tdc(keys.read()?),
-            Tag::Gtd2 => Algorithm::Gtd2(keys.read()?),
-        })
-    }
-}
+tagged::tagged_enum!(Algorithm, tag "algorithm", label "algorithm", {
+    GradientBbo = "gradient_bbo",
+    DirectBbo = "direct_bbo",
+    Td0 = "td0",
+    Tdc = "tdc",
+    Gtd2 = "gtd2",
+});
 
 impl Algorithm {
-    /// The config spelling (`algorithm = "..."`).
-    pub fn name(&self) -> &'static str {
-        match self {
-            Algorithm::GradientBbo(_) => "gradient_bbo",
-            Algorithm::DirectBbo(_) => "direct_bbo",
-            Algorithm::Td0(_) => "td0",
-            Algorithm::Tdc(_) => "tdc",
-            Algorithm::Gtd2(_) => "gtd2",
-        }
-    }
-
     /// Whether the network uses tanh (TDC and GTD2, A.2.2) rather than ReLU.
     pub fn tanh(&self) -> bool {
         matches!(self, Algorithm::Tdc(_) | Algorithm::Gtd2(_))
@@ -122,18 +96,8 @@ impl Validate for MethodConfig {
     }
 }
 
-/// A minibatch of transitions on the learner's device.
-#[derive(Clone, Debug)]
-pub struct Batch {
-    /// `[batch, obs_dim]`.
-    pub obs: Tensor<2>,
-    /// `[batch, 1]`.
-    pub reward: Tensor<2>,
-    /// `[batch, obs_dim]`.
-    pub next_obs: Tensor<2>,
-    /// `[batch, 1]`: 0 where `s'` is terminal (no bootstrap), else 1.
-    pub not_done: Tensor<2>,
-}
+/// A minibatch of policy-evaluation transitions (no actions).
+pub type Batch = crate::tensors::Batch<()>;
 
 impl Batch {
     /// The bootstrapped target `r + γ(1 − d) V̂(s')` of every transition, held fixed
@@ -161,6 +125,7 @@ impl Batch {
         }
         Batch {
             obs: matrix(o, size, d, device),
+            act: (),
             reward: matrix(r, size, 1, device),
             next_obs: matrix(o2, size, d, device),
             not_done: matrix(nd, size, 1, device),

@@ -62,3 +62,34 @@ impl Keys {
         })
     }
 }
+
+/// `Deserialize` through [`split`] and a `name()` with the config spelling, for an enum whose
+/// every variant wraps the one struct of its keys:
+/// `tagged_enum!(Algorithm, tag "algorithm", label "algorithm", { Td0 = "td0", .. })`.
+macro_rules! tagged_enum {
+    ($ty:ident, tag $key:literal, label $label:literal, { $($variant:ident = $name:literal),+ $(,)? }) => {
+        impl<'de> serde::Deserialize<'de> for $ty {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                /// The variant names (serde's error lists them).
+                #[derive(serde::Deserialize)]
+                enum Tag {
+                    $(#[serde(rename = $name)] $variant,)+
+                }
+                let (tag, keys) = $crate::bbo::tagged::split(d, $key, $label, None)?;
+                Ok(match tag {
+                    $(Tag::$variant => $ty::$variant(keys.read()?),)+
+                })
+            }
+        }
+
+        impl $ty {
+            /// The config spelling of the variant.
+            pub fn name(&self) -> &'static str {
+                match self {
+                    $($ty::$variant(_) => $name,)+
+                }
+            }
+        }
+    };
+}
+pub(crate) use tagged_enum;

@@ -306,16 +306,10 @@ mod tests {
             .grads(jvp(&th, &d, true, x.clone()).sum().backward())
             .to_vec();
         // central differences of gradients
-        let h = 1e-2;
-        let shifted = |k: f64| {
-            let t = n.theta().detach().axpy(k * h, &d);
-            grad_of_sum_v(&net_at(t, ActivationConfig::Tanh, &dev), x.clone())
-        };
-        let (gp, gm) = (shifted(1.0), shifted(-1.0));
+        let fd = gradient_differences(&n, &d, 1e-2, ActivationConfig::Tanh, &x, &dev);
         let mut worst = 0.0f64;
-        for i in 0..hv.len() {
-            let fd = (gp[i] - gm[i]) as f64 / (2.0 * h);
-            worst = worst.max((fd - hv[i] as f64).abs() / (1e-2 + fd.abs()));
+        for (f, h) in fd.iter().zip(&hv) {
+            worst = worst.max((f - *h as f64).abs() / (1e-2 + f.abs()));
         }
         assert!(
             worst < 2e-2,
@@ -335,6 +329,26 @@ mod tests {
             (fd - u as f64).abs() < 1e-2 * (1.0 + fd.abs()),
             "jvp {u} vs {fd}"
         );
+    }
+
+    /// Central differences along `d` of the gradient of `Σ V̂(x)`: `(∇(θ + hd) − ∇(θ − hd))/2h`.
+    fn gradient_differences(
+        n: &ValueNet,
+        d: &Theta,
+        h: f64,
+        activation: ActivationConfig,
+        x: &Tensor<2>,
+        dev: &Device,
+    ) -> Vec<f64> {
+        let g = |k: f64| {
+            let t = n.theta().detach().axpy(k * h, d);
+            grad_of_sum_v(&net_at(t, activation.clone(), dev), x.clone())
+        };
+        let (gp, gm) = (g(1.0), g(-1.0));
+        gp.iter()
+            .zip(&gm)
+            .map(|(p, m)| (p - m) as f64 / (2.0 * h))
+            .collect()
     }
 
     /// A network with parameters `t` (leaves, so burn can differentiate it again).
@@ -358,14 +372,8 @@ mod tests {
         let hv = n
             .grads(jvp(&n.theta(), &d, false, x.clone()).sum().backward())
             .to_vec();
-        let h = 1e-4;
-        let g = |k: f64| {
-            let t = n.theta().detach().axpy(k * h, &d);
-            grad_of_sum_v(&net_at(t, ActivationConfig::Relu, &dev), x.clone())
-        };
-        let (gp, gm) = (g(1.0), g(-1.0));
-        for i in 0..hv.len() {
-            let fd = (gp[i] - gm[i]) as f64 / (2.0 * h);
+        let fds = gradient_differences(&n, &d, 1e-4, ActivationConfig::Relu, &x, &dev);
+        for (i, &fd) in fds.iter().enumerate() {
             assert!(
                 (fd - hv[i] as f64).abs() < 2e-2 * (1.0 + fd.abs()),
                 "param {i}: fd {fd} vs R-op {}",

@@ -15,10 +15,10 @@ use envs::policy_eval::{
 };
 use rand::{rngs::StdRng, SeedableRng};
 use rerun::blueprint::{Blueprint, TimeSeriesView, Vertical};
-use serde::{Deserialize, Deserializer, Serialize};
+use serde::{Deserialize, Serialize};
 
 use crate::bbo::train::{train_network, train_triangle, SeedRun, TrainSettings};
-use crate::bbo::{tagged, Algorithm, GradientBboSettings, LowerLevel, MethodConfig};
+use crate::bbo::{Algorithm, GradientBboSettings, LowerLevel, MethodConfig};
 use crate::cli::{RunArgs, EXIT_INTERRUPTED};
 use crate::config::{Checks, Validate};
 use crate::device::Backend;
@@ -91,38 +91,12 @@ pub struct PendulumTask {
     pub pendulum: LqPendulumConfig,
 }
 
-impl<'de> Deserialize<'de> for TaskConfig {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        /// The task names (serde's error lists them).
-        #[derive(Deserialize)]
-        #[serde(rename_all = "snake_case")]
-        enum Tag {
-            Tsitsiklis,
-            Puddle,
-            Mountaincar,
-            Pendulum,
-        }
-        let (tag, keys) = tagged::split(d, "name", "task", None)?;
-        Ok(match tag {
-            Tag::Tsitsiklis => TaskConfig::Tsitsiklis(keys.read()?),
-            Tag::Puddle => TaskConfig::Puddle(keys.read()?),
-            Tag::Mountaincar => TaskConfig::Mountaincar(keys.read()?),
-            Tag::Pendulum => TaskConfig::Pendulum(keys.read()?),
-        })
-    }
-}
-
-impl TaskConfig {
-    /// The config spelling (`name = "..."`), also the run's name.
-    pub fn name(&self) -> &'static str {
-        match self {
-            TaskConfig::Tsitsiklis(_) => "tsitsiklis",
-            TaskConfig::Puddle(_) => "puddle",
-            TaskConfig::Mountaincar(_) => "mountaincar",
-            TaskConfig::Pendulum(_) => "pendulum",
-        }
-    }
-}
+crate::bbo::tagged::tagged_enum!(TaskConfig, tag "name", label "task", {
+    Tsitsiklis = "tsitsiklis",
+    Puddle = "puddle",
+    Mountaincar = "mountaincar",
+    Pendulum = "pendulum",
+});
 
 /// The Monte Carlo ground-truth keys of Puddle World and Mountain Car.
 fn check_monte_carlo(c: &mut Checks, grid: usize, rollouts: usize, horizon: usize) {
