@@ -115,7 +115,11 @@ fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
         &["runs/track/sampling.toml"],
     );
     let s = common::summary(&out);
-    assert_eq!(s["clips"]["walk"]["planner"], "sampling");
+    let w = &s["clips"]["walk"];
+    assert_eq!(w["planner"], "sampling");
+    // the sampling planner tracks: every step of 0.2 s simulated, stably, near the clip
+    assert!(w["unstable_at_step"].is_null() && w["frames"] == 11, "{w}");
+    assert!(w["mpjpe_g"].as_f64().unwrap() < 0.15, "{w}");
 }
 
 #[test]

@@ -428,6 +428,7 @@ pub fn track_clip(
             }
         }
         if let Err(e) = ep.sim.step(&ctrl, 1) {
+            errors.simulation_failed();
             pb.finish_and_clear();
             eprintln!(
                 "{}: simulation unstable at step {step}: {e}",

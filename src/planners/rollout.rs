@@ -89,7 +89,13 @@ pub fn interpolate(values: &[Vec<f64>], t0: f64, dt: f64, t: f64, out: &mut [f64
     if n == 0 {
         return;
     }
-    let x = ((t - t0) / dt).clamp(0.0, (n - 1) as f64);
+    // a plan whose knots all sit at one time (a fresh planner's) holds its first knot: 0/0
+    // would make every action NaN
+    let x = if dt > 0.0 {
+        ((t - t0) / dt).clamp(0.0, (n - 1) as f64)
+    } else {
+        0.0
+    };
     let i = (x.floor() as usize).min(n - 1);
     let j = (i + 1).min(n - 1);
     let w = x - i as f64;
@@ -143,4 +149,25 @@ pub fn check_horizon(planner: &str, horizon: usize, allocated: usize) -> Result<
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Linear between knots, clamped outside, and a zero-length grid (a fresh sampling
+    /// planner's all-zero knot times) holds the first knot instead of returning NaN.
+    #[test]
+    fn interpolate_is_linear_clamped_and_finite_on_a_degenerate_grid() {
+        let v = vec![vec![0.0, 10.0], vec![2.0, 20.0], vec![4.0, 40.0]];
+        let mut out = [0.0; 2];
+        interpolate(&v, 1.0, 0.5, 1.25, &mut out);
+        assert_eq!(out, [1.0, 15.0]);
+        interpolate(&v, 1.0, 0.5, 9.0, &mut out);
+        assert_eq!(out, [4.0, 40.0]);
+        interpolate(&v, 1.0, 0.5, -3.0, &mut out);
+        assert_eq!(out, [0.0, 10.0]);
+        interpolate(&v, 0.0, 0.0, 0.0, &mut out);
+        assert_eq!(out, [0.0, 10.0]);
+    }
 }

@@ -16,6 +16,9 @@ pub struct TrackingErrors {
     pub step_mean: Vec<f64>,
     /// Per step: largest site error (for `T^max`).
     pub step_max: Vec<f64>,
+    /// The step at which the simulation became unstable, if it did (a failure under every
+    /// criterion from there on).
+    pub unstable_at: Option<usize>,
 }
 
 /// The per-clip numbers of `summary.json`.
@@ -39,8 +42,11 @@ pub struct ClipSummary {
     pub fail_step_mean_0_5: Option<usize>,
     /// Worst mean site error over the clip (success under `T^mean_τ` iff ≤ τ).
     pub worst_mean_error: f64,
-    /// Worst single site error over the clip (success under `T^max_τ` iff ≤ τ).
+    /// Worst single site error over the clip (success under `T^max_τ` iff ≤ τ); infinite
+    /// (`null`) when the simulation became unstable.
     pub worst_max_error: f64,
+    /// Control step at which the simulation became unstable (tracking ended there).
+    pub unstable_at_step: Option<usize>,
     /// Simulated seconds per wall second.
     pub realtime_factor: f64,
     /// Planner name.
@@ -88,13 +94,27 @@ impl TrackingErrors {
     pub fn mpjpe_l(&self) -> f64 {
         self.sum_l / self.n_l.max(1) as f64
     }
+    /// Records that the simulation became unstable at the next step: tracking ends, and the
+    /// clip fails every criterion from that step.
+    pub fn simulation_failed(&mut self) {
+        self.unstable_at.get_or_insert(self.step_mean.len());
+    }
     /// First step at which `T^max_τ` fails.
     pub fn fail_step_max(&self, tau: f64) -> Option<usize> {
-        self.step_max.iter().position(|e| *e > tau)
+        self.first_failure(&self.step_max, tau)
     }
     /// First step at which `T^mean_τ` fails.
     pub fn fail_step_mean(&self, tau: f64) -> Option<usize> {
-        self.step_mean.iter().position(|e| *e > tau)
+        self.first_failure(&self.step_mean, tau)
+    }
+    fn first_failure(&self, errors: &[f64], tau: f64) -> Option<usize> {
+        errors.iter().position(|e| *e > tau).or(self.unstable_at)
+    }
+    fn worst(&self, errors: &[f64]) -> f64 {
+        match self.unstable_at {
+            Some(_) => f64::INFINITY,
+            None => errors.iter().copied().fold(0.0, f64::max),
+        }
     }
 
     /// The clip's summary.
@@ -108,8 +128,9 @@ impl TrackingErrors {
             success_mean_0_5: self.fail_step_mean(0.5).is_none(),
             fail_step_max_0_5: self.fail_step_max(0.5),
             fail_step_mean_0_5: self.fail_step_mean(0.5),
-            worst_mean_error: self.step_mean.iter().copied().fold(0.0, f64::max),
-            worst_max_error: self.step_max.iter().copied().fold(0.0, f64::max),
+            worst_mean_error: self.worst(&self.step_mean),
+            worst_max_error: self.worst(&self.step_max),
+            unstable_at_step: self.unstable_at,
             realtime_factor,
             planner: planner.into(),
         }
@@ -154,5 +175,30 @@ mod tests {
             success_curve(&[0.2, 0.6], &[0.1, 0.5, 1.0]),
             vec![0.0, 0.5, 1.0]
         );
+    }
+
+    /// A simulation that became unstable fails every criterion from that step, however
+    /// small the errors before it were (it used to report success on zero frames).
+    #[test]
+    fn an_unstable_simulation_is_a_failure() {
+        let mut e = TrackingErrors::new(0);
+        let at = [[0.0, 0.0, 1.0], [0.1, 0.0, 1.0]];
+        e.push(&at, &at);
+        e.simulation_failed();
+        let s = e.summary("clip", 1.0, "ilqg");
+        assert_eq!((s.frames, s.unstable_at_step), (1, Some(1)));
+        assert!(!s.success_max_0_5 && !s.success_mean_0_5);
+        assert_eq!(
+            (s.fail_step_max_0_5, s.fail_step_mean_0_5),
+            (Some(1), Some(1))
+        );
+        assert!(s.worst_max_error.is_infinite());
+        assert_eq!(
+            success_curve(&[s.worst_max_error], &[0.5, 1e9]),
+            vec![0.0, 0.0]
+        );
+        let mut none = TrackingErrors::new(0);
+        none.simulation_failed();
+        assert!(!none.summary("clip", 0.0, "sampling").success_max_0_5);
     }
 }
