@@ -11,7 +11,8 @@
 //! - [`plot`]: PNG learning curves.
 //! - [`progress`]: progress bars and the SIGINT stop flag.
 //! - [`cli`]: arguments shared by the experiment binaries, exit codes.
-//! - [`tensors`]: conversions between env buffers and burn tensors.
+//! - [`tensors`]: conversions between env buffers and burn tensors, and the minibatch
+//!   [`tensors::Batch`] every learner reads.
 //! - [`planners`]: the MPC planner interface, iLQG and predictive sampling.
 //! - [`tracking`]: IK initialisation and MPJPE/success metrics for motion imitation.
 //! - [`experiments`]: one module per experiment (config, loop, blueprint).
