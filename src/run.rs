@@ -294,8 +294,11 @@ pub fn save_checkpoint(
 /// [`save_parts`] and [`load_parts`] walk that list, so saving and loading cannot drift apart.
 pub struct Part<'a> {
     name: &'static str,
-    io: Box<dyn FnMut(Io, &Path) -> Result<(), String> + Send + 'a>,
+    io: Box<PartIo<'a>>,
 }
+
+/// Saves or loads one part at a path.
+type PartIo<'a> = dyn FnMut(Io, &Path) -> Result<(), String> + Send + 'a;
 
 enum Io {
     Save,

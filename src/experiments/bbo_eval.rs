@@ -510,7 +510,7 @@ struct CachedSet {
 
 /// The training dataset of one seed.
 fn dataset(cfg: &BboEvalConfig, seed: u64) -> Result<Transitions> {
-    let mut rng = StdRng::seed_from_u64(seed ^ 0xda7a_5e7);
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x0da7_a5e7);
     Ok(match &cfg.task {
         TaskConfig::Tsitsiklis(_) => Transitions::new(1),
         TaskConfig::Puddle(t) => PuddleWorld { noise: t.noise }.dataset(t.transitions, &mut rng),

@@ -235,7 +235,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
             Ok(EXIT_DIVERGED)
         }
         None => {
-            crate::plot::plot_runs(&[run.dir.clone()], None)?;
+            crate::plot::plot_runs(std::slice::from_ref(&run.dir), None)?;
             Ok(0)
         }
     }

@@ -31,7 +31,6 @@ use crate::bbac::{AgentConfig, Algo};
 use crate::cli::{RunArgs, EXIT_DIVERGED, EXIT_INTERRUPTED};
 use crate::config::{Checks, Validate};
 use crate::device::Backend;
-use crate::plot::MapSnapshot;
 use crate::progress::stop_requested;
 use crate::run::Experiment;
 use train::{train_seed, SeedCtx};
@@ -192,7 +191,7 @@ impl Experiment for BbacConfig {
         };
         let mut maps: Vec<rerun::blueprint::ContainerLike> = (0..members)
             .map(|m| {
-                Spatial2DView::new(&format!("E_a[Q] critic {m}"))
+                Spatial2DView::new(format!("E_a[Q] critic {m}"))
                     .with_origin(format!("maps/{seed}/q/member{m}"))
                     .into()
             })
@@ -243,7 +242,8 @@ pub fn run(args: &RunArgs) -> Result<i32> {
 
     let bars = MultiProgress::new();
     let next = Mutex::new(0usize);
-    let results: Mutex<Vec<Option<Result<(SeedReport, Vec<MapSnapshot>)>>>> =
+    // each seed's outcome, filled by whichever thread trained it
+    let results: Mutex<Vec<Option<Result<train::SeedOutcome>>>> =
         Mutex::new((0..cfg.seeds.len()).map(|_| None).collect());
     std::thread::scope(|scope| {
         for _ in 0..cfg.threads.min(cfg.seeds.len()) {

@@ -63,12 +63,11 @@ fn step_rng(seed: u64, step: u64) -> StdRng {
     )
 }
 
-/// Trains seed `k` of the run; returns its report and value maps.
-pub fn train_seed(
-    ctx: &SeedCtx,
-    k: usize,
-    bars: &MultiProgress,
-) -> Result<(SeedReport, Vec<MapSnapshot>)> {
+/// What a seed's training returns: its report and its value maps.
+pub type SeedOutcome = (SeedReport, Vec<MapSnapshot>);
+
+/// Trains seed `k` of the run.
+pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedOutcome> {
     let (cfg, t) = (ctx.cfg, &ctx.cfg.train);
     let seed = cfg.seeds[k];
     let started = std::time::Instant::now();
