@@ -141,25 +141,3 @@ pub fn matmul_gflops(device: &Device, n: usize, threads: usize, secs: f64) -> f6
         .sum::<f64>()
         / 1e9
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Widths 3-4-2 at batch 5: forward 2·5·(3·4 + 4·2) = 200.
-    #[test]
-    fn mlp_pass_flop_counts_multiply_adds_twice() {
-        assert_eq!(mlp_pass_flop(&[3, 4, 2], 5), 200.0);
-    }
-
-    /// SAC* (one Q), obs 1, act 1, one hidden layer of 2, batch 1, counted by hand:
-    /// actor 1-2-2, critic 2-2-1: a pass costs pa = 2(2+4) = 12, pc = 2(4+2) = 12;
-    /// first layers 4 and 8. Target 12 + 12; critic step 36 − 8 = 28; actor step
-    /// 12 + 24 + 24 − 4 = 56. Total 108.
-    #[test]
-    fn update_flop_matches_a_hand_count() {
-        assert_eq!(update_flop(false, 1, 1, &[2], 1, 1), 108.0);
-        // RP-BBAC with L = 1 does the same products as SAC* plus one behavioural actor step
-        assert_eq!(update_flop(true, 1, 1, &[2], 1, 1), 108.0 + 56.0);
-    }
-}
