@@ -9,7 +9,7 @@ use rand::{rngs::StdRng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::{assets, check_step, BoxSpace, Env, EnvError, Sim, Space, Step};
+use crate::{assets, reseed, BoxSpace, Env, EnvError, EnvSpec, EpisodeClock, Sim, Space, Step};
 
 /// Which reward the cart-pole pays.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -57,11 +57,8 @@ pub struct Cartpole {
     cfg: CartpoleConfig,
     sim: Sim,
     rng: StdRng,
-    steps: usize,
-    started: bool,
-    done: bool,
-    obs_space: Space,
-    act_space: Space,
+    clock: EpisodeClock,
+    spec: EnvSpec,
 }
 
 impl Cartpole {
@@ -81,17 +78,24 @@ impl Cartpole {
         }
         let inf = f32::INFINITY;
         Ok(Self {
-            cfg,
             sim,
             rng: StdRng::seed_from_u64(0),
-            steps: 0,
-            started: false,
-            done: false,
-            obs_space: Space::Box(BoxSpace::new(
-                vec![-inf, -1.0, -1.0, -inf, -inf],
-                vec![inf, 1.0, 1.0, inf, inf],
-            )),
-            act_space: Space::Box(BoxSpace::uniform(1, -1.0, 1.0)),
+            clock: EpisodeClock::default(),
+            spec: EnvSpec {
+                id: match cfg.reward {
+                    CartpoleReward::SparseA30 => "cartpole-swingup_sparse_a30",
+                    CartpoleReward::DmcSparse => "cartpole-swingup_sparse",
+                    CartpoleReward::Dense => "cartpole-swingup",
+                }
+                .into(),
+                observation: Space::Box(BoxSpace::new(
+                    vec![-inf, -1.0, -1.0, -inf, -inf],
+                    vec![inf, 1.0, 1.0, inf, inf],
+                )),
+                action: Space::Box(BoxSpace::uniform(1, -1.0, 1.0)),
+                max_episode_steps: cfg.max_episode_steps,
+            },
+            cfg,
         })
     }
 
@@ -158,26 +162,11 @@ fn tolerance_quadratic(x: f64, margin: f64) -> f64 {
 }
 
 impl Env for Cartpole {
-    fn id(&self) -> &str {
-        match self.cfg.reward {
-            CartpoleReward::SparseA30 => "cartpole-swingup_sparse_a30",
-            CartpoleReward::DmcSparse => "cartpole-swingup_sparse",
-            CartpoleReward::Dense => "cartpole-swingup",
-        }
-    }
-    fn observation_space(&self) -> &Space {
-        &self.obs_space
-    }
-    fn action_space(&self) -> &Space {
-        &self.act_space
-    }
-    fn max_episode_steps(&self) -> usize {
-        self.cfg.max_episode_steps
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
     }
     fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
-        if let Some(s) = seed {
-            self.rng = StdRng::seed_from_u64(s);
-        }
+        reseed(&mut self.rng, seed);
         self.sim.reset();
         let mut noise = [0.0; 4];
         if self.cfg.init_noise > 0.0 {
@@ -193,19 +182,15 @@ impl Env for Cartpole {
             noise[3],
         ];
         self.sim.set_state(&state);
-        self.steps = 0;
-        self.started = true;
-        self.done = false;
+        self.clock.start();
         Ok(self.observation())
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        check_step(self.started, self.done, &self.act_space, action)?;
+        self.clock.check(&self.spec.action, action)?;
         let u = action[0] as f64;
         self.sim.step(&[u], self.cfg.frame_skip)?;
-        self.steps += 1;
+        let truncated = self.clock.tick(false, self.cfg.max_episode_steps);
         let reward = self.reward(u);
-        let truncated = self.steps >= self.cfg.max_episode_steps;
-        self.done = truncated;
         Ok(Step {
             obs: self.observation(),
             reward,

@@ -144,11 +144,8 @@ mod tests {
             fn id(&self) -> &str {
                 "early"
             }
-            fn observation_space(&self) -> &Space {
-                self.0.observation_space()
-            }
-            fn action_space(&self) -> &Space {
-                self.0.action_space()
+            fn spec(&self) -> &crate::EnvSpec {
+                self.0.spec()
             }
             fn max_episode_steps(&self) -> usize {
                 20

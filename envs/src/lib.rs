@@ -4,6 +4,7 @@
 //! - [`spaces`]: [`BoxSpace`], [`DiscreteSpace`] and the [`Space`] enum, with `contains` checks.
 //! - [`Env`], [`Step`], [`EnvError`]: the interface every environment implements.
 //! - [`checker`]: [`check_env`], an SB3-style conformance check run over every env in tests.
+//! - [`corridor_maze`]: CorridorMaze (thesis B.3.1), the controlled domain of APES.
 //! - [`sim`]: [`Sim`], MuJoCo model loading and stepping with typed errors and warnings.
 //! - [`mountain_car`]: `MountainCarContinuous-v0`, gym's exact dynamics, pure Rust.
 //! - [`policy_eval`]: policy-evaluation benchmarks with ground-truth values (thesis A.2).
@@ -26,6 +27,7 @@
 pub mod assets;
 pub mod cartpole;
 pub mod checker;
+pub mod corridor_maze;
 pub mod motion;
 pub mod mountain_car;
 pub mod policy_eval;
@@ -35,6 +37,7 @@ pub mod tasks;
 
 pub use cartpole::{Cartpole, CartpoleConfig, CartpoleReward};
 pub use checker::check_env;
+pub use corridor_maze::{CorridorMaze, CorridorMazeConfig, CorridorReward};
 pub use motion::{Motion, MotionError};
 pub use mountain_car::MountainCarContinuous;
 pub use sim::{Sim, SimError};
@@ -74,21 +77,85 @@ pub enum EnvError {
     Sim(#[from] SimError),
 }
 
+/// What an environment is: its name, its observation and action spaces and its time limit.
+#[derive(Clone, Debug)]
+pub struct EnvSpec {
+    /// Short identifier, e.g. `MountainCarContinuous-v0`.
+    pub id: String,
+    /// Every observation is `contains`-ed in it.
+    pub observation: Space,
+    /// `step` rejects actions outside it with [`EnvError::InvalidAction`]; a discrete action
+    /// is passed as one element holding the index.
+    pub action: Space,
+    /// Episode length limit in steps, after which `truncated` is set.
+    pub max_episode_steps: usize,
+}
+
 /// A gymnasium-style environment: plain `f32` buffers, no tensors.
 pub trait Env {
     /// Short identifier, e.g. `MountainCarContinuous-v0`.
-    fn id(&self) -> &str;
+    fn id(&self) -> &str {
+        &self.spec().id
+    }
+    /// The name, the spaces and the time limit.
+    fn spec(&self) -> &EnvSpec;
     /// The observation space; every observation is `contains`-ed in it.
-    fn observation_space(&self) -> &Space;
+    fn observation_space(&self) -> &Space {
+        &self.spec().observation
+    }
     /// The action space; `step` rejects actions outside it with [`EnvError::InvalidAction`].
     /// A discrete action is passed as one element holding the index.
-    fn action_space(&self) -> &Space;
+    fn action_space(&self) -> &Space {
+        &self.spec().action
+    }
     /// Episode length limit in steps, after which `truncated` is set.
-    fn max_episode_steps(&self) -> usize;
+    fn max_episode_steps(&self) -> usize {
+        self.spec().max_episode_steps
+    }
     /// Start an episode; `Some(seed)` reseeds the env's own RNG first.
     fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError>;
     /// One control step. `terminated`: the MDP ended; `truncated`: time limit.
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError>;
+}
+
+/// The bookkeeping every env keeps about its episode: started, steps taken, ended.
+#[derive(Clone, Debug, Default)]
+pub struct EpisodeClock {
+    steps: usize,
+    started: bool,
+    done: bool,
+}
+
+impl EpisodeClock {
+    /// A new episode (`reset`).
+    pub fn start(&mut self) {
+        *self = Self {
+            started: true,
+            ..Self::default()
+        };
+    }
+    /// What `step` checks first: an episode is running and `action` lies in `space`.
+    pub fn check(&self, space: &Space, action: &[f32]) -> Result<(), EnvError> {
+        check_step(self.started, self.done, space, action)
+    }
+    /// Counts a step that `terminated` or not; returns whether the time `limit` truncates it.
+    pub fn tick(&mut self, terminated: bool, limit: usize) -> bool {
+        self.steps += 1;
+        let truncated = !terminated && self.steps >= limit;
+        self.done = terminated || truncated;
+        truncated
+    }
+    /// Steps taken in this episode.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+}
+
+/// What every env's `reset` starts with: `Some(seed)` reseeds the env's RNG.
+pub fn reseed(rng: &mut rand::rngs::StdRng, seed: Option<u64>) {
+    if let Some(s) = seed {
+        *rng = rand::SeedableRng::seed_from_u64(s);
+    }
 }
 
 /// The checks every env's `step` starts with: an episode is running (`started` and not

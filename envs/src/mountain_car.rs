@@ -2,7 +2,7 @@
 //! (gym/envs/classic_control/continuous_mountain_car.py, TimeLimit 999).
 use rand::{rngs::StdRng, Rng, SeedableRng};
 
-use crate::{check_step, BoxSpace, Env, EnvError, Space, Step};
+use crate::{reseed, BoxSpace, Env, EnvError, EnvSpec, EpisodeClock, Space, Step};
 
 /// Gym's constants.
 pub const MIN_POSITION: f32 = -1.2;
@@ -24,12 +24,9 @@ pub const MAX_EPISODE_STEPS: usize = 999;
 #[derive(Clone, Debug)]
 pub struct MountainCarContinuous {
     state: [f32; 2],
-    steps: usize,
-    done: bool,
-    started: bool,
+    clock: EpisodeClock,
     rng: StdRng,
-    obs_space: Space,
-    act_space: Space,
+    spec: EnvSpec,
 }
 
 impl Default for MountainCarContinuous {
@@ -43,15 +40,17 @@ impl MountainCarContinuous {
     pub fn new() -> Self {
         Self {
             state: [0.0; 2],
-            steps: 0,
-            done: false,
-            started: false,
+            clock: EpisodeClock::default(),
             rng: StdRng::seed_from_u64(0),
-            obs_space: Space::Box(BoxSpace::new(
-                vec![MIN_POSITION, -MAX_SPEED],
-                vec![MAX_POSITION, MAX_SPEED],
-            )),
-            act_space: Space::Box(BoxSpace::uniform(1, -1.0, 1.0)),
+            spec: EnvSpec {
+                id: "MountainCarContinuous-v0".into(),
+                observation: Space::Box(BoxSpace::new(
+                    vec![MIN_POSITION, -MAX_SPEED],
+                    vec![MAX_POSITION, MAX_SPEED],
+                )),
+                action: Space::Box(BoxSpace::uniform(1, -1.0, 1.0)),
+                max_episode_steps: MAX_EPISODE_STEPS,
+            },
         }
     }
     /// The current `[position, velocity]`.
@@ -61,9 +60,7 @@ impl MountainCarContinuous {
     /// Sets the state directly (for evaluation grids and ground-truth rollouts).
     pub fn set_state(&mut self, state: [f32; 2]) {
         self.state = state;
-        self.steps = 0;
-        self.done = false;
-        self.started = true;
+        self.clock.start();
     }
     /// Gym's transition on a raw state; returns `(next_state, reward, terminated)`.
     /// Computed in f64 from the f32 state and stored back as f32, as gym's numpy code does.
@@ -85,35 +82,20 @@ impl MountainCarContinuous {
 }
 
 impl Env for MountainCarContinuous {
-    fn id(&self) -> &str {
-        "MountainCarContinuous-v0"
-    }
-    fn observation_space(&self) -> &Space {
-        &self.obs_space
-    }
-    fn action_space(&self) -> &Space {
-        &self.act_space
-    }
-    fn max_episode_steps(&self) -> usize {
-        MAX_EPISODE_STEPS
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
     }
     fn reset(&mut self, seed: Option<u64>) -> Result<Vec<f32>, EnvError> {
-        if let Some(s) = seed {
-            self.rng = StdRng::seed_from_u64(s);
-        }
+        reseed(&mut self.rng, seed);
         self.state = [self.rng.random_range(-0.6f32..-0.4), 0.0];
-        self.steps = 0;
-        self.done = false;
-        self.started = true;
+        self.clock.start();
         Ok(self.state.to_vec())
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        check_step(self.started, self.done, &self.act_space, action)?;
+        self.clock.check(&self.spec.action, action)?;
         let (next, reward, terminated) = Self::transition(self.state, action[0]);
         self.state = next;
-        self.steps += 1;
-        let truncated = !terminated && self.steps >= MAX_EPISODE_STEPS;
-        self.done = terminated || truncated;
+        let truncated = self.clock.tick(terminated, MAX_EPISODE_STEPS);
         let ctrl_cost = -0.1 * (action[0] as f64).powi(2);
         Ok(Step {
             obs: next.to_vec(),
