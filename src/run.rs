@@ -34,15 +34,9 @@ impl Run {
     pub fn create(experiment: &str, env: &str, seed: u64, out: Option<&Path>) -> Result<Self> {
         let dir = match out {
             Some(d) => d.to_path_buf(),
-            None => {
-                let t = SystemTime::now()
-                    .duration_since(UNIX_EPOCH)
-                    .map(|d| d.as_secs())
-                    .unwrap_or(0);
-                PathBuf::from(DEFAULT_OUT_ROOT)
-                    .join(experiment)
-                    .join(format!("{env}__{experiment}__{seed}__{t}"))
-            }
+            None => PathBuf::from(DEFAULT_OUT_ROOT)
+                .join(experiment)
+                .join(format!("{env}__{experiment}__{seed}__{}", unix_time())),
         };
         if dir.join("checkpoints").join("latest").exists() {
             bail!("run folder {} already holds a run; pass --resume to continue it or choose another --out", dir.display());
@@ -53,19 +47,20 @@ impl Run {
     }
 
     /// Opens an existing run folder to resume it: `out` if given, else the newest folder
-    /// under `runs/out/<experiment>/` that has a checkpoint.
-    pub fn open_for_resume(experiment: &str, out: Option<&Path>) -> Result<Self> {
+    /// under `runs/out/<experiment>/` that has a checkpoint. Returns it with its latest
+    /// checkpoint.
+    pub fn open_for_resume(experiment: &str, out: Option<&Path>) -> Result<(Self, PathBuf)> {
         let dir = match out {
             Some(d) => d.to_path_buf(),
             None => newest_with_checkpoint(&PathBuf::from(DEFAULT_OUT_ROOT).join(experiment))?,
         };
-        if latest_checkpoint(&dir)?.is_none() {
+        let Some(checkpoint) = latest_checkpoint(&dir)? else {
             bail!(
                 "--resume: run folder {} has no checkpoint (checkpoints/latest is missing)",
                 dir.display()
             );
-        }
-        Ok(Self::at(dir, experiment, 0.0))
+        };
+        Ok((Self::at(dir, experiment, 0.0), checkpoint))
     }
 
     fn at(dir: PathBuf, experiment: &str, wall_offset: f64) -> Self {
@@ -155,9 +150,7 @@ pub fn start<C: Experiment>(
         if let Some(why) = C::NO_RESUME {
             bail!("--resume: {why}");
         }
-        let run = Run::open_for_resume(C::NAME, args.out.as_deref())?;
-        let checkpoint =
-            latest_checkpoint(&run.dir)?.context("--resume: the run folder lost its checkpoint")?;
+        let (run, checkpoint) = Run::open_for_resume(C::NAME, args.out.as_deref())?;
         let cfg = crate::config::load(&run.path("config.toml"), &overrides)?.config;
         (cfg, Some((run, checkpoint)))
     } else {
@@ -171,11 +164,7 @@ pub fn start<C: Experiment>(
     crate::progress::install_stop_handler();
     let (run, resume_from, rrd) = match resumed {
         Some((run, checkpoint)) => {
-            let t = SystemTime::now()
-                .duration_since(UNIX_EPOCH)
-                .map(|d| d.as_secs())
-                .unwrap_or(0);
-            let rrd = run.path(&format!("recording.resume-{t}.rrd"));
+            let rrd = run.path(&format!("recording.resume-{}.rrd", unix_time()));
             (run, Some(checkpoint), rrd)
         }
         None => {
@@ -194,6 +183,14 @@ pub fn start<C: Experiment>(
         viz,
         resume_from,
     })
+}
+
+/// Seconds since the Unix epoch (0 on a clock set before it): run names and resume files.
+fn unix_time() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
 }
 
 fn newest_with_checkpoint(root: &Path) -> Result<PathBuf> {

@@ -215,7 +215,7 @@ pub fn ensemble_q_values(
     actions: &[f32],
     n: usize,
     plain: &Device,
-) -> Vec<Vec<f32>> {
+) -> PerMember {
     let (obs_dim, act_dim) = (states.len() / n, actions.len() / n);
     let x = critic_input(
         crate::tensors::matrix(states.to_vec(), n, obs_dim, plain),
@@ -266,7 +266,7 @@ pub fn by_member(x: Tensor<2>, members: usize) -> Tensor<3> {
 }
 
 /// `[L, n, 1]` as `L` vectors of `n`.
-pub fn per_member(q: Tensor<3>) -> Vec<Vec<f32>> {
+pub fn per_member(q: Tensor<3>) -> PerMember {
     let [l, n, _] = q.dims();
     let v = crate::tensors::to_vec(q);
     (0..l).map(|m| v[m * n..(m + 1) * n].to_vec()).collect()

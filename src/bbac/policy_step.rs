@@ -22,7 +22,7 @@ pub trait StochasticPolicy: Module {
 
 impl StochasticPolicy for models::GaussianActor {
     fn rsample(&self, obs: Tensor<2>, eps: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        self.forward(obs).rsample(eps)
+        self.sample(obs, eps)
     }
 }
 

@@ -278,8 +278,8 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, GroundTruthInfo)> {
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
-    let estimator_for = |rollouts, horizon| MonteCarlo {
-        key: String::new(),
+    let estimator = |key, rollouts, horizon| MonteCarlo {
+        key,
         rollouts,
         horizon,
         gamma: cfg.gamma,
@@ -317,12 +317,12 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, GroundTruthInfo)> {
                 cfg.gamma, t.noise
             );
             let w = PuddleWorld { noise: t.noise };
-            let estimator = MonteCarlo {
-                key,
-                ..estimator_for(rollouts, horizon)
-            };
             let states = policy_eval::grid_states(grid, PuddleWorld::LOW, PuddleWorld::HIGH);
-            estimator.values(&states, |s, rng| w.step(*s, rng), PuddleWorld::observe)
+            estimator(key, rollouts, horizon).values(
+                &states,
+                |s, rng| w.step(*s, rng),
+                PuddleWorld::observe,
+            )
         }
         TaskConfig::Mountaincar(t) => {
             let (grid, rollouts, horizon) = (t.grid, t.mc_rollouts, t.mc_horizon);
@@ -330,15 +330,11 @@ fn ground_truth(cfg: &BboEvalConfig) -> Result<(EvalSet, GroundTruthInfo)> {
                 "mountaincar__grid{grid}_r{rollouts}_h{horizon}_g{}",
                 cfg.gamma
             );
-            let estimator = MonteCarlo {
-                key,
-                ..estimator_for(rollouts, horizon)
-            };
             let states: Vec<[f32; 2]> = policy_eval::grid_states(grid, mc::LOW, mc::HIGH)
                 .iter()
                 .map(|s| [s[0] as f32, s[1] as f32])
                 .collect();
-            estimator.values(&states, |s, _| mc::step(*s), mc::observe)
+            estimator(key, rollouts, horizon).values(&states, |s, _| mc::step(*s), mc::observe)
         }
     }
 }

@@ -448,6 +448,12 @@ pub fn track_clip(
                 errors.step_mean.last().copied().unwrap_or(0.0)
             ));
         }
+        let draw = viz.filter(|_| step % cfg.draw_every == 0);
+        if metrics.is_none() && draw.is_none() {
+            // nothing records this step (a benchmark, or a clip of an --eval folder between
+            // frames): skip the cost terms below
+            continue;
+        }
         // each term of eq. 5.3 at the state reached, with the control that was applied
         task.residual(&ep.sim, t, &ctrl, &mut residual);
         let terms = task.term_costs(&residual);
@@ -482,26 +488,24 @@ pub fn track_clip(
                 &row,
             )?;
         }
-        if let Some(v) = viz {
-            if step % cfg.draw_every == 0 {
-                v.set_step("global_step", step as i64);
-                log_geoms(v, &ep.sim, "world/humanoid", [200, 150, 100, 255])?;
-                let refs: Vec<[f32; 3]> = m_hat
-                    .iter()
-                    .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
-                    .collect();
-                v.spheres("world/reference", &refs, 0.03, [40, 220, 40, 255])?;
-                for (name, e) in names.iter().zip(&errs) {
-                    v.scalar(&format!("eval/site_error/{name}"), *e)?;
-                }
-                v.scalar("cost/total", step_cost)?;
-                for (name, c) in term_names.iter().zip(&terms) {
-                    v.scalar(name, *c)?;
-                }
-                if let Some(it) = &last {
-                    v.scalar("cost/planner", it.cost_after)?;
-                    v.scalar("charts/planner_iteration_s", it.total_s)?;
-                }
+        if let Some(v) = draw {
+            v.set_step("global_step", step as i64);
+            log_geoms(v, &ep.sim, "world/humanoid", [200, 150, 100, 255])?;
+            let refs: Vec<[f32; 3]> = m_hat
+                .iter()
+                .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+                .collect();
+            v.spheres("world/reference", &refs, 0.03, [40, 220, 40, 255])?;
+            for (name, e) in names.iter().zip(&errs) {
+                v.scalar(&format!("eval/site_error/{name}"), *e)?;
+            }
+            v.scalar("cost/total", step_cost)?;
+            for (name, c) in term_names.iter().zip(&terms) {
+                v.scalar(name, *c)?;
+            }
+            if let Some(it) = &last {
+                v.scalar("cost/planner", it.cost_after)?;
+                v.scalar("charts/planner_iteration_s", it.total_s)?;
             }
         }
     }
