@@ -2,6 +2,7 @@
 //! control, on burn 0.22 (CPU: flex and ndarray), MuJoCo (mujoco-rs) and rerun.
 //!
 //! # Crate map
+//! - [`apes`]: APES, hierarchical KL-regularised RL with learned information gating (thesis ch. 4).
 //! - [`bbac`]: RP-BBAC, BAC, SAC, SAC* and SAC+ICM learners (thesis §3.5, algorithms 1–3).
 //! - [`bbo`]: Bayesian Bellman Operators for policy evaluation (thesis §3.4.1, §3.6.1).
 //! - [`config`]: TOML run configs with `--set` overrides and range checks.
@@ -24,6 +25,7 @@
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+pub mod apes;
 pub mod bbac;
 pub mod bbo;
 pub mod cli;

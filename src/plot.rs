@@ -342,6 +342,77 @@ pub fn map_panels(
     Ok(())
 }
 
+/// Grey-level panels side by side in one PNG, each `height × width` row-major (row 0 at the
+/// top) of brightness values in [0, 1] (0 black, 1 white): figure 4.4's mask (black =
+/// masked) and figure B.2's latent histograms along a rollout.
+pub fn gray_panels(
+    path: &Path,
+    title: &str,
+    panels: &[(String, Vec<f32>, usize, usize)],
+) -> Result<()> {
+    if panels.is_empty() {
+        bail!("gray_panels: no panel");
+    }
+    let cell = |w: usize, h: usize| (12u32).max(240 / w.max(h).max(1) as u32);
+    let label_h = 22u32;
+    let width: u32 = (panels
+        .iter()
+        .map(|(_, _, w, h)| cell(*w, *h) * *w as u32 + 16)
+        .sum::<u32>()
+        + 8)
+    .max(7 * title.chars().count() as u32 + 16);
+    let height: u32 = panels
+        .iter()
+        .map(|(_, _, w, h)| cell(*w, *h) * *h as u32)
+        .max()
+        .unwrap_or(0)
+        + label_h
+        + 32;
+    let text = font_ready();
+    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
+    root.fill(&RGBColor(200, 200, 230))?;
+    if text {
+        root.draw(&Text::new(
+            title.to_string(),
+            (8, 4),
+            ("sans-serif", 14).into_font(),
+        ))?;
+    }
+    let mut x0 = 8i32;
+    for (name, values, w, h) in panels {
+        if values.len() != w * h {
+            bail!(
+                "gray_panels: panel {name} has {} values for {w}x{h}",
+                values.len()
+            );
+        }
+        let c = cell(*w, *h) as i32;
+        let y0 = 24 + label_h as i32;
+        if text {
+            root.draw(&Text::new(
+                name.clone(),
+                (x0, 24),
+                ("sans-serif", 11).into_font(),
+            ))?;
+        }
+        for (i, v) in values.iter().enumerate() {
+            let (gy, gx) = ((i / w) as i32, (i % w) as i32);
+            let g = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+            root.draw(&Rectangle::new(
+                [
+                    (x0 + gx * c, y0 + gy * c),
+                    (x0 + (gx + 1) * c, y0 + (gy + 1) * c),
+                ],
+                RGBColor(g, g, g).filled(),
+            ))?;
+        }
+        x0 += c * *w as i32 + 16;
+    }
+    root.present()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -373,5 +444,9 @@ mod tests {
         draw(&p, "t", "step", "r", &[c], true).unwrap();
         let bytes = std::fs::read(&p).unwrap();
         assert_eq!(&bytes[1..4], b"PNG");
+        let g = dir.path().join("g.png");
+        gray_panels(&g, "t", &[("m".into(), vec![0.0, 1.0, 1.0, 0.0], 2, 2)]).unwrap();
+        assert_eq!(&std::fs::read(&g).unwrap()[1..4], b"PNG");
+        assert!(gray_panels(&g, "t", &[("m".into(), vec![0.0], 2, 2)]).is_err());
     }
 }

@@ -46,6 +46,109 @@ impl TanhGaussian {
     }
 }
 
+/// An action box `[low, high]^dim`: tanh-squashed actions in `(-1, 1)` are mapped affinely
+/// onto it, `a = c + h·y` with centre `c = (low + high)/2` and half-width `h = (high − low)/2`,
+/// and densities pick up `−Σ_i log h_i`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ActionBox {
+    /// Lower bounds.
+    pub low: Vec<f32>,
+    /// Upper bounds.
+    pub high: Vec<f32>,
+}
+
+impl ActionBox {
+    /// The box `[low, high]`.
+    ///
+    /// # Panics
+    /// If the lengths differ or some `low >= high`.
+    pub fn new(low: Vec<f32>, high: Vec<f32>) -> Self {
+        assert!(
+            low.len() == high.len() && low.iter().zip(&high).all(|(l, h)| l < h),
+            "ActionBox: need low < high elementwise, got {low:?} and {high:?}"
+        );
+        Self { low, high }
+    }
+
+    /// Dimensions.
+    pub fn dim(&self) -> usize {
+        self.low.len()
+    }
+
+    fn centre_half(&self, device: &Device) -> (Tensor<2>, Tensor<2>) {
+        let n = self.dim();
+        let c: Vec<f32> = self
+            .low
+            .iter()
+            .zip(&self.high)
+            .map(|(l, h)| 0.5 * (l + h))
+            .collect();
+        let w: Vec<f32> = self
+            .low
+            .iter()
+            .zip(&self.high)
+            .map(|(l, h)| 0.5 * (h - l))
+            .collect();
+        (
+            Tensor::<1>::from_floats(c.as_slice(), device).reshape([1, n]),
+            Tensor::<1>::from_floats(w.as_slice(), device).reshape([1, n]),
+        )
+    }
+
+    /// `(-1, 1)` actions to the box // [batch, dim]
+    pub fn to_box(&self, y: Tensor<2>) -> Tensor<2> {
+        let (c, h) = self.centre_half(&y.device());
+        y * h + c
+    }
+
+    /// Box actions back to pre-tanh values `atanh((a − c)/h)`, clamped inside `±(1 − 1e-6)`.
+    pub fn pre_tanh(&self, a: Tensor<2>) -> Tensor<2> {
+        let (c, h) = self.centre_half(&a.device());
+        let y = ((a - c) / h).clamp(-1.0 + 1e-6, 1.0 - 1e-6);
+        // atanh(y) = ½ log((1 + y)/(1 − y))
+        (y.clone().add_scalar(1.0) / y.neg().add_scalar(1.0))
+            .log()
+            .mul_scalar(0.5)
+    }
+
+    /// `Σ_i log h_i`, subtracted from `(-1, 1)` log-densities.
+    pub fn log_half_width(&self) -> f32 {
+        self.low
+            .iter()
+            .zip(&self.high)
+            .map(|(l, h)| (0.5 * (h - l)).ln())
+            .sum()
+    }
+
+    /// `log` of the box volume: the log-density of the uniform on it is its negative.
+    pub fn log_volume(&self) -> f32 {
+        self.low
+            .iter()
+            .zip(&self.high)
+            .map(|(l, h)| (h - l).ln())
+            .sum()
+    }
+}
+
+impl TanhGaussian {
+    /// A reparameterised sample in `bx` and its log-density there // ([batch, dim], [batch, 1])
+    pub fn rsample_in(&self, eps: Tensor<2>, bx: &ActionBox) -> (Tensor<2>, Tensor<2>) {
+        let (y, logp) = self.rsample(eps);
+        (bx.to_box(y), logp.sub_scalar(bx.log_half_width()))
+    }
+
+    /// The log-density of box actions `a` // [batch, 1]
+    pub fn log_prob_in(&self, a: Tensor<2>, bx: &ActionBox) -> Tensor<2> {
+        self.log_prob_pre_tanh(bx.pre_tanh(a))
+            .sub_scalar(bx.log_half_width())
+    }
+
+    /// The deterministic action `tanh(μ)` in `bx`.
+    pub fn mode_in(&self, bx: &ActionBox) -> Tensor<2> {
+        bx.to_box(self.mode())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -83,6 +186,42 @@ mod tests {
             integral += (*l as f64).exp() * 2.0 / n as f64;
         }
         assert!((integral - 1.0).abs() < 1e-2, "∫ p(a) da = {integral}");
+    }
+
+    /// In a box the density still integrates to 1 and a sample's log-density equals
+    /// `log_prob_in` of the same action.
+    #[test]
+    fn box_density_integrates_to_one_and_matches_the_sample() {
+        let d = test_device();
+        let bx = ActionBox::new(vec![0.0], vec![1.0]);
+        let n = 4000;
+        let a: Vec<f32> = (0..n).map(|i| (i as f32 + 0.5) / n as f32).collect();
+        let dist = TanhGaussian {
+            mean: Tensor::<2>::full([n, 1], 0.4, &d),
+            log_std: Tensor::<2>::full([n, 1], -0.3, &d),
+        };
+        let lp: Vec<f32> = dist
+            .log_prob_in(
+                Tensor::<1>::from_floats(a.as_slice(), &d).reshape([n, 1]),
+                &bx,
+            )
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let integral: f64 = lp.iter().map(|l| (*l as f64).exp() / n as f64).sum();
+        assert!(
+            (integral - 1.0).abs() < 1e-2,
+            "∫ p(a) da over [0, 1] = {integral}"
+        );
+        let one = TanhGaussian {
+            mean: Tensor::<2>::from_floats([[0.4]], &d),
+            log_std: Tensor::<2>::from_floats([[-0.3]], &d),
+        };
+        let (s, ls) = one.rsample_in(Tensor::<2>::from_floats([[0.7]], &d), &bx);
+        let again = one.log_prob_in(s.clone(), &bx).into_scalar::<f32>();
+        let s = s.into_scalar::<f32>();
+        assert!((0.0..=1.0).contains(&s));
+        assert!((ls.into_scalar::<f32>() - again).abs() < 1e-4);
     }
 
     #[test]

@@ -12,15 +12,26 @@
 //! - [`distributions`]: [`TanhGaussian`], the squashed Gaussian of SAC-style actors.
 //! - [`policy`]: [`GaussianActor`], the tanh-Gaussian actor network, and
 //!   [`EnsembleGaussianActor`], L of them batched.
+//! - [`categorical`]: [`Categorical`], the latent of hierarchical policies, with closed-form KLs.
+//! - [`latent`]: [`LatentGaussian`], the low level `πL(a | s, z)`, evaluated for all latents at once.
+//! - [`mask`]: [`LearnedMask`], APES's straight-through information-gating mask.
+//!
+//! Actions live in `(-1, 1)` until [`ActionBox`] maps them onto an env's box.
 #![warn(missing_docs)]
 
+pub mod categorical;
 pub mod distributions;
 pub mod ensemble;
+pub mod latent;
+pub mod mask;
 pub mod mlp;
 pub mod policy;
 
-pub use distributions::TanhGaussian;
+pub use categorical::{logsumexp, Categorical};
+pub use distributions::{ActionBox, TanhGaussian};
 pub use ensemble::{EnsembleLinear, EnsembleMlp, EnsembleMlpConfig};
+pub use latent::{cross_log_prob, LatentGaussian, LatentGaussianConfig};
+pub use mask::{density, LearnedMask, LearnedMaskConfig};
 pub use mlp::{Mlp, MlpConfig};
 pub use policy::{EnsembleGaussianActor, GaussianActor, GaussianActorConfig};
 

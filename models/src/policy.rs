@@ -52,7 +52,7 @@ impl GaussianActor {
     /// # Shapes
     /// - `obs`: `[batch, obs_dim]` -> distribution over `[batch, act_dim]`
     pub fn forward(&self, obs: Tensor<2>) -> TanhGaussian {
-        head(
+        gaussian_head(
             self.trunk.forward(obs),
             self.act_dim,
             self.log_std_min,
@@ -70,7 +70,12 @@ impl GaussianActor {
 }
 
 /// Splits a trunk output `[rows, 2·act_dim]` into the mean and the squashed log-std.
-fn head(out: Tensor<2>, act_dim: usize, log_std_min: f32, log_std_max: f32) -> TanhGaussian {
+pub(crate) fn gaussian_head(
+    out: Tensor<2>,
+    act_dim: usize,
+    log_std_min: f32,
+    log_std_max: f32,
+) -> TanhGaussian {
     let [b, _] = out.dims();
     let mean = out.clone().slice([0..b, 0..act_dim]);
     let raw = out.slice([0..b, act_dim..2 * act_dim]).tanh();
@@ -133,7 +138,7 @@ impl EnsembleGaussianActor {
     /// `[members·batch, act_dim]`.
     fn member_major_head(&self, out: Tensor<3>) -> TanhGaussian {
         let [l, b, d] = out.dims();
-        head(
+        gaussian_head(
             out.reshape([l * b, d]),
             self.act_dim,
             self.log_std_min,

@@ -25,7 +25,7 @@ struct Args {
     #[arg(long, value_enum, default_value_t = Backend::Flex)]
     device: Backend,
     /// Measurements to run (repeatable; default: all).
-    #[arg(long, value_parser = ["sac_update", "rpbbac_l8_update", "mlp_step", "matmul_peak"])]
+    #[arg(long, value_parser = ["sac_update", "rpbbac_l8_update", "apes_transfer_update", "mlp_step", "matmul_peak"])]
     only: Vec<String>,
     /// Hidden widths of actors and critics (table A.6: 256,256).
     #[arg(long, value_delimiter = ',', default_values_t = [256usize, 256])]
@@ -99,6 +99,18 @@ fn main() {
                 "gflop_per_update": gflop, "gflops": u * gflop}),
         );
     }
+    if want("apes_transfer_update") {
+        let (u, n) = apes_transfer_rate(&device, args.secs);
+        emit(
+            "apes_transfer_update",
+            u,
+            "updates/s",
+            &args,
+            serde_json::json!({"iterations": n, "batch_episodes": 128, "episode_steps": 30,
+                "hidden": [512, 512], "latents": 10, "high_history": 24, "prior_history": 20,
+                "variant": "h1", "config": APES_CONFIG}),
+        );
+    }
     if want("mlp_step") {
         let (u, n, _) = mlp_step_rate(&device, batch, args.secs);
         let gflop = mlp_train_flop(&[10, 256, 256, 1], batch) / 1e9;
@@ -123,6 +135,63 @@ fn main() {
             );
         }
     }
+}
+
+/// The transfer config whose sizes the APES bench uses (table B.2/B.4, Nc = 2: 30 steps).
+const APES_CONFIG: &str = "runs/apes/corridor_sparse2.toml";
+
+/// One APES transfer update (Retrace over whole episodes, double-Q critic step, πH step with
+/// the closed-form KLs, πL once for all latents, Polyak) at the sizes of [`APES_CONFIG`],
+/// on 128 random-action CorridorMaze episodes of 30 steps, with an H1 prior and πL of
+/// random weights (the cost does not depend on them).
+fn apes_transfer_rate(device: &burn::tensor::Device, secs: f64) -> (f64, u64) {
+    use embodied::apes::episodes::{EpisodeBatch, EpisodeBuffer};
+    use embodied::apes::inputs::FixedMask;
+    use embodied::apes::model::{low_net, Prior, PriorKind};
+    use embodied::apes::transfer::{Roles, TransferLearner};
+    use embodied::experiments::apes::transfer::TransferConfig;
+    let cfg: TransferConfig = embodied::config::load(std::path::Path::new(APES_CONFIG), &[])
+        .expect("the APES transfer config")
+        .config;
+    let mut env = cfg.env.make().expect("CorridorMaze");
+    let obs_dim = env.observation_space().dim();
+    let bx = embodied::apes::action_box(env.as_ref()).unwrap();
+    let mut rng = StdRng::seed_from_u64(0);
+    let mut buffer = EpisodeBuffer::new(256, env.max_episode_steps(), obs_dim, 1);
+    for e in 0..256u64 {
+        let ep = embodied::experiments::apes::run_episode(env.as_mut(), e, |_, _| {
+            (vec![rng.random_range(0.0f32..1.0)], None, 0.0)
+        })
+        .unwrap();
+        buffer.push(ep);
+    }
+    let plain = device.clone().inner();
+    let m = &cfg.model;
+    let prior = Prior::new(PriorKind::Fixed(FixedMask::History(1)), m, 1, &plain);
+    let low = low_net(m, 1, &plain);
+    let specs = [
+        m.inputs.high.clone(),
+        m.inputs.low.clone(),
+        m.inputs.prior.clone(),
+    ];
+    let refs: Vec<&_> = specs.iter().collect();
+    let mut learner = TransferLearner::new(
+        Roles::of("h1").unwrap(),
+        m,
+        specs.clone(),
+        cfg.rl.clone(),
+        bx,
+        Some(low),
+        Some(prior),
+        device,
+    );
+    let max_len = buffer.max_len();
+    rate(secs, || {
+        let sample = buffer.sample(128, &mut rng);
+        let b = EpisodeBatch::new(&sample, max_len, &refs, obs_dim, 1, device);
+        let s = learner.update(&b, &mut rng);
+        assert!(s.critic_loss.is_finite());
+    })
 }
 
 /// The FLOP counts of `common/bench.rs` (tested here only: `bench_backends` includes the

@@ -1,6 +1,7 @@
 //! One module per experiment: its config struct (which implements [`Experiment`]), its loop,
 //! its `summary.json` struct and its rerun layout. The binaries in `src/bin/` only parse
 //! arguments and call `run`.
+pub mod apes;
 pub mod bbac;
 pub mod bbo_eval;
 pub mod demo;
@@ -25,5 +26,6 @@ pub fn blueprints() -> Result<Vec<(&'static str, &'static str, Blueprint)>> {
         layout::<track::TrackConfig>()?,
         layout::<bbac::BbacConfig>()?,
         layout::<bbo_eval::BboEvalConfig>()?,
+        ("apes", apes::APP_ID, apes::blueprint()),
     ])
 }

@@ -1,0 +1,173 @@
+//! The low level of a hierarchical policy, `πL(a | s, z)` (thesis B.3.2): an MLP on the
+//! state slice and the one-hot latent, with the tanh-Gaussian head of [`crate::GaussianActor`].
+//! Marginalising the categorical latent exactly needs πL under every latent at once:
+//! [`LatentGaussian::all_latents`] evaluates it once for all `K` latents of every row, and
+//! [`cross_log_prob`] gives the density of each latent's sample under every latent, from
+//! which the mixture density `log π(a|x) = log Σ_z πH(z|x) πL(a|s, z)` follows.
+use burn::nn::activation::ActivationConfig;
+use burn::prelude::*;
+
+use crate::policy::gaussian_head;
+use crate::{Mlp, MlpConfig, TanhGaussian};
+
+/// Configuration of a [`LatentGaussian`].
+#[derive(Config, Debug)]
+pub struct LatentGaussianConfig {
+    /// State features (the module's own input, without the latent).
+    pub state_dim: usize,
+    /// Categories of the latent `z`.
+    pub latents: usize,
+    /// Action dimensions.
+    pub act_dim: usize,
+    /// Hidden widths (table B.1: `[512, 512]`).
+    #[config(default = "vec![512, 512]")]
+    pub hidden: Vec<usize>,
+    /// Lower bound of the log-std.
+    #[config(default = -5.0)]
+    pub log_std_min: f32,
+    /// Upper bound of the log-std.
+    #[config(default = 2.0)]
+    pub log_std_max: f32,
+}
+
+/// `πL(a | s, z)`.
+#[derive(Module, Debug)]
+pub struct LatentGaussian {
+    trunk: Mlp,
+    latents: usize,
+    act_dim: usize,
+    log_std_min: f32,
+    log_std_max: f32,
+}
+
+impl LatentGaussianConfig {
+    /// Builds the module on `device`.
+    pub fn init(&self, device: &Device) -> LatentGaussian {
+        LatentGaussian {
+            trunk: MlpConfig::new(self.state_dim + self.latents, 2 * self.act_dim)
+                .with_hidden(self.hidden.clone())
+                .with_activation(ActivationConfig::Relu)
+                .init(device),
+            latents: self.latents,
+            act_dim: self.act_dim,
+            log_std_min: self.log_std_min,
+            log_std_max: self.log_std_max,
+        }
+    }
+}
+
+impl LatentGaussian {
+    /// πL for given one-hot latents.
+    ///
+    /// # Shapes
+    /// - `s`: `[batch, state_dim]`, `z`: `[batch, latents]` -> distribution over `[batch, act]`
+    pub fn forward(&self, s: Tensor<2>, z: Tensor<2>) -> TanhGaussian {
+        gaussian_head(
+            self.trunk.forward(Tensor::cat(vec![s, z], 1)),
+            self.act_dim,
+            self.log_std_min,
+            self.log_std_max,
+        )
+    }
+
+    /// πL under every latent: row `n·K + z` is state `n` with latent `z`.
+    ///
+    /// # Shapes
+    /// - `s`: `[batch, state_dim]` -> distribution over `[batch·K, act]`
+    pub fn all_latents(&self, s: Tensor<2>) -> TanhGaussian {
+        let [n, sd] = s.dims();
+        let k = self.latents;
+        let tiled = s
+            .reshape([n, 1, sd])
+            .expand([n, k, sd])
+            .reshape([n * k, sd]);
+        let eye = Tensor::<2>::eye(k, &tiled.device());
+        let z = eye.reshape([1, k, k]).expand([n, k, k]).reshape([n * k, k]);
+        self.forward(tiled, z)
+    }
+
+    /// Categories of the latent.
+    pub fn latents(&self) -> usize {
+        self.latents
+    }
+
+    /// Action dimensions.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+}
+
+/// `log q_j(u_i)` for every pair: the density of sample `i` of each row under component `j`
+/// of the same row, with components and samples `K` per row (`[rows·K, act]`, row-major as
+/// [`LatentGaussian::all_latents`] lays them out) and `u` pre-tanh values.
+///
+/// # Shapes
+/// - `dist`: over `[rows·K, act]`, `u`: `[rows·S, act]` -> `[rows, S, K]`
+pub fn cross_log_prob(dist: &TanhGaussian, u: Tensor<2>, components: usize) -> Tensor<3> {
+    let [nk, a] = dist.mean.dims();
+    let rows = nk / components;
+    let samples = u.dims()[0] / rows;
+    let mean = dist.mean.clone().reshape([rows, 1, components, a]);
+    let log_std = dist.log_std.clone().reshape([rows, 1, components, a]);
+    let u = u.reshape([rows, samples, 1, a]);
+    let z = (u.clone() - mean) / log_std.clone().exp();
+    let normal = z.square().mul_scalar(-0.5) - log_std - 0.5 * (2.0 * std::f32::consts::PI).ln();
+    let log_det = (u.clone().neg().add_scalar(std::f32::consts::LN_2)
+        - burn::tensor::activation::softplus(u.mul_scalar(-2.0), 1.0))
+    .mul_scalar(2.0);
+    (normal - log_det)
+        .sum_dim(3)
+        .reshape([rows, samples, components])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_device;
+
+    /// `all_latents` equals `forward` with each one-hot, and `cross_log_prob` equals the
+    /// single-distribution log-density pair by pair.
+    #[test]
+    fn all_latents_and_cross_densities_match_one_at_a_time() {
+        let d = test_device();
+        d.seed(4);
+        let (n, k) = (3, 4);
+        let pl = LatentGaussianConfig::new(2, k, 1)
+            .with_hidden(vec![16])
+            .init(&d);
+        let s = Tensor::<2>::random([n, 2], burn::tensor::Distribution::Normal(0.0, 1.0), &d);
+        let all = pl.all_latents(s.clone());
+        let u = Tensor::<2>::random([n * k, 1], burn::tensor::Distribution::Normal(0.0, 1.0), &d);
+        let cross: Vec<f32> = cross_log_prob(&all, u.clone(), k)
+            .into_data()
+            .try_into_vec()
+            .unwrap();
+        let uv: Vec<f32> = u.into_data().try_into_vec().unwrap();
+        for z in 0..k {
+            let onehot = Tensor::<2>::eye(k, &d)
+                .slice([z..z + 1, 0..k])
+                .repeat_dim(0, n);
+            let one = pl.forward(s.clone(), onehot);
+            let rows: Vec<usize> = (0..n).map(|i| i * k + z).collect();
+            let idx = Tensor::<1, Int>::from_ints(rows.as_slice(), &d);
+            let dm = (all.mean.clone().select(0, idx) - one.mean.clone())
+                .abs()
+                .max()
+                .into_scalar::<f32>();
+            assert!(dm < 1e-5, "latent {z}: {dm}");
+            for i in 0..n {
+                for smp in 0..k {
+                    let ui = uv[i * k + smp];
+                    let single = one
+                        .clone()
+                        .log_prob_pre_tanh(Tensor::<2>::full([n, 1], ui, &d))
+                        .into_data()
+                        .try_into_vec::<f32>()
+                        .unwrap()[i];
+                    let c = cross[(i * k + smp) * k + z];
+                    assert!((single - c).abs() < 1e-4, "{single} vs {c}");
+                }
+            }
+        }
+    }
+}

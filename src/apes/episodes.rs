@@ -1,0 +1,340 @@
+//! Whole-episode replay for APES (B.3: "we sample batch size number of entire episodes"):
+//! both stages store episodes, BC for its expert labels, transfer RL for Retrace, which
+//! needs each step's successors and behaviour log-probabilities.
+use std::io::{Read, Write};
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use burn::prelude::*;
+use rand::{rngs::StdRng, Rng};
+
+use super::inputs::InputSpec;
+use crate::tensors::matrix;
+
+/// One episode as collected.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Episode {
+    /// `x_0 .. x_len` (the last one the state the episode ended in) // [(len + 1)·obs_dim]
+    pub obs: Vec<f32>,
+    /// The executed actions `a_0 .. a_{len−1}` // [len·act_dim]
+    pub act: Vec<f32>,
+    /// The expert's labels (BC; algorithm 5's `a_f`), empty in RL // [len·act_dim]
+    pub label: Vec<f32>,
+    /// Rewards // [len]
+    pub reward: Vec<f32>,
+    /// `log b(a_t | x_t)` of the behaviour policy (Retrace's importance weights) // [len]
+    pub log_behaviour: Vec<f32>,
+    /// The MDP ended (no bootstrap after the last step); else the time limit cut it.
+    pub terminated: bool,
+}
+
+impl Episode {
+    /// Steps taken.
+    pub fn len(&self) -> usize {
+        self.reward.len()
+    }
+    /// No step taken.
+    pub fn is_empty(&self) -> bool {
+        self.reward.is_empty()
+    }
+    /// The return.
+    pub fn total_reward(&self) -> f64 {
+        self.reward.iter().map(|&r| r as f64).sum()
+    }
+}
+
+/// A ring buffer of episodes of at most `max_len` steps, stored as fixed-size records.
+pub struct EpisodeBuffer {
+    obs_dim: usize,
+    act_dim: usize,
+    max_len: usize,
+    capacity: usize,
+    episodes: Vec<Episode>,
+    next: usize,
+}
+
+impl EpisodeBuffer {
+    /// An empty buffer.
+    pub fn new(capacity: usize, max_len: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            obs_dim,
+            act_dim,
+            max_len,
+            capacity,
+            episodes: Vec::new(),
+            next: 0,
+        }
+    }
+    /// Episodes held.
+    pub fn len(&self) -> usize {
+        self.episodes.len()
+    }
+    /// Nothing held.
+    pub fn is_empty(&self) -> bool {
+        self.episodes.is_empty()
+    }
+    /// The longest episode it takes.
+    pub fn max_len(&self) -> usize {
+        self.max_len
+    }
+
+    /// Adds an episode, replacing the oldest when full.
+    ///
+    /// # Panics
+    /// If the episode is empty, too long or its buffers disagree in length.
+    pub fn push(&mut self, e: Episode) {
+        let n = e.len();
+        assert!(n >= 1 && n <= self.max_len, "episode of {n} steps");
+        assert_eq!(e.obs.len(), (n + 1) * self.obs_dim);
+        assert_eq!(e.act.len(), n * self.act_dim);
+        assert!(e.label.is_empty() || e.label.len() == n * self.act_dim);
+        assert_eq!(e.log_behaviour.len(), n);
+        if self.episodes.len() < self.capacity {
+            self.episodes.push(e);
+        } else {
+            self.episodes[self.next] = e;
+        }
+        self.next = (self.next + 1) % self.capacity;
+    }
+
+    /// `n` episodes drawn uniformly with replacement.
+    pub fn sample(&self, n: usize, rng: &mut StdRng) -> Vec<&Episode> {
+        (0..n)
+            .map(|_| &self.episodes[rng.random_range(0..self.episodes.len())])
+            .collect()
+    }
+
+    /// Writes the buffer to `path`: a little-endian header, then per episode its length,
+    /// flag and buffers.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let mut f = std::io::BufWriter::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("cannot write {}", path.display()))?,
+        );
+        let header = [
+            self.obs_dim,
+            self.act_dim,
+            self.max_len,
+            self.capacity,
+            self.next,
+            self.episodes.len(),
+        ];
+        for v in header {
+            f.write_all(&(v as u64).to_le_bytes())?;
+        }
+        for e in &self.episodes {
+            for v in [e.len(), e.terminated as usize, !e.label.is_empty() as usize] {
+                f.write_all(&(v as u64).to_le_bytes())?;
+            }
+            for buf in [&e.obs, &e.act, &e.label, &e.reward, &e.log_behaviour] {
+                for v in buf.iter() {
+                    f.write_all(&v.to_le_bytes())?;
+                }
+            }
+        }
+        f.flush()?;
+        Ok(())
+    }
+
+    /// Reads what [`EpisodeBuffer::save`] wrote; the dimensions must match.
+    pub fn load(path: &Path, obs_dim: usize, act_dim: usize) -> Result<Self> {
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|mut f| f.read_to_end(&mut bytes))
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let mut at = 0usize;
+        let mut word = || -> Result<usize> {
+            let Some(b) = bytes.get(at..at + 8) else {
+                bail!("{}: truncated episode buffer", path.display());
+            };
+            at += 8;
+            Ok(u64::from_le_bytes(b.try_into().unwrap()) as usize)
+        };
+        let h: Vec<usize> = (0..6).map(|_| word()).collect::<Result<_>>()?;
+        if (h[0], h[1]) != (obs_dim, act_dim) {
+            bail!(
+                "{}: episodes of obs {} / act {}, the env has {obs_dim} / {act_dim}",
+                path.display(),
+                h[0],
+                h[1]
+            );
+        }
+        let mut buf = Self::new(h[3], h[2], obs_dim, act_dim);
+        buf.next = h[4];
+        let floats = |at: &mut usize, n: usize| -> Result<Vec<f32>> {
+            let Some(b) = bytes.get(*at..*at + 4 * n) else {
+                bail!("{}: truncated episode buffer", path.display());
+            };
+            *at += 4 * n;
+            Ok(b.chunks(4)
+                .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+                .collect())
+        };
+        for _ in 0..h[5] {
+            let mut head = [0usize; 3];
+            for v in head.iter_mut() {
+                let Some(b) = bytes.get(at..at + 8) else {
+                    bail!("{}: truncated episode buffer", path.display());
+                };
+                *v = u64::from_le_bytes(b.try_into().unwrap()) as usize;
+                at += 8;
+            }
+            let [n, terminated, labelled] = head;
+            let e = Episode {
+                obs: floats(&mut at, (n + 1) * obs_dim)?,
+                act: floats(&mut at, n * act_dim)?,
+                label: floats(&mut at, labelled * n * act_dim)?,
+                reward: floats(&mut at, n)?,
+                log_behaviour: floats(&mut at, n)?,
+                terminated: terminated == 1,
+            };
+            buf.episodes.push(e);
+        }
+        if at != bytes.len() {
+            bail!("{}: trailing bytes after the episodes", path.display());
+        }
+        Ok(buf)
+    }
+}
+
+/// A batch of episodes as tensors, padded to `T` steps: row `b·(T+1) + t` of a per-state
+/// tensor is episode `b` at step `t ∈ 0..=T`, row `b·T + t` of a per-step tensor its step `t`.
+/// Padded rows repeat the episode's last state and are switched off by `valid`.
+pub struct EpisodeBatch {
+    /// Episodes.
+    pub b: usize,
+    /// Steps (the buffer's `max_len`).
+    pub t: usize,
+    /// Each requested module's input at every state // [B·(T+1), width]
+    pub inputs: Vec<Tensor<2>>,
+    /// Executed actions // [B·T, act]
+    pub act: Tensor<2>,
+    /// Expert labels (BC) // [B·T, act]
+    pub label: Option<Tensor<2>>,
+    /// Rewards // [B, T] (host)
+    pub reward: Vec<f32>,
+    /// `log b(a_t|x_t)` // [B, T] (host)
+    pub log_behaviour: Vec<f32>,
+    /// 1 on real steps, 0 on padding // [B, T] (host)
+    pub valid: Vec<f32>,
+    /// Episode lengths.
+    pub lens: Vec<usize>,
+    /// Terminated (no bootstrap after the last step).
+    pub terminated: Vec<bool>,
+}
+
+impl EpisodeBatch {
+    /// Builds the batch of `episodes` with one input tensor per `specs` entry.
+    pub fn new(
+        episodes: &[&Episode],
+        max_len: usize,
+        specs: &[&InputSpec],
+        obs_dim: usize,
+        act_dim: usize,
+        device: &Device,
+    ) -> Self {
+        let (b, t) = (episodes.len(), max_len);
+        let mut inputs = Vec::new();
+        for spec in specs {
+            let w = spec.width(act_dim);
+            let mut data = Vec::with_capacity(b * (t + 1) * w);
+            for e in episodes {
+                for step in 0..=t {
+                    spec.fill(
+                        &e.obs,
+                        &e.act,
+                        step.min(e.len()),
+                        obs_dim,
+                        act_dim,
+                        &mut data,
+                    );
+                }
+            }
+            inputs.push(matrix(data, b * (t + 1), w, device));
+        }
+        let pad = |src: &[f32], n: usize, width: usize| -> Vec<f32> {
+            let mut v = src.to_vec();
+            v.resize(n * width, 0.0);
+            v
+        };
+        let mut act = Vec::with_capacity(b * t * act_dim);
+        let mut label = Vec::with_capacity(b * t * act_dim);
+        let (mut reward, mut logb, mut valid) = (Vec::new(), Vec::new(), Vec::new());
+        for e in episodes {
+            act.extend(pad(&e.act, t, act_dim));
+            label.extend(pad(
+                if e.label.is_empty() { &e.act } else { &e.label },
+                t,
+                act_dim,
+            ));
+            reward.extend(pad(&e.reward, t, 1));
+            logb.extend(pad(&e.log_behaviour, t, 1));
+            valid.extend((0..t).map(|s| (s < e.len()) as u8 as f32));
+        }
+        let labelled = episodes.iter().all(|e| !e.label.is_empty());
+        Self {
+            b,
+            t,
+            inputs,
+            act: matrix(act, b * t, act_dim, device),
+            label: labelled.then(|| matrix(label, b * t, act_dim, device)),
+            reward,
+            log_behaviour: logb,
+            valid,
+            lens: episodes.iter().map(|e| e.len()).collect(),
+            terminated: episodes.iter().map(|e| e.terminated).collect(),
+        }
+    }
+
+    /// The rows of a per-state tensor `[B·(T+1), ..]` that are steps `0..T` `[B·T, ..]`
+    /// (`next = false`) or their successors `1..=T` (`next = true`).
+    pub fn steps(&self, x: Tensor<2>, next: bool) -> Tensor<2> {
+        let [_, w] = x.dims();
+        let (b, t) = (self.b, self.t);
+        let from = next as usize;
+        x.reshape([b, t + 1, w])
+            .slice([0..b, from..from + t, 0..w])
+            .reshape([b * t, w])
+    }
+
+    /// `valid` as a `[B·T, 1]` tensor.
+    pub fn valid_column(&self, device: &Device) -> Tensor<2> {
+        matrix(self.valid.clone(), self.b * self.t, 1, device)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn episode(n: usize, seed: f32) -> Episode {
+        Episode {
+            obs: (0..(n + 1) * 2).map(|i| seed + i as f32).collect(),
+            act: (0..n).map(|i| seed * 0.1 + i as f32).collect(),
+            label: (0..n).map(|i| -(i as f32)).collect(),
+            reward: (0..n).map(|i| i as f32 * 0.5).collect(),
+            log_behaviour: (0..n).map(|i| -(i as f32) * 0.25).collect(),
+            terminated: n % 2 == 0,
+        }
+    }
+
+    #[test]
+    fn buffer_round_trips_through_a_file_and_wraps() {
+        let mut buf = EpisodeBuffer::new(3, 5, 2, 1);
+        for (i, n) in [2, 5, 3, 4].into_iter().enumerate() {
+            buf.push(episode(n, i as f32));
+        }
+        assert_eq!(buf.len(), 3);
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("episodes.bin");
+        buf.save(&p).unwrap();
+        let back = EpisodeBuffer::load(&p, 2, 1).unwrap();
+        assert_eq!(back.episodes, buf.episodes);
+        assert_eq!(back.next, buf.next);
+        assert!(EpisodeBuffer::load(&p, 3, 1).is_err());
+        let mut r1 = StdRng::seed_from_u64(0);
+        let mut r2 = StdRng::seed_from_u64(0);
+        assert_eq!(buf.sample(4, &mut r1), back.sample(4, &mut r2));
+    }
+}

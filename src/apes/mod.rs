@@ -1,0 +1,76 @@
+//! APES (thesis chapter 4, appendix B.2–B.3): hierarchical KL-regularised RL whose
+//! high-level prior reads its history through a learned information-gating mask.
+//!
+//! The pieces are domain-free; a domain brings an env with an expert ([`ExpertEnv`]) and the
+//! configs that say what each module reads ([`inputs::InputSpec`]):
+//! - [`inputs`]: each module's input (history slots, observation slices), the fixed masks;
+//! - [`model`]: `π = πH πL`, the priors, the latent-marginalised densities;
+//! - [`episodes`]: whole-episode replay and batches;
+//! - [`bc`]: stage 1, BC with DAgger distilling every prior from one policy (eq. 4.6);
+//! - [`export`]: priors as checkpoints with a manifest, and their checked import;
+//! - [`retrace`]: the critic targets (eq. B.8–B.9);
+//! - [`transfer`]: stage 2, KL-regularised transfer RL (eq. 4.4) for every variant of table B.2.
+pub mod bc;
+pub mod episodes;
+pub mod export;
+pub mod inputs;
+pub mod model;
+pub mod retrace;
+pub mod transfer;
+
+use envs::{CorridorMaze, CorridorMazeConfig, Env, Space};
+use models::ActionBox;
+use rand::rngs::StdRng;
+use serde::{Deserialize, Serialize};
+
+/// An env with an expert to imitate (B.3.3's "noisy expert controller") and a known best
+/// return.
+pub trait ExpertEnv: Env + Send {
+    /// The expert's action in the current state.
+    fn expert_action(&self, rng: &mut StdRng) -> Vec<f32>;
+    /// The most a policy can earn in one episode.
+    fn max_return(&self) -> f64;
+}
+
+impl ExpertEnv for CorridorMaze {
+    fn expert_action(&self, rng: &mut StdRng) -> Vec<f32> {
+        vec![CorridorMaze::expert_action(self, rng)]
+    }
+    fn max_return(&self) -> f64 {
+        self.config().max_return()
+    }
+}
+
+/// The APES domains (`[env.<name>]` of the configs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum EnvConfig {
+    /// CorridorMaze (B.3.1).
+    CorridorMaze(CorridorMazeConfig),
+}
+
+impl EnvConfig {
+    /// The env.
+    pub fn make(&self) -> Result<Box<dyn ExpertEnv>, String> {
+        match self {
+            Self::CorridorMaze(c) => Ok(Box::new(CorridorMaze::new(c.clone())?)),
+        }
+    }
+    /// What is wrong with it, if anything.
+    pub fn problem(&self) -> Option<String> {
+        match self {
+            Self::CorridorMaze(c) => c.problem(),
+        }
+    }
+}
+
+/// The env's action box.
+///
+/// # Errors
+/// If the action space is not a box.
+pub fn action_box(env: &dyn Env) -> Result<ActionBox, String> {
+    match env.action_space() {
+        Space::Box(b) => Ok(ActionBox::new(b.low.clone(), b.high.clone())),
+        _ => Err(format!("{}: APES needs a box action space", env.id())),
+    }
+}

@@ -1,0 +1,614 @@
+//! Stage 2 of APES: transfer by KL-regularised RL (thesis eq. 4.4, B.7–B.9, table B.4), a
+//! SAC-like learner with a Retrace critic and double Q. What each variant trains and what it
+//! is regularised towards is table B.2's "Reuse" and "KL level" columns ([`Roles`]).
+//!
+//! One update on a batch of whole episodes:
+//! 1. πL (frozen or trained) is evaluated once for all K latents at every state of the batch,
+//!    and one action is drawn per latent, `a_z ~ πL(·|s, z)`.
+//! 2. The target critics (double-Q min) value those actions and the taken ones:
+//!    `V'(x) = Σ_z πH(z|x) Q'(x, a_z)`, exact in z; Retrace (λ, traces clipped to [0, 1])
+//!    turns them into targets with `log π(a_t|x_t)` from the same πL pass ([`super::retrace`]).
+//! 3. Both critics regress onto the targets (eq. B.9), masked to real steps.
+//! 4. The policy step maximises `Σ_z πH(z|x)[Q'(x, a_z) − (action-level KL terms)] −
+//!    β0·KL_z(πH ‖ πH0) − βu·KL_z(πH ‖ U)` per step (eq. 4.4 with the bound of eq. 4.3 / B.5):
+//!    the latent-level KLs in closed form, the action-level ones by the one-sample-per-latent
+//!    estimate with exact mixture densities. It reads the *target* critics, as MPO does, so
+//!    the one critic pass of step 2 serves both Retrace and the policy step (where πL is
+//!    trained the critic is re-run with gradients into the actions).
+//! 5. Polyak averaging of the target critics.
+use burn::module::Module;
+use burn::nn::activation::ActivationConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use models::{ActionBox, Categorical, EnsembleMlp, GaussianActor, LatentGaussian, Mlp, MlpConfig};
+use rand::rngs::StdRng;
+use serde::{Deserialize, Serialize};
+
+use super::episodes::EpisodeBatch;
+use super::inputs::InputSpec;
+use super::model::{
+    flat_net, high_net, low_net, masked_mean, mixture_log_prob, repeat_rows, HierPolicy,
+    LatentView, ModelConfig, Prior, PriorKind,
+};
+use super::retrace::{retrace_targets, RetraceInputs};
+use crate::bbac::normal;
+use crate::bbac::params::{force_init, polyak};
+use crate::tensors::{matrix, scalar, to_vec};
+
+/// Table B.4 and what the thesis leaves open (`[rl]` of the transfer configs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RlHyper {
+    /// Critic learning rate (Nc=2 sparse 3e-6, Nc=4 semi-sparse 3e-5).
+    pub q_lr: f64,
+    /// Policy learning rate (3e-4).
+    pub pi_lr: f64,
+    /// Weight β0 of the KL to the prior, at the variant's level (1e-2 / 1e-1).
+    pub beta0: f64,
+    /// Weight βu of the KL to the uniform prior (1e-2 / 0).
+    pub beta_u: f64,
+    /// Polyak rate of the target critics (table B.4's "Q update rate", 6e-4).
+    pub polyak: f64,
+    /// Retrace λ (0.99).
+    pub retrace_lambda: f64,
+    /// Discount γ (not in the thesis).
+    pub gamma: f64,
+    /// Episodes per minibatch (128).
+    pub batch_episodes: usize,
+    /// Adam epsilon.
+    pub adam_eps: f32,
+}
+
+/// Who is trained, who is frozen, and where the KL is taken (table B.2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Roles {
+    /// APES, APES-H<n>, APES-S: train πH; freeze πH0 and πL; KL at z.
+    LatentPrior,
+    /// APES-no-prior: train πH; freeze πL; only the KL to the uniform at z.
+    NoPrior,
+    /// SAC-hier-rec: πH and πL from scratch; KLs to the uniform at z and a.
+    HierScratch,
+    /// SAC-rec: one flat policy on x_k from scratch; KL to the uniform at a.
+    FlatScratch,
+    /// APES-H<n>-KL-a and -flat: train new πH and πL; freeze π0; KL at a.
+    ActionPrior,
+}
+
+impl Roles {
+    /// The roles of a variant name: a prior name (`apes`, `s`, `h<n>`, `h<n>_kl_a`,
+    /// `h<n>_flat`) or `no_prior`, `sac_hier_rec`, `sac_rec`.
+    pub fn of(variant: &str) -> Result<Self, String> {
+        Ok(match variant {
+            "no_prior" => Self::NoPrior,
+            "sac_hier_rec" => Self::HierScratch,
+            "sac_rec" => Self::FlatScratch,
+            name => match PriorKind::parse(name) {
+                Ok(k) if k.action_level() => Self::ActionPrior,
+                Ok(_) => Self::LatentPrior,
+                Err(_) => {
+                    return Err(format!(
+                        "variant `{variant}`: expected a prior name (apes, s, h<n>, h<n>_kl_a, h<n>_flat), no_prior, sac_hier_rec or sac_rec"
+                    ))
+                }
+            },
+        })
+    }
+    /// Needs an exported prior (or at least BC's πL).
+    pub fn needs_prior(self) -> bool {
+        !matches!(self, Self::HierScratch | Self::FlatScratch)
+    }
+}
+
+/// The trained policy modules of a variant.
+#[derive(Module, Debug)]
+pub struct PolicyNets {
+    /// πH (every hierarchical variant).
+    pub high: Option<Mlp>,
+    /// πL when trained (SAC-hier-rec, KL-a, flat).
+    pub low: Option<LatentGaussian>,
+    /// The flat policy (SAC-rec).
+    pub flat: Option<GaussianActor>,
+}
+
+/// A policy ready to act, on the plain device.
+pub enum Actor {
+    /// `πH πL`.
+    Hier(HierPolicy),
+    /// One Gaussian on x_k.
+    Flat(GaussianActor),
+}
+
+/// What one update measured.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct RlStats {
+    /// Double-Q critic loss.
+    pub critic_loss: f64,
+    /// Policy loss.
+    pub policy_loss: f64,
+    /// The KL to the prior per step (at the variant's level; NaN without a prior).
+    pub kl_prior: f64,
+    /// Mean target `Q_ret`.
+    pub q_target: f64,
+    /// Mean clipped importance weight `min(1, π/b)`.
+    pub trace: f64,
+}
+
+/// The transfer learner of one seed.
+pub struct TransferLearner {
+    /// The variant's roles.
+    pub roles: Roles,
+    /// Trained policy modules.
+    pub policy: PolicyNets,
+    /// BC's πL, frozen (latent-prior variants, no-prior), on the plain device.
+    pub frozen_low: Option<LatentGaussian>,
+    /// The frozen prior, on the plain device.
+    pub prior: Option<Prior>,
+    /// Two critics on `(x_k, a)`.
+    pub critic: EnsembleMlp,
+    /// Their Polyak targets, on the plain device.
+    pub target: EnsembleMlp,
+    /// Adam of the policy.
+    pub opt_pi: ModuleOptimizer,
+    /// Adam of the critics.
+    pub opt_q: ModuleOptimizer,
+    /// Hyperparameters.
+    pub hyper: RlHyper,
+    /// The env's action box.
+    pub bx: ActionBox,
+    /// πH / critic, πL and prior inputs.
+    pub specs: [InputSpec; 3],
+}
+
+fn adam(eps: f32) -> ModuleOptimizer {
+    AdamConfig::new().with_epsilon(eps).init()
+}
+
+/// The double-Q minimum `[rows, 1]` of an ensemble's two members.
+fn q_min(net: &EnsembleMlp, x: Tensor<2>) -> Tensor<2> {
+    let q = net.forward_shared(x); // [2, rows, 1]
+    let rows = q.dims()[1];
+    q.min_dim(0).reshape([rows, 1])
+}
+
+impl TransferLearner {
+    /// A learner for `roles`: fresh trained modules and critics on `device` (autodiff), the
+    /// given frozen πL and prior.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        roles: Roles,
+        cfg: &ModelConfig,
+        specs: [InputSpec; 3],
+        hyper: RlHyper,
+        bx: ActionBox,
+        frozen_low: Option<LatentGaussian>,
+        prior: Option<Prior>,
+        device: &Device,
+    ) -> Self {
+        let a = bx.dim();
+        let mut mcfg = cfg.clone();
+        mcfg.inputs.high = specs[0].clone();
+        mcfg.inputs.low = specs[1].clone();
+        let wh = specs[0].width(a);
+        let policy = PolicyNets {
+            high: (roles != Roles::FlatScratch).then(|| high_net(wh, &mcfg, device)),
+            low: matches!(roles, Roles::HierScratch | Roles::ActionPrior)
+                .then(|| low_net(&mcfg, a, device)),
+            flat: (roles == Roles::FlatScratch).then(|| flat_net(wh, &mcfg, a, device)),
+        };
+        let critic = MlpConfig::new(wh + a, 1)
+            .with_hidden(cfg.hidden.clone())
+            .with_activation(ActivationConfig::Relu)
+            .ensemble(2)
+            .init(device);
+        force_init(&policy);
+        force_init(&critic);
+        Self {
+            roles,
+            policy,
+            frozen_low,
+            prior,
+            target: critic.valid(),
+            critic,
+            opt_pi: adam(hyper.adam_eps),
+            opt_q: adam(hyper.adam_eps),
+            hyper,
+            bx,
+            specs,
+        }
+    }
+
+    /// The current policy on the plain device, to act with.
+    pub fn actor(&self) -> Actor {
+        match (&self.policy.flat, &self.policy.high) {
+            (Some(f), _) => Actor::Flat(f.valid()),
+            (None, Some(h)) => Actor::Hier(HierPolicy {
+                high: h.valid(),
+                low: match (&self.policy.low, &self.frozen_low) {
+                    (Some(l), _) => l.valid(),
+                    (None, Some(l)) => l.clone(),
+                    (None, None) => unreachable!("a hierarchical variant has a πL"),
+                },
+            }),
+            (None, None) => unreachable!("every variant has a policy"),
+        }
+    }
+
+    /// One update on a batch with inputs `[high, low, prior]` (see the module doc).
+    pub fn update(&mut self, batch: &EpisodeBatch, rng: &mut StdRng) -> RlStats {
+        let device = batch.act.device();
+        let (b, t) = (batch.b, batch.t);
+        let n = b * t;
+        let x_all = batch.inputs[0].clone();
+        let target = self.target.clone();
+        let valid = batch.valid_column(&device);
+        let count: f32 = batch.valid.iter().sum();
+        let mean = |x: Tensor<2>| masked_mean(x, &valid, count);
+        let x_steps = batch.steps(x_all.clone(), false);
+        let q_taken = q_min(
+            &target,
+            Tensor::cat(vec![x_steps.clone().inner(), batch.act.clone().inner()], 1),
+        );
+
+        // 1. the policy at every state (K samples per state for the hierarchical ones)
+        let (v_all, log_pi_taken, policy_loss, kl_prior) = match self.roles {
+            Roles::FlatScratch => self.flat_terms(batch, &target, rng, &mean),
+            _ => self.hierarchical_terms(batch, &target, rng, &mean),
+        };
+
+        // 2. Retrace targets
+        let q_taken_v = to_vec(q_taken);
+        let v_next = to_vec(batch.steps(v_all.inner(), true));
+        let log_ratio: Vec<f32> = to_vec(log_pi_taken.inner())
+            .iter()
+            .zip(&batch.log_behaviour)
+            .map(|(p, q)| p - q)
+            .collect();
+        let y = retrace_targets(
+            &RetraceInputs {
+                reward: &batch.reward,
+                q_taken: &q_taken_v,
+                v_next: &v_next,
+                log_ratio: &log_ratio,
+                lens: &batch.lens,
+                terminated: &batch.terminated,
+                t,
+            },
+            self.hyper.gamma as f32,
+            self.hyper.retrace_lambda as f32,
+        );
+        let trace = log_ratio
+            .iter()
+            .zip(&batch.valid)
+            .map(|(r, v)| r.exp().min(1.0) * v)
+            .sum::<f32>()
+            / count.max(1.0);
+        let q_target = y.iter().sum::<f32>() / count.max(1.0);
+
+        // 3. the critics (eq. B.9), both on the same target
+        let y = matrix(y, n, 1, &device);
+        let q = self
+            .critic
+            .forward_shared(Tensor::cat(vec![x_steps, batch.act.clone()], 1)); // [2, N, 1]
+        let err = (q - y.reshape([1, n, 1])).square() * valid.clone().reshape([1, n, 1]);
+        let critic_loss = err.sum().div_scalar(count.max(1.0)).mul_scalar(0.5);
+        let critic_value = scalar(critic_loss.clone().inner());
+        let g = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
+        self.critic = self.opt_q.step(self.hyper.q_lr, self.critic.clone(), g);
+
+        // 4. the policy
+        let policy_value = scalar(policy_loss.clone().inner());
+        let g = GradientsParams::from_grads(policy_loss.backward(), &self.policy);
+        self.policy = self.opt_pi.step(self.hyper.pi_lr, self.policy.clone(), g);
+
+        // 5. Polyak
+        self.target = polyak(self.target.clone(), &self.critic, self.hyper.polyak);
+        RlStats {
+            critic_loss: critic_value,
+            policy_loss: policy_value,
+            kl_prior,
+            q_target: q_target as f64,
+            trace: trace as f64,
+        }
+    }
+
+    /// Steps 1–2 and the policy loss of SAC-rec, one flat policy on x_k:
+    /// `mean[βu(log π(a|x) + log vol) − Q'(x, a)]`, a ~ π reparameterised through the critic.
+    fn flat_terms(
+        &self,
+        batch: &EpisodeBatch,
+        target: &EnsembleMlp,
+        rng: &mut StdRng,
+        mean: &dyn Fn(Tensor<2>) -> Tensor<1>,
+    ) -> (Tensor<2>, Tensor<2>, Tensor<1>, f64) {
+        let device = batch.act.device();
+        let n1 = batch.b * (batch.t + 1);
+        let bx = &self.bx;
+        let x_all = batch.inputs[0].clone();
+        let flat = self.policy.flat.as_ref().expect("flat policy");
+        let dist = flat.forward(x_all.clone());
+        let (a, logp) = dist.rsample_in(normal(rng, n1, bx.dim(), &device), bx);
+        let at_steps = models::TanhGaussian {
+            mean: batch.steps(dist.mean.clone(), false),
+            log_std: batch.steps(dist.log_std.clone(), false),
+        };
+        let log_pi_taken = at_steps.log_prob_in(batch.act.clone(), bx);
+        // the critic's weights are constants here: the gradient reaches π through a
+        let q = q_min(target, Tensor::cat(vec![x_all, a], 1));
+        let per = logp
+            .add_scalar(bx.log_volume())
+            .mul_scalar(self.hyper.beta_u)
+            - q.clone();
+        let loss = mean(batch.steps(per, false));
+        (q, log_pi_taken, loss, f64::NAN)
+    }
+
+    /// Steps 1–2 and the policy loss of the hierarchical variants: `(V'(x) [N1, 1],
+    /// log π(a_t|x_t) [N, 1], policy loss, KL to the prior)`.
+    fn hierarchical_terms(
+        &self,
+        batch: &EpisodeBatch,
+        target: &EnsembleMlp,
+        rng: &mut StdRng,
+        mean: &dyn Fn(Tensor<2>) -> Tensor<1>,
+    ) -> (Tensor<2>, Tensor<2>, Tensor<1>, f64) {
+        let device = batch.act.device();
+        let (b, t) = (batch.b, batch.t);
+        let n1 = b * (t + 1);
+        let bx = &self.bx;
+        let a_dim = bx.dim();
+        let h = &self.hyper;
+        let x_all = batch.inputs[0].clone();
+        let s_all = batch.inputs[1].clone();
+        let high = self.policy.high.as_ref().expect("πH");
+        let low = match (&self.policy.low, &self.frozen_low) {
+            (Some(l), _) => l.all_latents(s_all.clone()),
+            (None, Some(l)) => l.all_latents(s_all.clone().inner()),
+            (None, None) => unreachable!("a hierarchical variant has a πL"),
+        };
+        let view = LatentView {
+            high: Categorical::from_logits(high.forward(x_all.clone())),
+            low,
+        };
+        let k = view.k();
+        let samples = view.sample(normal(rng, n1 * k, a_dim, &device), bx);
+        let p = view.high.probs(); // [N1, K]
+        let x_rep = repeat_rows(x_all.clone().inner(), k);
+        let q_z = q_min(
+            target,
+            Tensor::cat(vec![x_rep.clone(), samples.a.clone().inner()], 1),
+        )
+        .reshape([n1, k]);
+        let v_all = (p.clone().inner() * q_z.clone()).sum_dim(1);
+
+        // log π(a_t | x_t) from the same πL pass, at the step rows
+        let step_view = LatentView {
+            high: Categorical {
+                log_probs: batch.steps(view.high.log_probs.clone().inner(), false),
+            },
+            low: models::TanhGaussian {
+                mean: steps_grouped(batch, view.low.mean.clone().inner(), k),
+                log_std: steps_grouped(batch, view.low.log_std.clone().inner(), k),
+            },
+        };
+        let log_pi_taken = step_view.log_prob_pre_tanh(bx.pre_tanh(batch.act.clone().inner()), bx);
+
+        // the policy loss per state, then over the real steps
+        let trains_low = self.policy.low.is_some();
+        let q_for_pi = if trains_low {
+            q_min(
+                target,
+                Tensor::cat(vec![repeat_rows(x_all.clone(), k), samples.a.clone()], 1),
+            )
+            .reshape([n1, k])
+        } else {
+            q_z
+        };
+        let mut per_z = q_for_pi.neg(); // [N1, K]
+        let mut per_state: Option<Tensor<2>> = None;
+        let mut add = |x: Tensor<2>| {
+            per_state = Some(match per_state.take() {
+                Some(s) => s + x,
+                None => x,
+            })
+        };
+        let mut kl_prior = f64::NAN;
+        let log_pi_z = || view.log_prob_pre_tanh(samples.u.clone(), bx); // [N1, K]
+        match self.roles {
+            Roles::LatentPrior => {
+                let prior = self.prior.as_ref().expect("latent prior");
+                let (gated, _) = prior.gate(batch.inputs[2].clone().inner(), None);
+                let q0 = prior.high_dist(gated).expect("πH0");
+                let kl = view.high.kl(&q0);
+                kl_prior = scalar(mean(batch.steps(kl.clone().inner(), false)));
+                add(kl.mul_scalar(h.beta0));
+                add(view.high.kl_uniform().mul_scalar(h.beta_u));
+            }
+            Roles::NoPrior => add(view.high.kl_uniform().mul_scalar(h.beta_u)),
+            Roles::HierScratch => {
+                add(view.high.kl_uniform().mul_scalar(h.beta_u));
+                per_z = per_z
+                    + samples
+                        .log_low
+                        .clone()
+                        .add_scalar(bx.log_volume())
+                        .mul_scalar(h.beta_u);
+            }
+            Roles::ActionPrior => {
+                let prior = self.prior.as_ref().expect("action-level prior");
+                let (gated, _) = prior.gate(batch.inputs[2].clone().inner(), None);
+                let u = samples.u.clone();
+                let log_prior = match (prior.high_dist(gated.clone()), &prior.low, &prior.flat) {
+                    (Some(q0), Some(l0), _) => {
+                        mixture_log_prob(&q0, &l0.all_latents(s_all.clone().inner()), u.inner(), bx)
+                    }
+                    (_, _, Some(f)) => f
+                        .forward(repeat_rows(gated, k))
+                        .log_prob_pre_tanh(u.inner())
+                        .sub_scalar(bx.log_half_width())
+                        .reshape([n1, k]),
+                    _ => unreachable!("action-level priors hold πH0 and πL0, or the flat πL0"),
+                };
+                let log_pi = log_pi_z();
+                let kl = log_pi.clone() - log_prior;
+                kl_prior = scalar(mean(
+                    batch.steps((p.clone() * kl.clone()).sum_dim(1).inner(), false),
+                ));
+                per_z = per_z
+                    + kl.mul_scalar(h.beta0)
+                    + log_pi.add_scalar(bx.log_volume()).mul_scalar(h.beta_u);
+            }
+            Roles::FlatScratch => unreachable!("handled by the flat branch"),
+        }
+        add((p * per_z).sum_dim(1));
+        let loss = mean(batch.steps(per_state.expect("a policy term"), false));
+        (v_all, log_pi_taken, loss, kl_prior)
+    }
+
+    /// Initialise πH from BC's (figure 4.3's option).
+    pub fn set_high(&mut self, high: Mlp) {
+        self.policy.high = Some(high);
+    }
+}
+
+/// The step rows `0..T` of a per-state tensor with `k` rows per state `[B·(T+1)·k, w]`
+/// -> `[B·T·k, w]`.
+fn steps_grouped(batch: &EpisodeBatch, x: Tensor<2>, k: usize) -> Tensor<2> {
+    let [rows, w] = x.dims();
+    let per_state = x.reshape([rows / k, k * w]);
+    let s = batch.steps(per_state, false);
+    let n = s.dims()[0];
+    s.reshape([n * k, w])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::apes::episodes::EpisodeBuffer;
+    use crate::apes::export::tests::tiny_model;
+    use crate::apes::inputs::FixedMask;
+    use crate::bbac::params::flat_params;
+    use envs::{CorridorMaze, CorridorMazeConfig};
+    use rand::{Rng, SeedableRng};
+
+    fn snapshot<M: Module>(m: &M) -> Vec<Vec<f32>> {
+        flat_params(m)
+            .into_iter()
+            .map(|t| to_vec(t.inner()))
+            .collect()
+    }
+
+    /// One update moves exactly what table B.2 says each variant trains: πH (or the flat
+    /// policy), πL where it is trained (its gradient comes through the critic, whose
+    /// weights are constants there), the critics and their Polyak targets; the frozen πL and
+    /// prior stay bit-identical.
+    #[test]
+    fn an_update_trains_what_the_variant_trains_and_nothing_else() {
+        let d = Device::flex().autodiff();
+        let plain = Device::flex();
+        d.seed(1);
+        let m = tiny_model();
+        let bx = ActionBox::new(vec![0.0], vec![1.0]);
+        let mut env = CorridorMaze::new(CorridorMazeConfig::interpolate()).unwrap();
+        let mut rng = StdRng::seed_from_u64(0);
+        let mut buf = EpisodeBuffer::new(8, 30, 8, 1);
+        for e in 0..4 {
+            let ep = crate::experiments::apes::run_episode(&mut env, e, |_, _| {
+                (vec![rng.random_range(0.0f32..1.0)], None, 0.0)
+            })
+            .unwrap();
+            buf.push(ep);
+        }
+        let specs = [
+            m.inputs.high.clone(),
+            m.inputs.low.clone(),
+            m.inputs.prior.clone(),
+        ];
+        let refs: Vec<&InputSpec> = specs.iter().collect();
+        let hyper = RlHyper {
+            q_lr: 1e-3,
+            pi_lr: 1e-3,
+            beta0: 0.1,
+            beta_u: 0.1,
+            polyak: 0.5,
+            retrace_lambda: 0.99,
+            gamma: 0.99,
+            batch_episodes: 4,
+            adam_eps: 1e-8,
+        };
+        for (variant, kind) in [
+            ("h1", Some(PriorKind::Fixed(FixedMask::History(1)))),
+            ("apes", Some(PriorKind::Learned)),
+            ("no_prior", None),
+            ("sac_hier_rec", None),
+            ("h1_kl_a", Some(PriorKind::KlA(1))),
+            ("h1_flat", Some(PriorKind::Flat(1))),
+            ("sac_rec", None),
+        ] {
+            let roles = Roles::of(variant).unwrap();
+            let frozen_low = matches!(roles, Roles::LatentPrior | Roles::NoPrior)
+                .then(|| low_net(&m, 1, &plain));
+            let prior = kind.map(|k| Prior::new(k, &m, 1, &plain));
+            let mut l = TransferLearner::new(
+                roles,
+                &m,
+                specs.clone(),
+                hyper.clone(),
+                bx.clone(),
+                frozen_low,
+                prior,
+                &d,
+            );
+            let before = (
+                snapshot(&l.policy.high),
+                snapshot(&l.policy.low),
+                snapshot(&l.policy.flat),
+                snapshot(&l.frozen_low),
+                snapshot(&l.prior),
+                snapshot(&l.critic),
+                snapshot(&l.target),
+            );
+            let sample = buf.sample(4, &mut rng);
+            let batch = EpisodeBatch::new(&sample, 30, &refs, 8, 1, &d);
+            let stats = l.update(&batch, &mut rng);
+            assert!(
+                stats.critic_loss.is_finite() && stats.policy_loss.is_finite(),
+                "{variant}"
+            );
+            let moved = |a: &Vec<Vec<f32>>, b: Vec<Vec<f32>>| a != &b;
+            let trains_low = matches!(roles, Roles::HierScratch | Roles::ActionPrior);
+            assert_eq!(
+                moved(&before.0, snapshot(&l.policy.high)),
+                roles != Roles::FlatScratch,
+                "{variant}: πH"
+            );
+            assert_eq!(
+                moved(&before.1, snapshot(&l.policy.low)),
+                trains_low,
+                "{variant}: πL"
+            );
+            assert_eq!(
+                moved(&before.2, snapshot(&l.policy.flat)),
+                roles == Roles::FlatScratch,
+                "{variant}: flat"
+            );
+            assert!(
+                !moved(&before.3, snapshot(&l.frozen_low)),
+                "{variant}: the frozen πL moved"
+            );
+            assert!(
+                !moved(&before.4, snapshot(&l.prior)),
+                "{variant}: the prior moved"
+            );
+            assert!(moved(&before.5, snapshot(&l.critic)), "{variant}: critic");
+            assert!(moved(&before.6, snapshot(&l.target)), "{variant}: target");
+            let has_kl = matches!(roles, Roles::LatentPrior | Roles::ActionPrior);
+            assert_eq!(
+                stats.kl_prior.is_finite(),
+                has_kl,
+                "{variant}: kl {}",
+                stats.kl_prior
+            );
+        }
+    }
+}

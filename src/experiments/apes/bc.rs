@@ -1,0 +1,707 @@
+//! `apes bc CONFIG`: stage 1 for every seed, read top to bottom: collect an episode with
+//! DAgger, store it with the expert's labels, update π and every prior, log, checkpoint; at
+//! the end freeze the masks, measure each prior's KL on held-out expert episodes, export
+//! every prior, and copy the best seed's to `<run>/priors/<name>` for transfer (lines
+//! 9194–9197: "used the models from the best-performing trial for transfer").
+//!
+//! Resume is exact: episode e's collection and the updates after it draw from
+//! `episode_rng(seed, e)`, and a checkpoint holds the networks, Adam, the episodes and the
+//! loop state.
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Result};
+use burn::module::Module;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::{
+    blueprint, each_seed, episode_rng, input_now, mean_return, run_episode, Ended, APP_ID,
+};
+use crate::apes::bc::{bc_loss, bc_nets, bc_step, BcHyper, BcNets, BcTerms};
+use crate::apes::episodes::{EpisodeBatch, EpisodeBuffer};
+use crate::apes::export::{export, Manifest, FORMAT};
+use crate::apes::model::{ModelConfig, PriorKind};
+use crate::apes::{action_box, EnvConfig};
+use crate::cli::RunArgs;
+use crate::config::{Checks, Validate};
+use crate::device::Backend;
+use crate::progress::{bar, stop_requested};
+use crate::run::{
+    latest_checkpoint, load_parts, read_state, save_checkpoint, save_parts, write_state,
+    Experiment, Metrics, Part, Started,
+};
+use crate::viz::Viz;
+
+/// Every setting of a BC run (`runs/apes/corridor_bc.toml`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BcConfig {
+    /// One BC trial per seed (B.3.3: four).
+    pub seeds: Vec<u64>,
+    /// burn backend.
+    pub device: Backend,
+    /// The source task.
+    pub env: EnvConfig,
+    /// The priors distilled from π, by name (`s`, `h<n>`, `apes`, `h<n>_kl_a`, `h<n>_flat`).
+    pub priors: Vec<String>,
+    /// Networks and inputs.
+    pub model: ModelConfig,
+    /// Table B.3.
+    pub bc: BcHyper,
+    /// Bookkeeping.
+    pub schedule: BcSchedule,
+}
+
+/// Replay size, evaluation and checkpoints of a BC run.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BcSchedule {
+    /// Episodes kept (all of them by default).
+    pub replay_episodes: usize,
+    /// Held-out expert episodes for the final KLs, and policy evaluation episodes.
+    pub eval_episodes: usize,
+    /// A metrics row every this many episodes.
+    pub log_every: usize,
+    /// A checkpoint every this many episodes.
+    pub checkpoint_every: usize,
+}
+
+impl Validate for BcConfig {
+    fn validate(&self, c: &mut Checks) {
+        c.require(
+            !self.seeds.is_empty(),
+            "seeds",
+            "[]",
+            "a non-empty list of seeds",
+        );
+        if let Some(p) = self.env.problem() {
+            c.require(false, "env", "(table)", &p);
+        }
+        c.require(
+            !self.priors.is_empty(),
+            "priors",
+            "[]",
+            "a non-empty list of prior names",
+        );
+        for p in &self.priors {
+            if let Err(e) = PriorKind::parse(p) {
+                c.require(false, "priors", p, &e);
+            }
+        }
+        validate_model(&self.model, c);
+        c.section("bc", |c| {
+            let h = &self.bc;
+            c.range("episodes", h.episodes, 1, 100_000_000);
+            c.range("lr", h.lr, 1e-9, 1.0);
+            c.range("adam_eps", h.adam_eps as f64, 1e-12, 1.0);
+            for (k, v) in [
+                ("beta_zu", h.beta_zu),
+                ("beta_au", h.beta_au),
+                ("beta_ae", h.beta_ae),
+                ("alpha_m", h.alpha_m),
+            ] {
+                c.non_negative(k, v);
+            }
+            c.positive("beta0", h.beta0);
+            c.range("dagger_rate", h.dagger_rate, 0.0, 1.0);
+            c.range("batch_episodes", h.batch_episodes, 1, 1 << 16);
+            c.range("updates_per_episode", h.updates_per_episode, 0.0, 1e4);
+            c.range("warmup_episodes", h.warmup_episodes, 1, 100_000_000);
+        });
+        c.section("schedule", |c| {
+            let s = &self.schedule;
+            c.range("replay_episodes", s.replay_episodes, 1, 100_000_000);
+            c.range("eval_episodes", s.eval_episodes, 1, 1_000_000);
+            c.at_least_one("log_every", s.log_every);
+            c.at_least_one("checkpoint_every", s.checkpoint_every);
+        });
+    }
+}
+
+/// The checks of `[model]` both stages share.
+pub fn validate_model(m: &ModelConfig, c: &mut Checks) {
+    c.section("model", |c| {
+        c.range("latents", m.latents, 2, 1024);
+        c.widths("hidden", &m.hidden);
+        c.require(
+            m.log_std_min < m.log_std_max,
+            "log_std_min",
+            m.log_std_min,
+            "a number below log_std_max",
+        );
+        c.positive("mask_temperature", m.mask_temperature as f64);
+        c.range("mask_init_logit", m.mask_init_logit as f64, -20.0, 20.0);
+        c.section("inputs", |c| {
+            for (k, spec) in [
+                ("high", &m.inputs.high),
+                ("low", &m.inputs.low),
+                ("prior", &m.inputs.prior),
+            ] {
+                c.range(&format!("{k}.slots"), spec.slots, 1, 10_000);
+                c.require(
+                    !spec.slot_obs.is_empty() || spec.slot_action,
+                    &format!("{k}.slot_obs"),
+                    "[]",
+                    "observation ranges, or slot_action = true",
+                );
+                for [a, b] in spec.current.iter().chain(&spec.slot_obs) {
+                    c.require(
+                        a < b,
+                        k,
+                        format!("[{a}, {b}]"),
+                        "ranges [start, end) with start < end",
+                    );
+                }
+            }
+        });
+    });
+}
+
+impl Experiment for BcConfig {
+    const NAME: &'static str = "apes_bc";
+    const APP_ID: &'static str = APP_ID;
+    const DEFAULT_CONFIG: &'static str = "runs/apes/corridor_bc.toml";
+    fn device_mut(&mut self) -> Option<&mut Backend> {
+        Some(&mut self.device)
+    }
+    fn blueprint(&self) -> rerun::blueprint::Blueprint {
+        blueprint()
+    }
+}
+
+/// A seed's loop state at a checkpoint.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct BcState {
+    /// Episodes collected.
+    pub episode: u64,
+    /// Updates done.
+    pub updates: u64,
+    /// Fractional updates owed (`updates_per_episode` below 1).
+    pub credit: f64,
+    /// The last update's terms.
+    pub last: BcTerms,
+}
+
+/// One exported prior in `summary.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PriorSummary {
+    /// `ρ(m)`, the fraction of the history the prior reads.
+    pub rho_m: f64,
+    /// The per-step KL from π on held-out expert episodes: `KL(πH ‖ πH0)` for latent priors,
+    /// the action-level KL for KL-a and flat.
+    pub kl_h_h0: f64,
+    /// π's per-step negative log-likelihood of the expert's labels on the same episodes.
+    pub bc_loss: f64,
+    /// The exported folder (`apes transfer --set prior=PATH`).
+    pub path: String,
+}
+
+/// One BC seed in `summary.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SeedSummary {
+    /// The seed.
+    pub seed: u64,
+    /// π's greedy return on the source task.
+    pub policy_return: f64,
+    /// π's per-step NLL of held-out expert labels.
+    pub bc_loss: f64,
+    /// Updates done.
+    pub updates: u64,
+    /// Per prior: ρ(m), KL, path.
+    pub priors: BTreeMap<String, PriorSummary>,
+}
+
+/// `summary.json` of `apes bc` (keys are an interface: see the README).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BcSummary {
+    /// `apes_bc`.
+    pub experiment: String,
+    /// The env id.
+    pub env: String,
+    /// The trial whose priors are in `<run>/priors`.
+    pub best_seed: u64,
+    /// Episodes collected per seed.
+    pub episodes: usize,
+    /// The best seed's priors (copied to `<run>/priors/<name>`).
+    pub priors: BTreeMap<String, PriorSummary>,
+    /// Every seed.
+    pub seeds: Vec<SeedSummary>,
+    /// The expert's mean return on the source task.
+    pub expert_return: f64,
+    /// Seconds of wall time (all seeds, resumes included).
+    pub wall_time_s: f64,
+}
+
+/// `apes bc`.
+pub fn run(args: &RunArgs) -> Result<i32> {
+    let Started {
+        cfg,
+        run,
+        viz,
+        resume_from,
+    } = crate::run::start::<BcConfig>(args, &[], |cfg| {
+        let env = cfg.env.make().map_err(anyhow::Error::msg)?;
+        let m = &cfg.model.inputs;
+        let specs = [("high", &m.high), ("low", &m.low), ("prior", &m.prior)];
+        check_inputs(
+            &specs,
+            env.as_ref(),
+            &args.config_path(BcConfig::DEFAULT_CONFIG),
+        )?;
+        Ok((env.id().to_string(), cfg.seeds[0]))
+    })?;
+    let resume = resume_from.is_some();
+    let seeds = match each_seed(&run, &cfg.seeds, "BC", |seed, dir| {
+        train_seed(&cfg, dir, seed, resume, args.stop_after, &viz)
+    })? {
+        Ok(s) => s,
+        Err(code) => {
+            viz.finish()?;
+            return Ok(code);
+        }
+    };
+    // the best trial: the highest source return, then the lowest held-out NLL
+    let best = seeds
+        .iter()
+        .max_by(|a, b| {
+            a.policy_return
+                .total_cmp(&b.policy_return)
+                .then(b.bc_loss.total_cmp(&a.bc_loss))
+        })
+        .expect("at least one seed")
+        .clone();
+    let mut priors = BTreeMap::new();
+    for (name, p) in &best.priors {
+        let to = run.dir.join("priors").join(name);
+        copy_dir(Path::new(&p.path), &to)?;
+        let mut p = p.clone();
+        p.path = to.display().to_string();
+        priors.insert(name.clone(), p);
+    }
+    let mut env = cfg.env.make().map_err(anyhow::Error::msg)?;
+    let mut rng = episode_rng(0, u64::MAX);
+    let (expert_return, _) = mean_return(env.as_mut(), cfg.schedule.eval_episodes, 1, |_, e| {
+        (e.expert_action(&mut rng), None, 0.0)
+    })?;
+    let summary = BcSummary {
+        experiment: BcConfig::NAME.into(),
+        env: env.id().to_string(),
+        best_seed: best.seed,
+        episodes: cfg.bc.episodes,
+        priors,
+        seeds,
+        expert_return,
+        wall_time_s: run.wall_time(),
+    };
+    run.write_summary(&summary)?;
+    for (name, p) in &summary.priors {
+        println!(
+            "{name:>8}: rho(m) {:.2}  KL {:.3}  -> {}",
+            p.rho_m, p.kl_h_h0, p.path
+        );
+    }
+    viz.finish()?;
+    Ok(0)
+}
+
+/// Every module input must fit the env's observation: an error names the config and key.
+pub fn check_inputs(
+    specs: &[(&str, &crate::apes::inputs::InputSpec)],
+    env: &dyn envs::Env,
+    config: &Path,
+) -> Result<()> {
+    let obs_dim = env.observation_space().dim();
+    for (key, spec) in specs {
+        if let Some(why) = spec.problem(obs_dim) {
+            bail!(crate::config::ConfigError::Field {
+                path: config.to_path_buf(),
+                key: format!("model.inputs.{key}"),
+                message: format!("{why} (env {})", env.id()),
+            });
+        }
+    }
+    Ok(())
+}
+
+fn copy_dir(from: &Path, to: &Path) -> Result<()> {
+    let tmp = to.with_extension("tmp");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp)?;
+    }
+    std::fs::create_dir_all(&tmp)?;
+    for e in std::fs::read_dir(from)? {
+        let e = e?;
+        std::fs::copy(e.path(), tmp.join(e.file_name()))?;
+    }
+    if to.exists() {
+        std::fs::remove_dir_all(to)?;
+    }
+    std::fs::rename(&tmp, to)?;
+    Ok(())
+}
+
+fn train_seed(
+    cfg: &BcConfig,
+    dir: &Path,
+    seed: u64,
+    resume: bool,
+    stop_after: Option<u64>,
+    viz: &Viz,
+) -> Result<Ended<SeedSummary>> {
+    let (h, sched) = (&cfg.bc, &cfg.schedule);
+    let mut env = cfg.env.make().map_err(anyhow::Error::msg)?;
+    let obs_dim = env.observation_space().dim();
+    let bx = action_box(env.as_ref()).map_err(anyhow::Error::msg)?;
+    let a_dim = bx.dim();
+    let m = &cfg.model;
+    let specs = [
+        m.inputs.high.clone(),
+        m.inputs.low.clone(),
+        m.inputs.prior.clone(),
+    ];
+    let device = cfg.device.autodiff();
+    let plain = cfg.device.device();
+    device.seed(seed);
+    let (mut nets, kinds) = bc_nets(&cfg.priors, m, a_dim, &device).map_err(anyhow::Error::msg)?;
+    let mut opt = burn::optim::AdamConfig::new()
+        .with_epsilon(h.adam_eps)
+        .init();
+    let max_len = env.max_episode_steps();
+    let mut buffer = EpisodeBuffer::new(sched.replay_episodes, max_len, obs_dim, a_dim);
+    let mut state = BcState {
+        last: BcTerms {
+            nll: f64::NAN,
+            kl_zu: f64::NAN,
+            kl_au: f64::NAN,
+            total: f64::NAN,
+            ..BcTerms::default()
+        },
+        ..BcState::default()
+    };
+    std::fs::create_dir_all(dir)?;
+    if resume {
+        if let Some(ck) = latest_checkpoint(dir)? {
+            load_parts(
+                vec![
+                    Part::module("nets", &mut nets),
+                    Part::optimizer("adam", &mut opt),
+                ],
+                &ck,
+            )?;
+            buffer = EpisodeBuffer::load(&ck.join("episodes.bin"), obs_dim, a_dim)?;
+            state = read_state(&ck)?;
+            println!(
+                "seed {seed}: resuming from {} (episode {})",
+                ck.display(),
+                state.episode
+            );
+        }
+    }
+    let mut metrics = Metrics::open(dir, resume.then_some(state.episode))?;
+    let pb = bar(h.episodes as u64, &format!("bc s{seed}"));
+    pb.set_position(state.episode);
+    let tag = format!("seed_{seed}");
+    let started = std::time::Instant::now();
+    let spec_refs: Vec<&_> = specs.iter().collect();
+    for e in state.episode..h.episodes as u64 {
+        // collect: the learner acts with probability `dagger_rate`, the expert labels every step
+        let mut rng = episode_rng(seed, e);
+        let pi = nets.pi.valid();
+        let ep = run_episode(env.as_mut(), seed ^ (e << 20), |ep, env| {
+            let label = env.expert_action(&mut rng);
+            let a = if rng.random_bool(h.dagger_rate) {
+                let x = input_now(&specs[0], ep, obs_dim, a_dim, &plain);
+                let s = input_now(&specs[1], ep, obs_dim, a_dim, &plain);
+                pi.act(x, s, &bx, &mut rng, false).0
+            } else {
+                label.clone()
+            };
+            (a, Some(label), 0.0)
+        })?;
+        buffer.push(ep);
+
+        // update: `updates_per_episode` on average, once `warmup_episodes` are stored
+        if buffer.len() >= h.warmup_episodes {
+            state.credit += h.updates_per_episode;
+        }
+        while state.credit >= 1.0 - 1e-9 {
+            let sample = buffer.sample(h.batch_episodes, &mut rng);
+            let batch = EpisodeBatch::new(&sample, max_len, &spec_refs, obs_dim, a_dim, &device);
+            state.last = bc_step(&mut nets, &mut opt, &kinds, &batch, h, &bx, &mut rng);
+            state.credit -= 1.0;
+            state.updates += 1;
+            if !state.last.total.is_finite() {
+                return Ok(Ended::Diverged(e));
+            }
+        }
+        state.episode = e + 1;
+        pb.inc(1);
+
+        if state.episode % sched.log_every as u64 == 0 || state.episode == h.episodes as u64 {
+            let last = &state.last;
+            let mut row = vec![
+                ("losses/total".to_string(), last.total),
+                ("losses/nll".to_string(), last.nll),
+                ("charts/kl_zu".to_string(), last.kl_zu),
+                ("charts/kl_au".to_string(), last.kl_au),
+                ("charts/updates".to_string(), state.updates as f64),
+            ];
+            // NaN until the first update (the columns are fixed by the first row)
+            for (i, name) in cfg.priors.iter().enumerate() {
+                let at = |v: &Vec<f64>| v.get(i).copied().unwrap_or(f64::NAN);
+                row.push((format!("charts/kl_{name}"), at(&last.kl_prior)));
+                row.push((format!("charts/rho_{name}"), at(&last.rho)));
+            }
+            let cols: Vec<(&str, f64)> = row.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+            metrics.row(state.episode, started.elapsed().as_secs_f64(), &cols)?;
+            viz.set_step("episode", state.episode as i64);
+            for (key, v) in &row {
+                if v.is_finite() {
+                    viz.scalar(&format!("{key}/{tag}"), *v)?;
+                }
+            }
+            pb.set_message(format!("nll {:.3} updates {}", last.nll, state.updates));
+        }
+        let stop = stop_requested() || stop_after.is_some_and(|s| state.episode >= s);
+        if state.episode % sched.checkpoint_every as u64 == 0
+            || stop
+            || state.episode == h.episodes as u64
+        {
+            metrics.flush()?;
+            save_checkpoint(dir, state.episode, 0, |d| {
+                save_parts(
+                    vec![
+                        Part::module("nets", &mut nets),
+                        Part::optimizer("adam", &mut opt),
+                    ],
+                    d,
+                )?;
+                buffer.save(&d.join("episodes.bin"))?;
+                write_state(d, &state)
+            })?;
+        }
+        if stop && state.episode < h.episodes as u64 {
+            pb.abandon();
+            return Ok(Ended::Interrupted);
+        }
+    }
+    pb.finish();
+    metrics.flush()?;
+    finish_seed(cfg, dir, seed, nets, &kinds, state, viz)
+}
+
+/// Freezes the masks, measures π and every prior on held-out expert episodes, exports the
+/// priors into `<seed dir>/priors/<name>`, and draws the learned mask and a rollout's latent
+/// histograms.
+#[allow(clippy::too_many_arguments)]
+fn finish_seed(
+    cfg: &BcConfig,
+    dir: &Path,
+    seed: u64,
+    mut nets: BcNets,
+    kinds: &[PriorKind],
+    state: BcState,
+    viz: &Viz,
+) -> Result<Ended<SeedSummary>> {
+    let sched = &cfg.schedule;
+    let mut env = cfg.env.make().map_err(anyhow::Error::msg)?;
+    let obs_dim = env.observation_space().dim();
+    let bx = action_box(env.as_ref()).map_err(anyhow::Error::msg)?;
+    let a_dim = bx.dim();
+    let m = &cfg.model;
+    let specs = [&m.inputs.high, &m.inputs.low, &m.inputs.prior];
+    let plain = cfg.device.device();
+    for p in nets.priors.iter_mut() {
+        p.freeze_mask();
+    }
+    let nets_plain = nets.valid();
+    // held-out expert episodes
+    let mut rng = episode_rng(seed, u64::MAX - 1);
+    let mut held_out = Vec::new();
+    for i in 0..sched.eval_episodes {
+        held_out.push(run_episode(
+            env.as_mut(),
+            seed ^ (i as u64) << 24,
+            |_, e| {
+                let a = e.expert_action(&mut rng);
+                (a.clone(), Some(a), 0.0)
+            },
+        )?);
+    }
+    let refs: Vec<&_> = held_out.iter().collect();
+    let batch = EpisodeBatch::new(
+        &refs,
+        env.max_episode_steps(),
+        &specs,
+        obs_dim,
+        a_dim,
+        &plain,
+    );
+    let (_, terms) = bc_loss(&nets_plain, kinds, &batch, &cfg.bc, &bx, &mut rng, false);
+    // π's greedy return on the source task
+    let (policy_return, _) = mean_return(env.as_mut(), sched.eval_episodes, seed, |ep, _| {
+        let x = input_now(specs[0], ep, obs_dim, a_dim, &plain);
+        let s = input_now(specs[1], ep, obs_dim, a_dim, &plain);
+        let (a, lp) = nets_plain.pi.act(x, s, &bx, &mut rng, true);
+        (a, None, lp)
+    })?;
+    let mut priors = BTreeMap::new();
+    for (i, (name, prior)) in cfg.priors.iter().zip(&nets.priors).enumerate() {
+        let path: PathBuf = dir.join("priors").join(name);
+        std::fs::create_dir_all(dir.join("priors"))?;
+        let rho_m = models::density(&prior.mask);
+        let manifest = Manifest {
+            format: FORMAT,
+            name: name.clone(),
+            env: env.id().to_string(),
+            obs_dim,
+            action_box: bx.clone(),
+            model: m.clone(),
+            mask: prior.mask.clone(),
+            rho_m,
+            kl: terms.kl_prior[i],
+            source: dir.display().to_string(),
+            seed,
+        };
+        export(&path, &manifest, prior, &nets.pi)?;
+        priors.insert(
+            name.clone(),
+            PriorSummary {
+                rho_m,
+                kl_h_h0: terms.kl_prior[i],
+                bc_loss: terms.nll,
+                path: path.display().to_string(),
+            },
+        );
+        if kinds[i] == PriorKind::Learned {
+            log_mask(
+                viz,
+                &format!("bc/mask/seed_{seed}"),
+                &prior.mask,
+                &m.inputs.prior,
+                a_dim,
+            )?;
+            let (w, h) = (m.inputs.prior.slot_width(a_dim), m.inputs.prior.slots);
+            let body = prior.mask[m.inputs.prior.current_width()..].to_vec();
+            crate::plot::gray_panels(
+                &dir.join(format!("mask_{name}.png")),
+                &format!("{name} mask after BC, seed {seed} (row = history slot, oldest on top; black = masked; ρ = {rho_m:.2})"),
+                &[(name.clone(), body, w, h)],
+            )?;
+        }
+    }
+    log_rollout(viz, cfg, &nets_plain, kinds, seed, dir)?;
+    println!(
+        "seed {seed}: source return {policy_return:.2}, held-out NLL {:.3}",
+        terms.nll
+    );
+    Ok(Ended::Done(SeedSummary {
+        seed,
+        policy_return,
+        bc_loss: terms.nll,
+        updates: state.updates,
+        priors,
+    }))
+}
+
+/// Figure 4.4: the mask as an image, one row per history slot (oldest on top), one column
+/// per slot entry; black = masked.
+fn log_mask(
+    viz: &Viz,
+    path: &str,
+    mask: &[f32],
+    spec: &crate::apes::inputs::InputSpec,
+    a_dim: usize,
+) -> Result<()> {
+    let w = spec.slot_width(a_dim);
+    let body = &mask[spec.current_width()..];
+    let rgb: Vec<u8> = body
+        .iter()
+        .flat_map(|&v| {
+            let c = if v > 0.5 { 255 } else { 0 };
+            [c, c, c]
+        })
+        .collect();
+    viz.rec().log(
+        path,
+        &rerun::Image::from_rgb24(rgb, [w as u32, spec.slots as u32]),
+    )?;
+    Ok(())
+}
+
+/// Figure B.2: one greedy rollout of π with the per-step latent distributions of πH and of
+/// each latent-level prior, as bar charts on the `rollout_step` timeline.
+fn log_rollout(
+    viz: &Viz,
+    cfg: &BcConfig,
+    nets: &BcNets,
+    kinds: &[PriorKind],
+    seed: u64,
+    dir: &Path,
+) -> Result<()> {
+    let mut env = cfg.env.make().map_err(anyhow::Error::msg)?;
+    let obs_dim = env.observation_space().dim();
+    let bx = action_box(env.as_ref()).map_err(anyhow::Error::msg)?;
+    let a_dim = bx.dim();
+    let plain = cfg.device.device();
+    let m = &cfg.model;
+    let mut rng = episode_rng(seed, u64::MAX - 2);
+    let mut step = 0i64;
+    let latent_priors: Vec<(&String, &crate::apes::model::Prior)> = cfg
+        .priors
+        .iter()
+        .zip(&nets.priors)
+        .zip(kinds)
+        .filter(|(_, k)| !k.action_level())
+        .map(|(p, _)| p)
+        .collect();
+    // per panel (πH, then each latent prior) the per-step distributions, step-major
+    let mut hist: Vec<Vec<f32>> = vec![Vec::new(); 1 + latent_priors.len()];
+    run_episode(env.as_mut(), seed, |ep, _| {
+        let x = input_now(&m.inputs.high, ep, obs_dim, a_dim, &plain);
+        let s = input_now(&m.inputs.low, ep, obs_dim, a_dim, &plain);
+        let xp = input_now(&m.inputs.prior, ep, obs_dim, a_dim, &plain);
+        viz.set_step("rollout_step", step);
+        let p = crate::tensors::to_vec(nets.pi.view(x.clone(), s.clone()).high.probs());
+        let _ = viz.rec().log(
+            format!("rollout/pi_h/seed_{seed}"),
+            &rerun::BarChart::new(p.iter().map(|&v| v as f64).collect::<Vec<_>>()),
+        );
+        hist[0].extend(&p);
+        for (j, (name, prior)) in latent_priors.iter().enumerate() {
+            let (g, _) = prior.gate(xp.clone(), None);
+            if let Some(q) = prior.high_dist(g) {
+                let q = crate::tensors::to_vec(q.probs());
+                let _ = viz.rec().log(
+                    format!("rollout/pi_h0/{name}/seed_{seed}"),
+                    &rerun::BarChart::new(q.iter().map(|&v| v as f64).collect::<Vec<_>>()),
+                );
+                hist[j + 1].extend(&q);
+            }
+        }
+        step += 1;
+        let (a, lp) = nets.pi.act(x, s, &bx, &mut rng, true);
+        (a, None, lp)
+    })?;
+    // figure B.2: one panel per distribution, a column per step, a row per latent (dark = likely)
+    let k = m.latents;
+    let names = std::iter::once("πH(z | x_k)".to_string())
+        .chain(latent_priors.iter().map(|(n, _)| format!("πH0 {n}")));
+    let panels: Vec<(String, Vec<f32>, usize, usize)> = names
+        .zip(&hist)
+        .filter(|(_, h)| !h.is_empty())
+        .map(|(name, h)| {
+            let steps = h.len() / k;
+            let img = (0..k * steps)
+                .map(|i| 1.0 - h[(i % steps) * k + i / steps])
+                .collect();
+            (name, img, steps, k)
+        })
+        .collect();
+    crate::plot::gray_panels(
+        &dir.join("rollout_latents.png"),
+        &format!("greedy rollout, seed {seed}: latent distributions per step (row = latent, dark = likely)"),
+        &panels,
+    )
+}

@@ -1,0 +1,267 @@
+//! The `apes` binary's jobs (thesis chapter 4 on its controlled domain): `bc` trains one
+//! policy per seed by behavioural cloning with DAgger and distils and exports every prior
+//! ([`bc`]); `transfer` trains a variant of table B.2 on a transfer task by KL-regularised RL
+//! from an exported prior ([`transfer`]); `expert` rolls out the expert; `report` turns run
+//! folders into tables 4.2–4.4 ([`report`]).
+//!
+//! Runs go to `runs/out/apes_bc/` and `runs/out/apes_transfer/`; both record to the rerun
+//! application `embodied_apes` (layout `rerun_blueprints/apes.rbl`).
+pub mod bc;
+pub mod report;
+pub mod transfer;
+
+use anyhow::{Context, Result};
+use burn::prelude::*;
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use rerun::blueprint::{
+    BarChartView, Blueprint, Horizontal, Spatial2DView, TimeSeriesView, Vertical,
+};
+use serde::Serialize;
+
+use crate::apes::episodes::Episode;
+use crate::apes::inputs::InputSpec;
+use crate::apes::transfer::Actor;
+use crate::apes::{EnvConfig, ExpertEnv};
+use crate::tensors::{matrix, to_vec};
+
+/// The rerun application of both stages.
+pub const APP_ID: &str = "embodied_apes";
+
+/// The layout of both stages: the learned mask (figure 4.4) and the per-step latent
+/// histograms of πH and πH0 along a rollout (figure B.2), above the learning curves.
+pub fn blueprint() -> Blueprint {
+    Blueprint::new(Vertical::new([
+        Horizontal::new([
+            Spatial2DView::new("learned mask (black = masked)")
+                .with_origin("bc/mask")
+                .into(),
+            BarChartView::new("πH(z | x_k) along a rollout")
+                .with_origin("rollout/pi_h")
+                .into(),
+            BarChartView::new("πH0(z | IGF(x)) along a rollout")
+                .with_origin("rollout/pi_h0")
+                .into(),
+        ])
+        .into(),
+        Horizontal::new([
+            TimeSeriesView::new("losses").with_origin("losses").into(),
+            TimeSeriesView::new("evaluation return")
+                .with_origin("eval")
+                .into(),
+            TimeSeriesView::new("KL, ρ(m), traces")
+                .with_origin("charts")
+                .into(),
+        ])
+        .into(),
+    ]))
+}
+
+/// How one seed's training ended.
+pub enum Ended<T> {
+    /// Trained to the end.
+    Done(T),
+    /// Stopped by SIGINT or `--stop-after` after checkpointing.
+    Interrupted,
+    /// A loss became non-finite at this episode.
+    Diverged(u64),
+}
+
+/// Trains the seeds in turn (`train(seed, seed folder)`), each resuming from its own folder;
+/// on an interruption writes the run-level checkpoint `--resume` looks for. Returns every
+/// seed's outcome, or the exit code to stop with.
+pub fn each_seed<T>(
+    run: &crate::run::Run,
+    seeds: &[u64],
+    stage: &str,
+    mut train: impl FnMut(u64, &std::path::Path) -> Result<Ended<T>>,
+) -> Result<std::result::Result<Vec<T>, i32>> {
+    let mut done = Vec::new();
+    for (k, &seed) in seeds.iter().enumerate() {
+        match train(seed, &run.dir.join(format!("seed_{seed}")))? {
+            Ended::Done(t) => done.push(t),
+            Ended::Interrupted => {
+                crate::run::save_checkpoint(&run.dir, k as u64, 0, |d| {
+                    crate::run::write_state(d, &RunMarker { seed_index: k })
+                })?;
+                println!(
+                    "interrupted: resume with --resume --out {}",
+                    run.dir.display()
+                );
+                return Ok(Err(crate::cli::EXIT_INTERRUPTED));
+            }
+            Ended::Diverged(e) => {
+                eprintln!("seed {seed}: {stage} diverged (non-finite loss) at episode {e}");
+                return Ok(Err(crate::cli::EXIT_DIVERGED));
+            }
+        }
+    }
+    Ok(Ok(done))
+}
+
+/// The run-level checkpoint of a multi-seed run (each seed keeps its own in `seed_<s>/`):
+/// what `--resume` finds first.
+#[derive(Serialize, serde::Deserialize)]
+pub struct RunMarker {
+    /// The seed being trained when the run stopped.
+    pub seed_index: usize,
+}
+
+/// The RNG of episode `e` of a seed (collection, the updates after it): a resumed run draws
+/// exactly what an uninterrupted one would.
+pub fn episode_rng(seed: u64, e: u64) -> StdRng {
+    StdRng::seed_from_u64(
+        seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ e.wrapping_mul(0xD1B5_4A32_D192_ED03),
+    )
+}
+
+/// What an acting rule returns at one step: the executed action, the expert's label (BC),
+/// and `log b(a|x)` of the executed action.
+pub type Choice = (Vec<f32>, Option<Vec<f32>>, f32);
+
+/// Runs one episode with `choose(episode so far, env)`; the episode holds `x_0..x_t` and
+/// `a_0..a_{t−1}` when step t is chosen.
+pub fn run_episode(
+    env: &mut dyn ExpertEnv,
+    seed: u64,
+    mut choose: impl FnMut(&Episode, &dyn ExpertEnv) -> Choice,
+) -> Result<Episode> {
+    let mut ep = Episode {
+        obs: env.reset(Some(seed))?,
+        ..Episode::default()
+    };
+    loop {
+        let (a, label, log_b) = choose(&ep, &*env);
+        let s = env.step(&a)?;
+        ep.act.extend_from_slice(&a);
+        if let Some(l) = label {
+            ep.label.extend(l);
+        }
+        ep.reward.push(s.reward as f32);
+        ep.log_behaviour.push(log_b);
+        ep.obs.extend_from_slice(&s.obs);
+        if s.terminated || s.truncated {
+            ep.terminated = s.terminated;
+            return Ok(ep);
+        }
+    }
+}
+
+/// The `[1, width]` input of `spec` at the episode's current step.
+pub fn input_now(
+    spec: &InputSpec,
+    ep: &Episode,
+    obs_dim: usize,
+    act_dim: usize,
+    device: &Device,
+) -> Tensor<2> {
+    let t = ep.obs.len() / obs_dim - 1;
+    let mut v = Vec::with_capacity(spec.width(act_dim));
+    spec.fill(&ep.obs, &ep.act, t, obs_dim, act_dim, &mut v);
+    let w = v.len();
+    matrix(v, 1, w, device)
+}
+
+/// `actor`'s action at the episode's current step and its log-density.
+#[allow(clippy::too_many_arguments)]
+pub fn act(
+    actor: &Actor,
+    specs: &[InputSpec; 3],
+    ep: &Episode,
+    obs_dim: usize,
+    bx: &models::ActionBox,
+    rng: &mut StdRng,
+    greedy: bool,
+    device: &Device,
+) -> (Vec<f32>, f32) {
+    let a_dim = bx.dim();
+    let x = input_now(&specs[0], ep, obs_dim, a_dim, device);
+    match actor {
+        Actor::Hier(pi) => {
+            let s = input_now(&specs[1], ep, obs_dim, a_dim, device);
+            pi.act(x, s, bx, rng, greedy)
+        }
+        Actor::Flat(f) => {
+            let dist = f.forward(x);
+            if greedy {
+                let a = dist.mode_in(bx);
+                let lp = dist.log_prob_in(a.clone(), bx).into_scalar::<f32>();
+                (to_vec(a), lp)
+            } else {
+                let (a, lp) = dist.rsample_in(crate::bbac::normal(rng, 1, a_dim, device), bx);
+                (to_vec(a), lp.into_scalar::<f32>())
+            }
+        }
+    }
+}
+
+/// Mean and standard deviation of the returns of `episodes` rollouts of `choose`.
+pub fn mean_return(
+    env: &mut dyn ExpertEnv,
+    episodes: usize,
+    seed: u64,
+    mut choose: impl FnMut(&Episode, &dyn ExpertEnv) -> Choice,
+) -> Result<(f64, f64)> {
+    let returns: Vec<f64> = (0..episodes)
+        .map(|i| run_episode(env, seed ^ (i as u64) << 16, &mut choose).map(|e| e.total_reward()))
+        .collect::<Result<_>>()?;
+    Ok(crate::plot::mean_std(&returns))
+}
+
+/// `apes expert CONFIG`: the expert's mean return over `episodes` episodes on the config's
+/// `[env]` (any APES config).
+#[derive(Serialize)]
+pub struct ExpertReport {
+    /// The config read.
+    pub config: String,
+    /// Mean return.
+    pub return_mean: f64,
+    /// Its standard deviation.
+    pub return_std: f64,
+    /// The env's maximum return.
+    pub max_return: f64,
+    /// Episodes.
+    pub episodes: usize,
+}
+
+/// Runs the expert of `path`'s env and prints an [`ExpertReport`] as one JSON line.
+pub fn expert(path: &std::path::Path, episodes: usize) -> Result<i32> {
+    let text = std::fs::read_to_string(path).map_err(|e| crate::config::ConfigError::Io {
+        path: path.into(),
+        reason: e.to_string(),
+    })?;
+    let table: toml::Table =
+        toml::from_str(&text).map_err(|e| crate::config::ConfigError::Syntax {
+            path: path.into(),
+            message: e.to_string(),
+        })?;
+    let field = |message: String| crate::config::ConfigError::Field {
+        path: path.into(),
+        key: "env".into(),
+        message,
+    };
+    let env_cfg: EnvConfig = table
+        .get("env")
+        .cloned()
+        .ok_or_else(|| {
+            field("missing: expected an [env.<domain>] table, e.g. [env.corridor_maze]".into())
+        })?
+        .try_into()
+        .map_err(|e: toml::de::Error| field(e.to_string()))?;
+    let mut env = env_cfg.make().map_err(field)?;
+    let mut rng = StdRng::seed_from_u64(0);
+    let (m, s) = mean_return(env.as_mut(), episodes, 0, |_, env| {
+        let a = env.expert_action(&mut rng);
+        (a, None, 0.0)
+    })
+    .context("expert rollout")?;
+    let report = ExpertReport {
+        config: path.display().to_string(),
+        return_mean: m,
+        return_std: s,
+        max_return: env.max_return(),
+        episodes,
+    };
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(0)
+}

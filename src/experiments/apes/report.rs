@@ -1,0 +1,143 @@
+//! `apes report DIR...`: tables 4.2 (CorridorMaze columns), 4.3 and 4.4 as markdown and CSV
+//! from run folders (BC runs give 4.3, transfer runs 4.2 and 4.4), with the thesis' numbers
+//! beside the measured ones.
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+use super::bc::BcSummary;
+use super::transfer::TransferSummary;
+
+/// Table 4.3 of the thesis: (prior, ρ(m), KL(πH ‖ πH0)).
+pub const TABLE_4_3: [(&str, f64, f64); 5] = [
+    ("s", 0.04, 0.81),
+    ("h1", 0.05, 0.22),
+    ("h10", 0.50, 0.12),
+    ("h20", 1.00, 0.11),
+    ("apes", 0.05, 0.20),
+];
+
+/// Tables 4.2 and 4.4 of the thesis, CorridorMaze: (variant, Nc = 2 sparse, Nc = 4 semi-sparse).
+pub const TABLE_4_2_4_4: [(&str, f64, f64); 10] = [
+    ("apes", 0.90, 6.70),
+    ("h1", 0.80, 6.33),
+    ("h10", 0.25, 4.12),
+    ("h20", 0.15, 3.79),
+    ("s", 0.00, 2.96),
+    ("no_prior", 0.00, 2.30),
+    ("sac_hier_rec", 0.00, 0.07),
+    ("sac_rec", 0.00, 0.08),
+    ("h1_kl_a", 0.75, 5.65),
+    ("h1_flat", 0.06, 4.42),
+];
+
+/// Reads every `summary.json` under `dirs` (a run folder or a folder of them) and writes
+/// `tables.md`, `table_4_3.csv` and `table_4_2.csv` into `out`; returns the markdown.
+pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
+    let mut bc = Vec::new();
+    let mut rl = Vec::new();
+    let mut files = Vec::new();
+    for d in dirs {
+        collect(d, &mut files)?;
+    }
+    for f in &files {
+        let text =
+            std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", f.display()))?;
+        match v.get("experiment").and_then(|e| e.as_str()) {
+            Some("apes_bc") => bc.push((f.clone(), serde_json::from_value::<BcSummary>(v)?)),
+            Some("apes_transfer") => {
+                rl.push((f.clone(), serde_json::from_value::<TransferSummary>(v)?))
+            }
+            _ => {}
+        }
+    }
+    std::fs::create_dir_all(out)?;
+    let mut md = String::from("# APES on CorridorMaze\n\n## Table 4.3: priors after BC\n\n");
+    md += "| prior | ρ(m) | KL(πH‖πH0) | thesis ρ / KL | BC run |\n|---|---|---|---|---|\n";
+    let mut csv = String::from("prior,rho_m,kl_h_h0,thesis_rho_m,thesis_kl,run\n");
+    for (f, s) in &bc {
+        for (name, rho, kl) in TABLE_4_3 {
+            if let Some(p) = s.priors.get(name) {
+                md += &format!(
+                    "| {name} | {:.2} | {:.3} | {rho:.2} / {kl:.2} | {} |\n",
+                    p.rho_m,
+                    p.kl_h_h0,
+                    f.display()
+                );
+                csv += &format!(
+                    "{name},{},{},{rho},{kl},{}\n",
+                    p.rho_m,
+                    p.kl_h_h0,
+                    f.display()
+                );
+            }
+        }
+    }
+    std::fs::write(out.join("table_4_3.csv"), &csv)?;
+    md += "\n## Tables 4.2 and 4.4: transfer return (mean ± std over seeds)\n\n";
+    md += "| variant | task | return | seeds | env steps | thesis | run |\n|---|---|---|---|---|---|---|\n";
+    let mut csv =
+        String::from("variant,max_return,return_mean,return_std,n_seeds,env_steps,thesis,run\n");
+    for (f, s) in &rl {
+        let thesis = TABLE_4_2_4_4
+            .iter()
+            .find(|(v, _, _)| *v == s.variant)
+            .map(|(_, a, b)| if s.max_return <= 1.0 { *a } else { *b });
+        let th = thesis
+            .map(|t| format!("{t:.2}"))
+            .unwrap_or_else(|| "-".into());
+        md += &format!(
+            "| {} | max {} | {:.2} ± {:.2} | {} | {} | {th} | {} |\n",
+            s.variant,
+            s.max_return,
+            s.return_mean,
+            s.return_std,
+            s.n_seeds,
+            s.env_steps,
+            f.display()
+        );
+        csv += &format!(
+            "{},{},{},{},{},{},{},{}\n",
+            s.variant,
+            s.max_return,
+            s.return_mean,
+            s.return_std,
+            s.n_seeds,
+            s.env_steps,
+            th,
+            f.display()
+        );
+    }
+    std::fs::write(out.join("table_4_2.csv"), &csv)?;
+    std::fs::write(out.join("tables.md"), &md)?;
+    Ok(md)
+}
+
+fn collect(d: &Path, files: &mut Vec<PathBuf>) -> Result<()> {
+    let s = d.join("summary.json");
+    if s.is_file() {
+        files.push(s);
+        return Ok(());
+    }
+    let entries = std::fs::read_dir(d)
+        .with_context(|| format!("report: {} is not a run folder", d.display()))?;
+    let mut subs: Vec<PathBuf> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
+    subs.sort();
+    for p in subs {
+        if p.join("summary.json").is_file() {
+            files.push(p.join("summary.json"));
+        } else if p
+            .file_name()
+            .is_some_and(|n| !n.to_string_lossy().starts_with("seed_"))
+        {
+            collect(&p, files)?;
+        }
+    }
+    Ok(())
+}

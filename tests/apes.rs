@@ -1,0 +1,357 @@
+//! APES end to end through the `apes` binary on tiny settings: BC exports every prior with
+//! the documented `summary.json` keys, transfer loads one by path and refuses one that does
+//! not fit, the expert earns the maximum return, and resume is exact.
+mod common;
+use common::{run, run_ok, says, summary, text};
+
+const BIN: &str = env!("CARGO_BIN_EXE_apes");
+
+/// BC in seconds: one seed, 32-wide nets, 48 episodes, an update per episode after 8.
+const TINY_BC: &[&str] = &[
+    "seeds=[0]",
+    "model.hidden=[32]",
+    "bc.episodes=48",
+    "bc.warmup_episodes=8",
+    "bc.batch_episodes=8",
+    "bc.updates_per_episode=1.0",
+    "schedule.eval_episodes=4",
+    "schedule.log_every=4",
+    "schedule.checkpoint_every=16",
+];
+
+/// Transfer in seconds: one seed, 32-wide nets, 40 episodes of 30 steps.
+const TINY_RL: &[&str] = &[
+    "seeds=[0]",
+    "model.hidden=[32]",
+    "rl.batch_episodes=4",
+    "schedule.env_steps=1200",
+    "schedule.warmup_episodes=4",
+    "schedule.eval_every=10",
+    "schedule.final_eval_episodes=3",
+    "schedule.checkpoint_every=10",
+];
+
+fn args(
+    cmd: &str,
+    config: &str,
+    out: &std::path::Path,
+    sets: &[&str],
+    extra: &[String],
+) -> Vec<String> {
+    let mut a = vec![
+        cmd.to_string(),
+        config.to_string(),
+        "--out".into(),
+        out.display().to_string(),
+    ];
+    for s in sets {
+        a.push("--set".into());
+        a.push(s.to_string());
+    }
+    a.extend(extra.iter().cloned());
+    a
+}
+
+/// Seed 0's `metrics.csv` without its wall-time column (which differs run to run).
+fn metrics(run_dir: &std::path::Path) -> Vec<String> {
+    let t = std::fs::read_to_string(run_dir.join("seed_0/metrics.csv")).unwrap();
+    t.lines()
+        .map(|l| {
+            let mut c: Vec<&str> = l.split(',').collect();
+            c.remove(1);
+            c.join(",")
+        })
+        .collect()
+}
+
+fn call(a: &[String]) -> std::process::Output {
+    let refs: Vec<&str> = a.iter().map(String::as_str).collect();
+    run(BIN, &refs)
+}
+
+#[test]
+fn bc_exports_priors_and_transfer_loads_them_or_refuses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bc = tmp.path().join("bc");
+    let o = call(&args("bc", "runs/apes/corridor_bc.toml", &bc, TINY_BC, &[]));
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&bc);
+    for name in ["s", "h1", "h10", "h20", "apes", "h1_kl_a", "h1_flat"] {
+        let p = &s["priors"][name];
+        for key in ["rho_m", "kl_h_h0", "bc_loss"] {
+            assert!(
+                p[key].as_f64().is_some_and(f64::is_finite),
+                "{name}.{key}: {p}"
+            );
+        }
+        let path = std::path::PathBuf::from(p["path"].as_str().unwrap());
+        assert!(path.join("manifest.toml").is_file() && path.join("prior.bpk").is_file());
+    }
+    // the fixed masks' densities (table 4.3)
+    let rho = |n: &str| s["priors"][n]["rho_m"].as_f64().unwrap();
+    assert_eq!(
+        (rho("s"), rho("h1"), rho("h10"), rho("h20")),
+        (0.04, 0.05, 0.5, 1.0)
+    );
+    assert!(s["expert_return"].as_f64() == Some(4.0), "{s}");
+
+    let prior = |n: &str| format!("prior={}", bc.join("priors").join(n).display());
+    for (variant, p) in [
+        ("h1", Some("h1")),
+        ("h1_kl_a", Some("h1_kl_a")),
+        ("sac_rec", None),
+    ] {
+        let out = tmp.path().join(format!("rl_{variant}"));
+        let mut sets: Vec<String> = TINY_RL.iter().map(|s| s.to_string()).collect();
+        sets.push(format!("variant={variant}"));
+        if let Some(p) = p {
+            sets.push(prior(p));
+        }
+        let refs: Vec<&str> = sets.iter().map(String::as_str).collect();
+        let o = call(&args(
+            "transfer",
+            "runs/apes/corridor_sparse2.toml",
+            &out,
+            &refs,
+            &[],
+        ));
+        assert!(o.status.success(), "{variant}: {}", text(&o));
+        let s = summary(&out);
+        for key in [
+            "return_mean",
+            "return_std",
+            "env_steps",
+            "expert_return",
+            "wall_time_s",
+        ] {
+            assert!(
+                s[key].as_f64().is_some_and(f64::is_finite),
+                "{variant} {key}: {s}"
+            );
+        }
+        assert_eq!(s["n_seeds"], 1);
+        assert_eq!(s["expert_return"], 1.0);
+        assert!(s["env_steps"].as_u64().unwrap() >= 1200);
+    }
+
+    // a prior that is not the variant's, and a variant that needs one without it
+    let mut sets: Vec<String> = TINY_RL.iter().map(|s| s.to_string()).collect();
+    sets.push("variant=h10".into());
+    sets.push(prior("h1"));
+    let refs: Vec<&str> = sets.iter().map(String::as_str).collect();
+    let o = call(&args(
+        "transfer",
+        "runs/apes/corridor_sparse2.toml",
+        &tmp.path().join("bad1"),
+        &refs,
+        &[],
+    ));
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    says(&text(&o), &["manifest.toml", "`h1`", "variant `h10`"]);
+    let o = call(&args(
+        "transfer",
+        "runs/apes/corridor_sparse2.toml",
+        &tmp.path().join("bad2"),
+        TINY_RL,
+        &[],
+    ));
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    says(&text(&o), &["prior", "--set prior=PATH"]);
+    // a prior distilled for another observation layout
+    let manifest = bc.join("priors/h1/manifest.toml");
+    let bent = tmp.path().join("bent");
+    std::fs::create_dir_all(&bent).unwrap();
+    for f in std::fs::read_dir(bc.join("priors/h1")).unwrap() {
+        let f = f.unwrap();
+        std::fs::copy(f.path(), bent.join(f.file_name())).unwrap();
+    }
+    let m = std::fs::read_to_string(&manifest)
+        .unwrap()
+        .replace("obs_dim = 8", "obs_dim = 12");
+    std::fs::write(bent.join("manifest.toml"), m).unwrap();
+    let mut sets: Vec<String> = TINY_RL.iter().map(|s| s.to_string()).collect();
+    sets.push("variant=h1".into());
+    sets.push(format!("prior={}", bent.display()));
+    let refs: Vec<&str> = sets.iter().map(String::as_str).collect();
+    let o = call(&args(
+        "transfer",
+        "runs/apes/corridor_sparse2.toml",
+        &tmp.path().join("bad3"),
+        &refs,
+        &[],
+    ));
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    says(&text(&o), &["obs_dim", "12 entries", "has 8"]);
+}
+
+/// The expert earns each task's maximum return (source 4, sparse 1, semi-sparse 8).
+#[test]
+fn expert_reaches_the_maximum_return_on_every_config() {
+    for (config, max) in [
+        ("runs/apes/corridor_bc.toml", 4.0),
+        ("runs/apes/corridor_sparse2.toml", 1.0),
+        ("runs/apes/corridor_semisparse4.toml", 8.0),
+    ] {
+        let o = run_ok(BIN, &["expert", config, "--episodes", "20"]);
+        let line = String::from_utf8_lossy(&o.stdout);
+        let v: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
+        assert_eq!(v["return_mean"], max, "{config}: {v}");
+        assert_eq!(v["max_return"], max, "{config}: {v}");
+    }
+}
+
+/// A transfer run stopped halfway and resumed writes the same metrics and final return as
+/// one that ran through.
+#[test]
+fn transfer_resume_is_exact() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sets: Vec<&str> = TINY_RL
+        .iter()
+        .copied()
+        .chain(["variant=sac_hier_rec"])
+        .collect();
+    let full = tmp.path().join("full");
+    let o = call(&args(
+        "transfer",
+        "runs/apes/corridor_sparse2.toml",
+        &full,
+        &sets,
+        &[],
+    ));
+    assert!(o.status.success(), "{}", text(&o));
+    let cut = tmp.path().join("cut");
+    let o = call(&args(
+        "transfer",
+        "runs/apes/corridor_sparse2.toml",
+        &cut,
+        &sets,
+        &["--stop-after".into(), "20".into()],
+    ));
+    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
+    let o = call(&[
+        "transfer".to_string(),
+        "--resume".into(),
+        "--out".into(),
+        cut.display().to_string(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(metrics(&full), metrics(&cut));
+    assert_eq!(summary(&full)["returns"], summary(&cut)["returns"]);
+}
+
+/// BC with DAgger learns the expert: after 300 episodes (an update each, 32-wide nets) π
+/// earns the source task's maximum return, its NLL of held-out expert labels is well below
+/// the uniform policy's (0), and a prior that sees more history is closer to π (table 4.3's
+/// ordering H1 > H10, H20).
+#[test]
+fn bc_learns_the_expert_and_longer_histories_distil_better() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("bc");
+    let sets = [
+        "seeds=[0]",
+        "model.hidden=[32, 32]",
+        "priors=[\"s\", \"h1\", \"h10\", \"h20\"]",
+        "bc.episodes=300",
+        "bc.warmup_episodes=16",
+        "bc.batch_episodes=16",
+        "bc.updates_per_episode=1.0",
+        "bc.lr=1e-3",
+        "schedule.eval_episodes=20",
+        "schedule.log_every=50",
+        "schedule.checkpoint_every=300",
+    ];
+    let o = call(&args("bc", "runs/apes/corridor_bc.toml", &out, &sets, &[]));
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&out);
+    assert_eq!(s["seeds"][0]["policy_return"], 4.0, "{s}");
+    assert!(s["seeds"][0]["bc_loss"].as_f64().unwrap() < -1.0, "{s}");
+    let kl = |n: &str| s["priors"][n]["kl_h_h0"].as_f64().unwrap();
+    assert!(kl("h10") < kl("h1") && kl("h20") < kl("h1"), "{s}");
+}
+
+/// A BC run stopped halfway and resumed writes the same metrics and exports priors that
+/// measure the same as one that ran through.
+#[test]
+fn bc_resume_is_exact() {
+    let tmp = tempfile::tempdir().unwrap();
+    let full = tmp.path().join("full");
+    let o = call(&args(
+        "bc",
+        "runs/apes/corridor_bc.toml",
+        &full,
+        TINY_BC,
+        &[],
+    ));
+    assert!(o.status.success(), "{}", text(&o));
+    let cut = tmp.path().join("cut");
+    let o = call(&args(
+        "bc",
+        "runs/apes/corridor_bc.toml",
+        &cut,
+        TINY_BC,
+        &["--stop-after".into(), "20".into()],
+    ));
+    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
+    let o = call(&[
+        "bc".to_string(),
+        "--resume".into(),
+        "--out".into(),
+        cut.display().to_string(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(metrics(&full), metrics(&cut));
+    // the exported priors measure the same (their files carry random parameter ids)
+    let (a, b) = (summary(&full), summary(&cut));
+    assert_eq!(
+        a["priors"].to_string().replace(full.to_str().unwrap(), ""),
+        b["priors"].to_string().replace(cut.to_str().unwrap(), "")
+    );
+}
+
+/// Bad config values stop before any work with exit 2 and a message naming the file, the
+/// key and what is expected.
+#[test]
+fn bad_apes_configs_name_the_file_and_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("x").display().to_string();
+    for (cmd, config, set, parts) in [
+        (
+            "bc",
+            "runs/apes/corridor_bc.toml",
+            "bc.betaa=1",
+            vec!["corridor_bc.toml", "betaa"],
+        ),
+        (
+            "bc",
+            "runs/apes/corridor_bc.toml",
+            "priors=[\"h0\"]",
+            vec!["priors", "h<n>"],
+        ),
+        (
+            "bc",
+            "runs/apes/corridor_bc.toml",
+            "model.inputs.prior.slot_obs=[[0, 9]]",
+            vec!["model.inputs.prior", "<= 8", "CorridorMaze"],
+        ),
+        (
+            "transfer",
+            "runs/apes/corridor_sparse2.toml",
+            "variant=\"apez\"",
+            vec!["corridor_sparse2.toml", "variant", "sac_hier_rec"],
+        ),
+        (
+            "transfer",
+            "runs/apes/corridor_sparse2.toml",
+            "rl.retrace_lambda=2.0",
+            vec!["rl.retrace_lambda", "[0, 1]"],
+        ),
+    ] {
+        let o = run(BIN, &[cmd, config, "--out", &out, "--set", set]);
+        assert_eq!(o.status.code(), Some(2), "{set}: {}", text(&o));
+        says(&text(&o), &parts);
+        assert!(
+            !std::path::Path::new(&out).exists(),
+            "{set}: a run folder was created"
+        );
+    }
+}
