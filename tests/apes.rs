@@ -134,6 +134,30 @@ fn bc_exports_priors_and_transfer_loads_them_or_refuses() {
         assert!(s["env_steps"].as_u64().unwrap() >= 1200);
     }
 
+    // tables 4.2-4.4 from the run folders, the thesis' numbers beside the measured ones
+    let rep = tmp.path().join("report");
+    let o = run_ok(
+        BIN,
+        &[
+            "report",
+            tmp.path().to_str().unwrap(),
+            "--out",
+            rep.to_str().unwrap(),
+        ],
+    );
+    says(
+        &text(&o),
+        &[
+            "| h1 | 0.05 |",
+            "0.05 / 0.22",
+            "| h1_kl_a | max 1 |",
+            "0.75",
+        ],
+    );
+    let csv = std::fs::read_to_string(rep.join("table_4_2.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    assert!(rep.join("table_4_3.csv").is_file() && rep.join("tables.md").is_file());
+
     // a prior that is not the variant's, and a variant that needs one without it
     let mut sets: Vec<String> = TINY_RL.iter().map(|s| s.to_string()).collect();
     sets.push("variant=h10".into());

@@ -229,7 +229,7 @@ pub struct BcSummary {
     pub seeds: Vec<SeedSummary>,
     /// The expert's mean return on the source task.
     pub expert_return: f64,
-    /// Seconds of wall time (all seeds, resumes included).
+    /// Seconds of wall time of this invocation (after `--resume`, since the resume).
     pub wall_time_s: f64,
 }
 

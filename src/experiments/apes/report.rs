@@ -58,21 +58,32 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
     md += "| prior | ρ(m) | KL(πH‖πH0) | thesis ρ / KL | BC run |\n|---|---|---|---|---|\n";
     let mut csv = String::from("prior,rho_m,kl_h_h0,thesis_rho_m,thesis_kl,run\n");
     for (f, s) in &bc {
-        for (name, rho, kl) in TABLE_4_3 {
-            if let Some(p) = s.priors.get(name) {
-                md += &format!(
-                    "| {name} | {:.2} | {:.3} | {rho:.2} / {kl:.2} | {} |\n",
-                    p.rho_m,
-                    p.kl_h_h0,
-                    f.display()
-                );
-                csv += &format!(
-                    "{name},{},{},{rho},{kl},{}\n",
-                    p.rho_m,
-                    p.kl_h_h0,
-                    f.display()
-                );
-            }
+        // table 4.3's priors first, then the action-level ones (their KL is over actions)
+        let mut names: Vec<&String> = s.priors.keys().collect();
+        names.sort_by_key(|n| {
+            TABLE_4_3
+                .iter()
+                .position(|(t, _, _)| t == n)
+                .unwrap_or(usize::MAX)
+        });
+        for name in names {
+            let p = &s.priors[name];
+            let (th_md, th_csv) = match TABLE_4_3.iter().find(|(t, _, _)| t == name) {
+                Some((_, rho, kl)) => (format!("{rho:.2} / {kl:.2}"), format!("{rho},{kl}")),
+                None => ("- (KL over actions)".to_string(), ",".to_string()),
+            };
+            md += &format!(
+                "| {name} | {:.2} | {:.3} | {th_md} | {} |\n",
+                p.rho_m,
+                p.kl_h_h0,
+                f.display()
+            );
+            csv += &format!(
+                "{name},{},{},{th_csv},{}\n",
+                p.rho_m,
+                p.kl_h_h0,
+                f.display()
+            );
         }
     }
     std::fs::write(out.join("table_4_3.csv"), &csv)?;

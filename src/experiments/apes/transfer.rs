@@ -174,7 +174,7 @@ pub struct TransferSummary {
     pub expert_return: f64,
     /// The most a policy can earn.
     pub max_return: f64,
-    /// Seconds of wall time.
+    /// Seconds of wall time of this invocation (after `--resume`, since the resume).
     pub wall_time_s: f64,
 }
 
@@ -398,6 +398,20 @@ fn train_seed(
     let started = std::time::Instant::now();
     let specs = learner.specs.clone();
     let spec_refs: Vec<&_> = specs.iter().collect();
+    // the mean return of `actor` (greedy or sampled as the schedule says) over `episodes`
+    let evaluate = |actor: &crate::apes::transfer::Actor,
+                    env: &mut dyn crate::apes::ExpertEnv,
+                    episodes: usize,
+                    from: u64,
+                    rng: &mut rand::rngs::StdRng|
+     -> Result<f64> {
+        let greedy = sched.eval_greedy;
+        mean_return(env, episodes, from, |ep, _| {
+            let (a, lp) = act(actor, &specs, ep, obs_dim, &bx, rng, greedy, &plain);
+            (a, None, lp)
+        })
+        .map(|(m, _)| m)
+    };
     while state.env_steps < sched.env_steps {
         let e = state.episode;
         let mut rng = episode_rng(seed, e);
@@ -431,21 +445,13 @@ fn train_seed(
         // evaluate
         let done = state.env_steps >= sched.env_steps;
         if state.episode % sched.eval_every as u64 == 0 || done {
-            let actor = learner.actor();
-            let (ret, _) =
-                mean_return(eval_env.as_mut(), sched.eval_episodes, seed ^ e, |ep, _| {
-                    let (a, lp) = act(
-                        &actor,
-                        &specs,
-                        ep,
-                        obs_dim,
-                        &bx,
-                        &mut rng,
-                        sched.eval_greedy,
-                        &plain,
-                    );
-                    (a, None, lp)
-                })?;
+            let ret = evaluate(
+                &learner.actor(),
+                eval_env.as_mut(),
+                sched.eval_episodes,
+                seed ^ e,
+                &mut rng,
+            )?;
             state.last_eval = ret;
             let l = &state.last;
             let row = [
@@ -484,25 +490,13 @@ fn train_seed(
     pb.finish();
     metrics.flush()?;
     // the final policy
-    let actor = learner.actor();
     let mut rng = episode_rng(seed, u64::MAX - 1);
-    let (ret, _) = mean_return(
+    let ret = evaluate(
+        &learner.actor(),
         eval_env.as_mut(),
         sched.final_eval_episodes,
         seed ^ 0xE7A1,
-        |ep, _| {
-            let (a, lp) = act(
-                &actor,
-                &specs,
-                ep,
-                obs_dim,
-                &bx,
-                &mut rng,
-                sched.eval_greedy,
-                &plain,
-            );
-            (a, None, lp)
-        },
+        &mut rng,
     )?;
     println!(
         "seed {seed}: final return {ret:.2} after {} steps, {} updates",
