@@ -73,8 +73,10 @@ pub fn experiment_main(
     exit_on_error(|| run(&args))
 }
 
-/// Runs `main`, printing an error chain and exiting non-zero instead of panicking.
+/// Runs `main` (after [`crate::keep_freed_memory`]), printing an error chain and exiting
+/// non-zero instead of panicking.
 pub fn exit_on_error(main: impl FnOnce() -> anyhow::Result<i32>) -> ! {
+    crate::keep_freed_memory();
     match main() {
         Ok(code) => std::process::exit(code),
         Err(e) => {

@@ -25,6 +25,20 @@
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// mimalloc's `mi_option_purge_delay` (position 15 of `mi_option_e` in the bundled v2
+/// `mimalloc.h`; the sys crate exports no name for it).
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
+/// Keeps freed memory in the process instead of returning it to the OS 10 ms later (mimalloc's
+/// default): APES's updates allocate activations of ~160 MB a layer, which otherwise come back
+/// as fresh pages the kernel zeroes, 24 % of an update in `perf` and +20 % update rate when
+/// kept. Called at the start of every binary ([`cli::exit_on_error`]); the process's memory
+/// stays at its high-water mark.
+pub fn keep_freed_memory() {
+    // SAFETY: sets one allocator option; mimalloc documents mi_option_set as callable any time
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
+}
+
 pub mod apes;
 pub mod bbac;
 pub mod bbo;
@@ -43,6 +57,27 @@ pub mod viz;
 pub use device::Backend;
 
 /// Helpers of the unit tests.
+#[cfg(test)]
+mod tests {
+    /// The option the allocator reads back is the one set (the enum position is right for
+    /// the bundled mimalloc: a wrong one would set some other option).
+    #[test]
+    fn keep_freed_memory_sets_mimallocs_purge_delay() {
+        super::keep_freed_memory();
+        // SAFETY: reads one allocator option
+        let v = unsafe { libmimalloc_sys::mi_option_get(super::MI_OPTION_PURGE_DELAY) };
+        assert_eq!(v, -1);
+        // its neighbours keep their defaults (eager_commit_delay 1, use_numa_nodes 0)
+        let (before, after) = unsafe {
+            (
+                libmimalloc_sys::mi_option_get(14),
+                libmimalloc_sys::mi_option_get(16),
+            )
+        };
+        assert_eq!((before, after), (1, 0));
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod test_util {
     /// Asserts that `text` (an error message) contains every one of `parts`.

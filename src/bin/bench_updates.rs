@@ -41,6 +41,7 @@ fn emit(name: &str, value: f64, unit: &str, args: &Args, extra: serde_json::Valu
 }
 
 fn main() {
+    embodied::keep_freed_memory();
     let args = Args::parse();
     let want = |n: &str| args.only.is_empty() || args.only.iter().any(|o| o == n);
     let device = args.device.autodiff();
