@@ -86,6 +86,54 @@ impl LatentGaussian {
         self.forward(tiled, z)
     }
 
+    /// [`LatentGaussian::all_latents`] evaluated once per distinct row of `s` and gathered
+    /// back (the gradient of a gathered row flows to its one evaluation). πL reads only the
+    /// state slice, which in a discrete domain (CorridorMaze: at most 25 values) repeats
+    /// across a batch of thousands of states; with continuous inputs every row is distinct and
+    /// this costs a hash per row on top of `all_latents`.
+    ///
+    /// # Shapes
+    /// - `s`: `[batch, state_dim]` -> distribution over `[batch·K, act]`
+    pub fn all_latents_distinct(&self, s: Tensor<2>) -> TanhGaussian {
+        let [n, w] = s.dims();
+        let k = self.latents;
+        let rows: Vec<f32> = s
+            .clone()
+            .inner()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("f32 states");
+        let mut first = std::collections::HashMap::<Vec<u32>, usize>::new();
+        let mut unique: Vec<i64> = Vec::new();
+        let index: Vec<usize> = rows
+            .chunks(w.max(1))
+            .enumerate()
+            .map(|(i, r)| {
+                let key: Vec<u32> = r.iter().map(|v| v.to_bits()).collect();
+                *first.entry(key).or_insert_with(|| {
+                    unique.push(i as i64);
+                    unique.len() - 1
+                })
+            })
+            .collect();
+        if unique.len() == n {
+            return self.all_latents(s);
+        }
+        let device = s.device();
+        let distinct = s.select(0, Tensor::<1, Int>::from_ints(unique.as_slice(), &device));
+        let d = self.all_latents(distinct);
+        let gather: Vec<i64> = index
+            .iter()
+            .flat_map(|&u| (0..k).map(move |z| (u * k + z) as i64))
+            .collect();
+        let idx = Tensor::<1, Int>::from_ints(gather.as_slice(), &device);
+        TanhGaussian {
+            mean: d.mean.select(0, idx.clone()),
+            log_std: d.log_std.select(0, idx),
+        }
+    }
+
     /// Categories of the latent.
     pub fn latents(&self) -> usize {
         self.latents
@@ -124,6 +172,34 @@ pub fn cross_log_prob(dist: &TanhGaussian, u: Tensor<2>, components: usize) -> T
 mod tests {
     use super::*;
     use crate::test_device;
+
+    /// Evaluating once per distinct row gives exactly `all_latents`, and the gradient of a
+    /// loss reaches the weights as it would through `all_latents`.
+    #[test]
+    fn distinct_rows_give_the_same_values_and_gradients() {
+        let d = test_device().autodiff();
+        d.seed(2);
+        let pl = LatentGaussianConfig::new(4, 3, 1)
+            .with_hidden(vec![8])
+            .init(&d);
+        let v = [
+            0., 1., 0., 0., 3., 0., 0., 0., 0., 1., 0., 0., 0., 0., 2., 0., 3., 0., 0., 0.,
+        ];
+        let s = Tensor::<1>::from_floats(v, &d).reshape([5, 4]);
+        let (a, b) = (pl.all_latents(s.clone()), pl.all_latents_distinct(s));
+        let vals = |t: Tensor<2>| t.inner().into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(vals(a.mean.clone()), vals(b.mean.clone()));
+        assert_eq!(vals(a.log_std.clone()), vals(b.log_std.clone()));
+        let grad = |t: TanhGaussian| {
+            let g = (t.mean.square().sum() + t.log_std.sum()).backward();
+            let w = pl.trunk.layers_weight(0);
+            w.grad(&g).unwrap().into_data().try_to_vec::<f32>().unwrap()
+        };
+        let (ga, gb) = (grad(a), grad(b));
+        for (x, y) in ga.iter().zip(&gb) {
+            assert!((x - y).abs() < 1e-4 * (1.0 + x.abs()), "{x} vs {y}");
+        }
+    }
 
     /// `all_latents` equals `forward` with each one-hot, and `cross_log_prob` equals the
     /// single-distribution log-density pair by pair.

@@ -59,6 +59,11 @@ impl Mlp {
         }
     }
 
+    /// The weight of layer `i` (tests, analysis).
+    pub fn layers_weight(&self, i: usize) -> Tensor<2> {
+        self.layers[i].weight.val()
+    }
+
     /// Number of linear layers.
     pub fn depth(&self) -> usize {
         self.layers.len()

@@ -162,7 +162,7 @@ pub fn bc_loss(
             PriorKind::KlA(_) | PriorKind::Flat(_) => {
                 let log_prior = match (prior.high_dist(gated.clone()), &prior.low, &prior.flat) {
                     (Some(q), Some(low), _) => {
-                        mixture_log_prob(&q, &low.all_latents(s.clone()), u_sg.clone(), bx)
+                        mixture_log_prob(&q, &low.all_latents_distinct(s.clone()), u_sg.clone(), bx)
                     }
                     (_, _, Some(flat)) => flat
                         .forward(repeat_rows(gated, k))

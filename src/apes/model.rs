@@ -169,7 +169,7 @@ impl HierPolicy {
     pub fn view(&self, x_high: Tensor<2>, s: Tensor<2>) -> LatentView {
         LatentView {
             high: Categorical::from_logits(self.high.forward(x_high)),
-            low: self.low.all_latents(s),
+            low: self.low.all_latents_distinct(s),
         }
     }
 

@@ -362,8 +362,8 @@ impl TransferLearner {
         let s_all = batch.inputs[1].clone();
         let high = self.policy.high.as_ref().expect("πH");
         let low = match (&self.policy.low, &self.frozen_low) {
-            (Some(l), _) => l.all_latents(s_all.clone()),
-            (None, Some(l)) => all_latents_distinct(l, s_all.clone().inner()),
+            (Some(l), _) => l.all_latents_distinct(s_all.clone()),
+            (None, Some(l)) => l.all_latents_distinct(s_all.clone().inner()),
             (None, None) => unreachable!("a hierarchical variant has a πL"),
         };
         let view = LatentView {
@@ -439,9 +439,12 @@ impl TransferLearner {
                 let (gated, _) = prior.gate(batch.inputs[2].clone().inner(), None);
                 let u = samples.u.clone();
                 let log_prior = match (prior.high_dist(gated.clone()), &prior.low, &prior.flat) {
-                    (Some(q0), Some(l0), _) => {
-                        mixture_log_prob(&q0, &l0.all_latents(s_all.clone().inner()), u.inner(), bx)
-                    }
+                    (Some(q0), Some(l0), _) => mixture_log_prob(
+                        &q0,
+                        &l0.all_latents_distinct(s_all.clone().inner()),
+                        u.inner(),
+                        bx,
+                    ),
                     (_, _, Some(f)) => f
                         .forward(repeat_rows(gated, k))
                         .log_prob_pre_tanh(u.inner())
@@ -471,45 +474,6 @@ impl TransferLearner {
     }
 }
 
-/// A frozen πL under every latent, evaluated once per distinct input row and gathered back:
-/// equal to `low.all_latents(s)`. πL reads only `s_t` (table B.2), which in CorridorMaze takes
-/// at most 25 values in a batch of ~4 000 states; with continuous inputs every row is
-/// distinct and this is `all_latents` plus a hash per row.
-pub fn all_latents_distinct(low: &LatentGaussian, s: Tensor<2>) -> models::TanhGaussian {
-    let [n, w] = s.dims();
-    let k = low.latents();
-    let rows = to_vec(s.clone());
-    let mut first: std::collections::HashMap<Vec<u32>, usize> = std::collections::HashMap::new();
-    let mut unique: Vec<usize> = Vec::new();
-    let index: Vec<usize> = rows
-        .chunks(w)
-        .enumerate()
-        .map(|(i, r)| {
-            let key: Vec<u32> = r.iter().map(|v| v.to_bits()).collect();
-            *first.entry(key).or_insert_with(|| {
-                unique.push(i);
-                unique.len() - 1
-            })
-        })
-        .collect();
-    if unique.len() == n {
-        return low.all_latents(s);
-    }
-    let device = s.device();
-    let picks: Vec<i64> = unique.iter().map(|&i| i as i64).collect();
-    let distinct = s.select(0, Tensor::<1, Int>::from_ints(picks.as_slice(), &device));
-    let d = low.all_latents(distinct); // [U·K, act]
-    let gather: Vec<i64> = index
-        .iter()
-        .flat_map(|&u| (0..k).map(move |z| (u * k + z) as i64))
-        .collect();
-    let idx = Tensor::<1, Int>::from_ints(gather.as_slice(), &device);
-    models::TanhGaussian {
-        mean: d.mean.select(0, idx.clone()),
-        log_std: d.log_std.select(0, idx),
-    }
-}
-
 /// The step rows `0..T` of a per-state tensor with `k` rows per state `[B·(T+1)·k, w]`
 /// -> `[B·T·k, w]`.
 fn steps_grouped(batch: &EpisodeBatch, x: Tensor<2>, k: usize) -> Tensor<2> {
@@ -529,26 +493,6 @@ mod tests {
     use crate::bbac::params::flat_params;
     use envs::{CorridorMaze, CorridorMazeConfig};
     use rand::{Rng, SeedableRng};
-
-    /// Evaluating a frozen πL once per distinct row gives exactly `all_latents`.
-    #[test]
-    fn distinct_rows_give_the_same_low_level() {
-        let d = Device::flex();
-        d.seed(2);
-        let m = tiny_model();
-        let low = low_net(&m, 1, &d);
-        let s = crate::tensors::matrix(
-            vec![
-                0., 1., 0., 0., 3., 0., 0., 0., 0., 1., 0., 0., 0., 0., 2., 0., 3., 0., 0., 0.,
-            ],
-            5,
-            4,
-            &d,
-        );
-        let (a, b) = (low.all_latents(s.clone()), all_latents_distinct(&low, s));
-        assert_eq!(to_vec(a.mean), to_vec(b.mean));
-        assert_eq!(to_vec(a.log_std), to_vec(b.log_std));
-    }
 
     fn snapshot<M: Module>(m: &M) -> Vec<Vec<f32>> {
         flat_params(m)
