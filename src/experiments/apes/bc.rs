@@ -10,13 +10,14 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use burn::module::Module;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    blueprint, each_seed, episode_rng, input_now, mean_return, run_episode, Ended, APP_ID,
+    blueprint, checked_env, each_seed, episode_rng, expert_return, input_now, mean_return,
+    run_episode, Ended, APP_ID,
 };
 use crate::apes::bc::{bc_loss, bc_nets, bc_step, BcHyper, BcNets, BcTerms};
 use crate::apes::episodes::{EpisodeBatch, EpisodeBuffer};
@@ -241,12 +242,9 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         viz,
         resume_from,
     } = crate::run::start::<BcConfig>(args, &[], |cfg| {
-        let env = cfg.env.make().map_err(anyhow::Error::msg)?;
-        let m = &cfg.model.inputs;
-        let specs = [("high", &m.high), ("low", &m.low), ("prior", &m.prior)];
-        check_inputs(
-            &specs,
-            env.as_ref(),
+        let env = checked_env(
+            &cfg.env,
+            &cfg.model.inputs,
             &args.config_path(BcConfig::DEFAULT_CONFIG),
         )?;
         Ok((env.id().to_string(), cfg.seeds[0]))
@@ -280,10 +278,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         priors.insert(name.clone(), p);
     }
     let mut env = cfg.env.make().map_err(anyhow::Error::msg)?;
-    let mut rng = episode_rng(0, u64::MAX);
-    let (expert_return, _) = mean_return(env.as_mut(), cfg.schedule.eval_episodes, 1, |_, e| {
-        (e.expert_action(&mut rng), None, 0.0)
-    })?;
+    let expert_return = expert_return(env.as_mut(), cfg.schedule.eval_episodes)?;
     let summary = BcSummary {
         experiment: BcConfig::NAME.into(),
         env: env.id().to_string(),
@@ -303,25 +298,6 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     }
     viz.finish()?;
     Ok(0)
-}
-
-/// Every module input must fit the env's observation: an error names the config and key.
-pub fn check_inputs(
-    specs: &[(&str, &crate::apes::inputs::InputSpec)],
-    env: &dyn envs::Env,
-    config: &Path,
-) -> Result<()> {
-    let obs_dim = env.observation_space().dim();
-    for (key, spec) in specs {
-        if let Some(why) = spec.problem(obs_dim) {
-            bail!(crate::config::ConfigError::Field {
-                path: config.to_path_buf(),
-                key: format!("model.inputs.{key}"),
-                message: format!("{why} (env {})", env.id()),
-            });
-        }
-    }
-    Ok(())
 }
 
 fn copy_dir(from: &Path, to: &Path) -> Result<()> {

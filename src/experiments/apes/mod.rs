@@ -195,6 +195,40 @@ pub fn act(
     }
 }
 
+/// The expert's mean return over `episodes` episodes of `env`.
+pub fn expert_return(env: &mut dyn ExpertEnv, episodes: usize) -> Result<f64> {
+    let mut rng = episode_rng(0, u64::MAX);
+    mean_return(env, episodes, 1, |_, e| {
+        (e.expert_action(&mut rng), None, 0.0)
+    })
+    .map(|r| r.0)
+}
+
+/// The env of a config, with every module input checked against its observation (an error
+/// names `config` and the key): the prologue both stages share. Returns the env.
+pub fn checked_env(
+    env: &EnvConfig,
+    inputs: &crate::apes::model::Inputs,
+    config: &std::path::Path,
+) -> Result<Box<dyn ExpertEnv>> {
+    let env = env.make().map_err(anyhow::Error::msg)?;
+    let obs_dim = env.observation_space().dim();
+    for (key, spec) in [
+        ("high", &inputs.high),
+        ("low", &inputs.low),
+        ("prior", &inputs.prior),
+    ] {
+        if let Some(why) = spec.problem(obs_dim) {
+            anyhow::bail!(crate::config::ConfigError::Field {
+                path: config.to_path_buf(),
+                key: format!("model.inputs.{key}"),
+                message: format!("{why} (env {})", env.id()),
+            });
+        }
+    }
+    Ok(env)
+}
+
 /// Mean and standard deviation of the returns of `episodes` rollouts of `choose`.
 pub fn mean_return(
     env: &mut dyn ExpertEnv,

@@ -12,8 +12,11 @@ use anyhow::{bail, Context, Result};
 use burn::module::Module;
 use serde::{Deserialize, Serialize};
 
-use super::bc::{check_inputs, validate_model};
-use super::{act, blueprint, each_seed, episode_rng, mean_return, run_episode, Ended, APP_ID};
+use super::bc::validate_model;
+use super::{
+    act, blueprint, checked_env, each_seed, episode_rng, expert_return, mean_return, run_episode,
+    Ended, APP_ID,
+};
 use crate::apes::episodes::{EpisodeBatch, EpisodeBuffer};
 use crate::apes::export::import;
 use crate::apes::model::ModelConfig;
@@ -186,12 +189,9 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         viz,
         resume_from,
     } = crate::run::start::<TransferConfig>(args, &[], |cfg| {
-        let env = cfg.env.make().map_err(anyhow::Error::msg)?;
-        let m = &cfg.model.inputs;
-        let specs = [("high", &m.high), ("low", &m.low), ("prior", &m.prior)];
-        check_inputs(
-            &specs,
-            env.as_ref(),
+        let env = checked_env(
+            &cfg.env,
+            &cfg.model.inputs,
             &args.config_path(TransferConfig::DEFAULT_CONFIG),
         )?;
         Ok((format!("{}_{}", env.id(), cfg.variant), cfg.seeds[0]))
@@ -221,11 +221,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
     let returns: Vec<f64> = done.iter().map(|d| d.0).collect();
     let (steps, updates) = done.last().map(|d| (d.1, d.2)).unwrap_or_default();
     let mut env = cfg.env.make().map_err(anyhow::Error::msg)?;
-    let mut rng = episode_rng(0, u64::MAX);
-    let (expert_return, _) =
-        mean_return(env.as_mut(), cfg.schedule.final_eval_episodes, 1, |_, e| {
-            (e.expert_action(&mut rng), None, 0.0)
-        })?;
+    let expert_return = expert_return(env.as_mut(), cfg.schedule.final_eval_episodes)?;
     let (return_mean, return_std) = crate::plot::mean_std(&returns);
     let summary = TransferSummary {
         experiment: TransferConfig::NAME.into(),
