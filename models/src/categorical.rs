@@ -45,13 +45,8 @@ impl Categorical {
     /// Draws one category per row by inverting the CDF at `u[i] ∈ [0, 1)`.
     pub fn sample(&self, u: &[f32]) -> Vec<usize> {
         let k = self.categories();
-        let p: Vec<f32> = self
-            .probs()
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .expect("f32 probabilities");
-        p.chunks(k)
+        host(self.probs())
+            .chunks(k)
             .zip(u)
             .map(|(row, &u)| {
                 let mut acc = 0.0;
@@ -68,14 +63,8 @@ impl Categorical {
     /// The most likely category of every row.
     pub fn argmax(&self) -> Vec<usize> {
         let k = self.categories();
-        let lp: Vec<f32> = self
-            .log_probs
-            .clone()
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .expect("f32 log-probabilities");
-        lp.chunks(k)
+        host(self.log_probs.clone())
+            .chunks(k)
             .map(|row| {
                 (0..k)
                     .max_by(|&a, &b| row[a].total_cmp(&row[b]))
@@ -83,6 +72,14 @@ impl Categorical {
             })
             .collect()
     }
+}
+
+/// A tensor's values on the host, row-major.
+fn host(t: Tensor<2>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32 values")
 }
 
 /// `log Σ_i exp(x_i)` along `dim`, kept as a size-1 dimension, stable for large `x`.

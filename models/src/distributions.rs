@@ -12,6 +12,23 @@ pub struct TanhGaussian {
     pub log_std: Tensor<2>,
 }
 
+/// The per-dimension terms `log N(u; μ, σ) − log(1 − tanh²(u))` of a tanh-squashed Gaussian's
+/// log-density at pre-squash values `u`, for tensors of any rank that broadcast together
+/// (summed over the action dimension they give [`TanhGaussian::log_prob_pre_tanh`]).
+/// `log(1 − tanh²(u)) = 2(log 2 − u − softplus(−2u))` keeps it finite where tanh saturates.
+pub fn log_density_terms<const D: usize>(
+    u: Tensor<D>,
+    mean: Tensor<D>,
+    log_std: Tensor<D>,
+) -> Tensor<D> {
+    let z = (u.clone() - mean) / log_std.clone().exp();
+    let normal = z.square().mul_scalar(-0.5) - log_std - 0.5 * (2.0 * std::f32::consts::PI).ln();
+    let log_det = (u.clone().neg().add_scalar(std::f32::consts::LN_2)
+        - softplus(u.mul_scalar(-2.0), 1.0))
+    .mul_scalar(2.0);
+    normal - log_det
+}
+
 impl TanhGaussian {
     /// Reparameterised sample from unit-normal noise `eps`: returns `(action, log_prob)`.
     ///
@@ -23,21 +40,13 @@ impl TanhGaussian {
         (u.tanh(), logp)
     }
 
-    /// `log p(tanh(u))` for pre-squash values `u`, summed over the action dimensions.
-    /// `log(1 − tanh²(u)) = 2(log 2 − u − softplus(−2u))` keeps it finite where tanh saturates.
+    /// `log p(tanh(u))` for pre-squash values `u`, summed over the action dimensions
+    /// ([`log_density_terms`]).
     ///
     /// # Shapes
     /// - `u`: `[batch, dim]` -> `[batch, 1]`
     pub fn log_prob_pre_tanh(&self, u: Tensor<2>) -> Tensor<2> {
-        let std = self.log_std.clone().exp();
-        let z = (u.clone() - self.mean.clone()) / std;
-        let normal = z.square().mul_scalar(-0.5)
-            - self.log_std.clone()
-            - 0.5 * (2.0 * std::f32::consts::PI).ln();
-        let log_det = (u.clone().neg().add_scalar(std::f32::consts::LN_2)
-            - softplus(u.mul_scalar(-2.0), 1.0))
-        .mul_scalar(2.0);
-        (normal - log_det).sum_dim(1)
+        log_density_terms(u, self.mean.clone(), self.log_std.clone()).sum_dim(1)
     }
 
     /// The deterministic action `tanh(μ)` (evaluation).

@@ -7,6 +7,7 @@
 use burn::nn::activation::ActivationConfig;
 use burn::prelude::*;
 
+use crate::distributions::log_density_terms;
 use crate::policy::gaussian_head;
 use crate::{Mlp, MlpConfig, TanhGaussian};
 
@@ -158,12 +159,7 @@ pub fn cross_log_prob(dist: &TanhGaussian, u: Tensor<2>, components: usize) -> T
     let mean = dist.mean.clone().reshape([rows, 1, components, a]);
     let log_std = dist.log_std.clone().reshape([rows, 1, components, a]);
     let u = u.reshape([rows, samples, 1, a]);
-    let z = (u.clone() - mean) / log_std.clone().exp();
-    let normal = z.square().mul_scalar(-0.5) - log_std - 0.5 * (2.0 * std::f32::consts::PI).ln();
-    let log_det = (u.clone().neg().add_scalar(std::f32::consts::LN_2)
-        - burn::tensor::activation::softplus(u.mul_scalar(-2.0), 1.0))
-    .mul_scalar(2.0);
-    (normal - log_det)
+    log_density_terms(u, mean, log_std)
         .sum_dim(3)
         .reshape([rows, samples, components])
 }

@@ -27,10 +27,7 @@ use rand::{rngs::StdRng, Rng};
 use serde::{Deserialize, Serialize};
 
 use super::episodes::EpisodeBatch;
-use super::model::{
-    masked_mean, mixture_log_prob, repeat_rows, HierPolicy, LatentView, ModelConfig, Prior,
-    PriorKind,
-};
+use super::model::{masked_mean, HierPolicy, LatentView, ModelConfig, Prior, PriorKind};
 use crate::bbac::normal;
 use crate::tensors::{matrix, scalar};
 
@@ -160,17 +157,7 @@ pub fn bc_loss(
                 (kl.clone(), kl)
             }
             PriorKind::KlA(_) | PriorKind::Flat(_) => {
-                let log_prior = match (prior.high_dist(gated.clone()), &prior.low, &prior.flat) {
-                    (Some(q), Some(low), _) => {
-                        mixture_log_prob(&q, &low.all_latents_distinct(s.clone()), u_sg.clone(), bx)
-                    }
-                    (_, _, Some(flat)) => flat
-                        .forward(repeat_rows(gated, k))
-                        .log_prob_pre_tanh(u_sg.clone())
-                        .sub_scalar(bx.log_half_width())
-                        .reshape([n, k]),
-                    _ => unreachable!("action-level priors hold πH0 and πL0, or the flat πL0"),
-                };
+                let log_prior = prior.log_prob_actions(gated, s.clone(), u_sg.clone(), bx);
                 let weighted = |x: Tensor<2>| mean((p_sg.clone() * x).sum_dim(1));
                 let kl = weighted(log_pi_samples.clone() - log_prior.clone()).detach();
                 (kl, weighted(log_prior.neg()))

@@ -142,15 +142,12 @@ impl EpisodeBuffer {
         std::fs::File::open(path)
             .and_then(|mut f| f.read_to_end(&mut bytes))
             .with_context(|| format!("cannot read {}", path.display()))?;
-        let mut at = 0usize;
-        let mut word = || -> Result<usize> {
-            let Some(b) = bytes.get(at..at + 8) else {
-                bail!("{}: truncated episode buffer", path.display());
-            };
-            at += 8;
-            Ok(u64::from_le_bytes(b.try_into().unwrap()) as usize)
+        let mut r = Reader {
+            bytes: &bytes,
+            at: 0,
+            path,
         };
-        let h: Vec<usize> = (0..6).map(|_| word()).collect::<Result<_>>()?;
+        let h: Vec<usize> = (0..6).map(|_| r.word()).collect::<Result<_>>()?;
         if (h[0], h[1]) != (obs_dim, act_dim) {
             bail!(
                 "{}: episodes of obs {} / act {}, the env has {obs_dim} / {act_dim}",
@@ -161,39 +158,49 @@ impl EpisodeBuffer {
         }
         let mut buf = Self::new(h[3], h[2], obs_dim, act_dim);
         buf.next = h[4];
-        let floats = |at: &mut usize, n: usize| -> Result<Vec<f32>> {
-            let Some(b) = bytes.get(*at..*at + 4 * n) else {
-                bail!("{}: truncated episode buffer", path.display());
-            };
-            *at += 4 * n;
-            Ok(b.chunks(4)
-                .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-                .collect())
-        };
         for _ in 0..h[5] {
-            let mut head = [0usize; 3];
-            for v in head.iter_mut() {
-                let Some(b) = bytes.get(at..at + 8) else {
-                    bail!("{}: truncated episode buffer", path.display());
-                };
-                *v = u64::from_le_bytes(b.try_into().unwrap()) as usize;
-                at += 8;
-            }
-            let [n, terminated, labelled] = head;
+            let (n, terminated, labelled) = (r.word()?, r.word()?, r.word()?);
             let e = Episode {
-                obs: floats(&mut at, (n + 1) * obs_dim)?,
-                act: floats(&mut at, n * act_dim)?,
-                label: floats(&mut at, labelled * n * act_dim)?,
-                reward: floats(&mut at, n)?,
-                log_behaviour: floats(&mut at, n)?,
+                obs: r.floats((n + 1) * obs_dim)?,
+                act: r.floats(n * act_dim)?,
+                label: r.floats(labelled * n * act_dim)?,
+                reward: r.floats(n)?,
+                log_behaviour: r.floats(n)?,
                 terminated: terminated == 1,
             };
             buf.episodes.push(e);
         }
-        if at != bytes.len() {
+        if r.at != bytes.len() {
             bail!("{}: trailing bytes after the episodes", path.display());
         }
         Ok(buf)
+    }
+}
+
+/// Little-endian words and floats read in order from a saved buffer.
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+    path: &'a Path,
+}
+
+impl Reader<'_> {
+    fn take(&mut self, n: usize) -> Result<&[u8]> {
+        let Some(b) = self.bytes.get(self.at..self.at + n) else {
+            bail!("{}: truncated episode buffer", self.path.display());
+        };
+        self.at += n;
+        Ok(b)
+    }
+    fn word(&mut self) -> Result<usize> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into().unwrap()) as usize)
+    }
+    fn floats(&mut self, n: usize) -> Result<Vec<f32>> {
+        Ok(self
+            .take(4 * n)?
+            .chunks(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect())
     }
 }
 

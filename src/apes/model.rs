@@ -162,9 +162,7 @@ impl HierPolicy {
             low: low_net(cfg, act_dim, device),
         }
     }
-}
 
-impl HierPolicy {
     /// Every latent's view of a batch: πH on the `high` input rows, πL on the `low` rows.
     pub fn view(&self, x_high: Tensor<2>, s: Tensor<2>) -> LatentView {
         LatentView {
@@ -243,6 +241,29 @@ impl Prior {
         self.high
             .as_ref()
             .map(|h| Categorical::from_logits(h.forward(gated)))
+    }
+
+    /// `log π0(a_i | x)` of an action-level prior for `S` pre-tanh actions per row `u`
+    /// `[N·S, act]`, in the box: KL-a's mixture over its own πL0 under every latent at the
+    /// states `s`, or the flat prior's one Gaussian on the gated history // [N, S]
+    pub fn log_prob_actions(
+        &self,
+        gated: Tensor<2>,
+        s: Tensor<2>,
+        u: Tensor<2>,
+        bx: &ActionBox,
+    ) -> Tensor<2> {
+        let n = gated.dims()[0];
+        let samples = u.dims()[0] / n;
+        match (self.high_dist(gated.clone()), &self.low, &self.flat) {
+            (Some(q), Some(low), _) => mixture_log_prob(&q, &low.all_latents_distinct(s), u, bx),
+            (_, _, Some(flat)) => flat
+                .forward(repeat_rows(gated, samples))
+                .log_prob_pre_tanh(u)
+                .sub_scalar(bx.log_half_width())
+                .reshape([n, samples]),
+            _ => unreachable!("action-level priors hold πH0 and πL0, or the flat πL0"),
+        }
     }
 
     /// Freezes a learned mask at `1(w > 0)`.

@@ -27,12 +27,13 @@ use serde::{Deserialize, Serialize};
 use super::episodes::EpisodeBatch;
 use super::inputs::InputSpec;
 use super::model::{
-    flat_net, high_net, low_net, masked_mean, mixture_log_prob, repeat_rows, HierPolicy,
-    LatentView, ModelConfig, Prior, PriorKind,
+    flat_net, high_net, low_net, masked_mean, repeat_rows, HierPolicy, LatentView, ModelConfig,
+    Prior, PriorKind,
 };
 use super::retrace::{retrace_targets, RetraceInputs};
 use crate::bbac::normal;
 use crate::bbac::params::{force_init, polyak};
+use crate::run::Part;
 use crate::tensors::{matrix, scalar, to_vec};
 
 /// Table B.4 and what the thesis leaves open (`[rl]` of the transfer configs).
@@ -376,7 +377,7 @@ impl TransferLearner {
         let x_rep = repeat_rows(x_all.clone().inner(), k);
         let q_z = q_min(
             target,
-            Tensor::cat(vec![x_rep.clone(), samples.a.clone().inner()], 1),
+            Tensor::cat(vec![x_rep, samples.a.clone().inner()], 1),
         )
         .reshape([n1, k]);
         let v_all = (p.clone().inner() * q_z.clone()).sum_dim(1);
@@ -405,54 +406,37 @@ impl TransferLearner {
             q_z
         };
         let mut per_z = q_for_pi.neg(); // [N1, K]
-        let mut per_state: Option<Tensor<2>> = None;
-        let mut add = |x: Tensor<2>| {
-            per_state = Some(match per_state.take() {
-                Some(s) => s + x,
-                None => x,
-            })
-        };
         let mut kl_prior = f64::NAN;
-        let log_pi_z = || view.log_prob_pre_tanh(samples.u.clone(), bx); // [N1, K]
-        match self.roles {
+        // the closed-form KLs at z per state; the action-level terms go into per_z
+        let at_z: Option<Tensor<2>> = match self.roles {
             Roles::LatentPrior => {
                 let prior = self.prior.as_ref().expect("latent prior");
                 let (gated, _) = prior.gate(batch.inputs[2].clone().inner(), None);
                 let q0 = prior.high_dist(gated).expect("πH0");
                 let kl = view.high.kl(&q0);
                 kl_prior = scalar(mean(batch.steps(kl.clone().inner(), false)));
-                add(kl.mul_scalar(h.beta0));
-                add(view.high.kl_uniform().mul_scalar(h.beta_u));
+                Some(kl.mul_scalar(h.beta0) + view.high.kl_uniform().mul_scalar(h.beta_u))
             }
-            Roles::NoPrior => add(view.high.kl_uniform().mul_scalar(h.beta_u)),
+            Roles::NoPrior => Some(view.high.kl_uniform().mul_scalar(h.beta_u)),
             Roles::HierScratch => {
-                add(view.high.kl_uniform().mul_scalar(h.beta_u));
                 per_z = per_z
                     + samples
                         .log_low
                         .clone()
                         .add_scalar(bx.log_volume())
                         .mul_scalar(h.beta_u);
+                Some(view.high.kl_uniform().mul_scalar(h.beta_u))
             }
             Roles::ActionPrior => {
                 let prior = self.prior.as_ref().expect("action-level prior");
                 let (gated, _) = prior.gate(batch.inputs[2].clone().inner(), None);
-                let u = samples.u.clone();
-                let log_prior = match (prior.high_dist(gated.clone()), &prior.low, &prior.flat) {
-                    (Some(q0), Some(l0), _) => mixture_log_prob(
-                        &q0,
-                        &l0.all_latents_distinct(s_all.clone().inner()),
-                        u.inner(),
-                        bx,
-                    ),
-                    (_, _, Some(f)) => f
-                        .forward(repeat_rows(gated, k))
-                        .log_prob_pre_tanh(u.inner())
-                        .sub_scalar(bx.log_half_width())
-                        .reshape([n1, k]),
-                    _ => unreachable!("action-level priors hold πH0 and πL0, or the flat πL0"),
-                };
-                let log_pi = log_pi_z();
+                let log_prior = prior.log_prob_actions(
+                    gated,
+                    s_all.clone().inner(),
+                    samples.u.clone().inner(),
+                    bx,
+                );
+                let log_pi = view.log_prob_pre_tanh(samples.u.clone(), bx); // [N1, K]
                 let kl = log_pi.clone() - log_prior;
                 kl_prior = scalar(mean(
                     batch.steps((p.clone() * kl.clone()).sum_dim(1).inner(), false),
@@ -460,12 +444,28 @@ impl TransferLearner {
                 per_z = per_z
                     + kl.mul_scalar(h.beta0)
                     + log_pi.add_scalar(bx.log_volume()).mul_scalar(h.beta_u);
+                None
             }
             Roles::FlatScratch => unreachable!("handled by the flat branch"),
-        }
-        add((p * per_z).sum_dim(1));
-        let loss = mean(batch.steps(per_state.expect("a policy term"), false));
+        };
+        let expected = (p * per_z).sum_dim(1);
+        let per_state = match at_z {
+            Some(t) => t + expected,
+            None => expected,
+        };
+        let loss = mean(batch.steps(per_state, false));
         (v_all, log_pi_taken, loss, kl_prior)
+    }
+
+    /// The checkpointed modules and optimizers, in one list for saving and loading.
+    pub fn parts(&mut self) -> Vec<Part<'_>> {
+        vec![
+            Part::module("policy", &mut self.policy),
+            Part::module("critic", &mut self.critic),
+            Part::module("target", &mut self.target),
+            Part::optimizer("adam_pi", &mut self.opt_pi),
+            Part::optimizer("adam_q", &mut self.opt_q),
+        ]
     }
 
     /// Initialise πH from BC's (figure 4.3's option).

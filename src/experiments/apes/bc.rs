@@ -16,13 +16,14 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    blueprint, checked_env, each_seed, episode_rng, expert_return, input_now, mean_return,
+    act, blueprint, checked_env, each_seed, episode_rng, expert_return, input_now, mean_return,
     run_episode, Ended, APP_ID,
 };
 use crate::apes::bc::{bc_loss, bc_nets, bc_step, BcHyper, BcNets, BcTerms};
 use crate::apes::episodes::{EpisodeBatch, EpisodeBuffer};
 use crate::apes::export::{export, Manifest, FORMAT};
 use crate::apes::model::{ModelConfig, PriorKind};
+use crate::apes::transfer::Actor;
 use crate::apes::{action_box, EnvConfig};
 use crate::cli::RunArgs;
 use crate::config::{Checks, Validate};
@@ -317,6 +318,35 @@ fn copy_dir(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
+/// A seed's env with what the loops read from it: the observation length, the action box,
+/// the three module inputs `[high, low, prior]` and the plain device to act on.
+struct Domain {
+    env: Box<dyn crate::apes::ExpertEnv>,
+    obs_dim: usize,
+    bx: models::ActionBox,
+    specs: [crate::apes::inputs::InputSpec; 3],
+    plain: burn::prelude::Device,
+}
+
+impl Domain {
+    fn new(cfg: &BcConfig) -> Result<Self> {
+        let env = cfg.env.make().map_err(anyhow::Error::msg)?;
+        let i = &cfg.model.inputs;
+        Ok(Self {
+            obs_dim: env.observation_space().dim(),
+            bx: action_box(env.as_ref()).map_err(anyhow::Error::msg)?,
+            specs: [i.high.clone(), i.low.clone(), i.prior.clone()],
+            plain: cfg.device.device(),
+            env,
+        })
+    }
+}
+
+/// The checkpointed parts of a BC seed: every network (one module) and its Adam.
+fn bc_parts<'a>(nets: &'a mut BcNets, opt: &'a mut burn::optim::ModuleOptimizer) -> Vec<Part<'a>> {
+    vec![Part::module("nets", nets), Part::optimizer("adam", opt)]
+}
+
 fn train_seed(
     cfg: &BcConfig,
     dir: &Path,
@@ -326,24 +356,16 @@ fn train_seed(
     viz: &Viz,
 ) -> Result<Ended<SeedSummary>> {
     let (h, sched) = (&cfg.bc, &cfg.schedule);
-    let mut env = cfg.env.make().map_err(anyhow::Error::msg)?;
-    let obs_dim = env.observation_space().dim();
-    let bx = action_box(env.as_ref()).map_err(anyhow::Error::msg)?;
-    let a_dim = bx.dim();
+    let mut dom = Domain::new(cfg)?;
+    let (obs_dim, a_dim) = (dom.obs_dim, dom.bx.dim());
     let m = &cfg.model;
-    let specs = [
-        m.inputs.high.clone(),
-        m.inputs.low.clone(),
-        m.inputs.prior.clone(),
-    ];
     let device = cfg.device.autodiff();
-    let plain = cfg.device.device();
     device.seed(seed);
     let (mut nets, kinds) = bc_nets(&cfg.priors, m, a_dim, &device).map_err(anyhow::Error::msg)?;
     let mut opt = burn::optim::AdamConfig::new()
         .with_epsilon(h.adam_eps)
         .init();
-    let max_len = env.max_episode_steps();
+    let max_len = dom.env.max_episode_steps();
     let mut buffer = EpisodeBuffer::new(sched.replay_episodes, max_len, obs_dim, a_dim);
     let mut state = BcState {
         last: BcTerms {
@@ -358,13 +380,7 @@ fn train_seed(
     std::fs::create_dir_all(dir)?;
     if resume {
         if let Some(ck) = latest_checkpoint(dir)? {
-            load_parts(
-                vec![
-                    Part::module("nets", &mut nets),
-                    Part::optimizer("adam", &mut opt),
-                ],
-                &ck,
-            )?;
+            load_parts(bc_parts(&mut nets, &mut opt), &ck)?;
             buffer = EpisodeBuffer::load(&ck.join("episodes.bin"), obs_dim, a_dim)?;
             state = read_state(&ck)?;
             println!(
@@ -379,17 +395,18 @@ fn train_seed(
     pb.set_position(state.episode);
     let tag = format!("seed_{seed}");
     let started = std::time::Instant::now();
-    let spec_refs: Vec<&_> = specs.iter().collect();
+    let spec_refs: Vec<&_> = dom.specs.iter().collect();
     for e in state.episode..h.episodes as u64 {
         // collect: the learner acts with probability `dagger_rate`, the expert labels every step
         let mut rng = episode_rng(seed, e);
-        let pi = nets.pi.valid();
-        let ep = run_episode(env.as_mut(), seed ^ (e << 20), |ep, env| {
+        let actor = Actor::Hier(nets.pi.valid());
+        let ep = run_episode(dom.env.as_mut(), seed ^ (e << 20), |ep, env| {
             let label = env.expert_action(&mut rng);
             let a = if rng.random_bool(h.dagger_rate) {
-                let x = input_now(&specs[0], ep, obs_dim, a_dim, &plain);
-                let s = input_now(&specs[1], ep, obs_dim, a_dim, &plain);
-                pi.act(x, s, &bx, &mut rng, false).0
+                act(
+                    &actor, &dom.specs, ep, obs_dim, &dom.bx, &mut rng, false, &dom.plain,
+                )
+                .0
             } else {
                 label.clone()
             };
@@ -404,7 +421,7 @@ fn train_seed(
         while state.credit >= 1.0 - 1e-9 {
             let sample = buffer.sample(h.batch_episodes, &mut rng);
             let batch = EpisodeBatch::new(&sample, max_len, &spec_refs, obs_dim, a_dim, &device);
-            state.last = bc_step(&mut nets, &mut opt, &kinds, &batch, h, &bx, &mut rng);
+            state.last = bc_step(&mut nets, &mut opt, &kinds, &batch, h, &dom.bx, &mut rng);
             state.credit -= 1.0;
             state.updates += 1;
             if !state.last.total.is_finite() {
@@ -446,13 +463,7 @@ fn train_seed(
         {
             metrics.flush()?;
             save_checkpoint(dir, state.episode, 0, |d| {
-                save_parts(
-                    vec![
-                        Part::module("nets", &mut nets),
-                        Part::optimizer("adam", &mut opt),
-                    ],
-                    d,
-                )?;
+                save_parts(bc_parts(&mut nets, &mut opt), d)?;
                 buffer.save(&d.join("episodes.bin"))?;
                 write_state(d, &state)
             })?;
@@ -464,7 +475,7 @@ fn train_seed(
     }
     pb.finish();
     metrics.flush()?;
-    finish_seed(cfg, dir, seed, nets, &kinds, state, viz)
+    finish_seed(cfg, &mut dom, dir, seed, nets, &kinds, state, viz)
 }
 
 /// Freezes the masks, measures π and every prior on held-out expert episodes, exports the
@@ -473,6 +484,7 @@ fn train_seed(
 #[allow(clippy::too_many_arguments)]
 fn finish_seed(
     cfg: &BcConfig,
+    dom: &mut Domain,
     dir: &Path,
     seed: u64,
     mut nets: BcNets,
@@ -481,13 +493,8 @@ fn finish_seed(
     viz: &Viz,
 ) -> Result<Ended<SeedSummary>> {
     let sched = &cfg.schedule;
-    let mut env = cfg.env.make().map_err(anyhow::Error::msg)?;
-    let obs_dim = env.observation_space().dim();
-    let bx = action_box(env.as_ref()).map_err(anyhow::Error::msg)?;
-    let a_dim = bx.dim();
+    let (obs_dim, a_dim) = (dom.obs_dim, dom.bx.dim());
     let m = &cfg.model;
-    let specs = [&m.inputs.high, &m.inputs.low, &m.inputs.prior];
-    let plain = cfg.device.device();
     for p in nets.priors.iter_mut() {
         p.freeze_mask();
     }
@@ -497,7 +504,7 @@ fn finish_seed(
     let mut held_out = Vec::new();
     for i in 0..sched.eval_episodes {
         held_out.push(run_episode(
-            env.as_mut(),
+            dom.env.as_mut(),
             seed ^ (i as u64) << 24,
             |_, e| {
                 let a = e.expert_action(&mut rng);
@@ -506,33 +513,37 @@ fn finish_seed(
         )?);
     }
     let refs: Vec<&_> = held_out.iter().collect();
-    let batch = EpisodeBatch::new(
-        &refs,
-        env.max_episode_steps(),
-        &specs,
-        obs_dim,
-        a_dim,
-        &plain,
+    let specs: Vec<&_> = dom.specs.iter().collect();
+    let max_len = dom.env.max_episode_steps();
+    let batch = EpisodeBatch::new(&refs, max_len, &specs, obs_dim, a_dim, &dom.plain);
+    let (_, terms) = bc_loss(
+        &nets_plain,
+        kinds,
+        &batch,
+        &cfg.bc,
+        &dom.bx,
+        &mut rng,
+        false,
     );
-    let (_, terms) = bc_loss(&nets_plain, kinds, &batch, &cfg.bc, &bx, &mut rng, false);
     // π's greedy return on the source task
-    let (policy_return, _) = mean_return(env.as_mut(), sched.eval_episodes, seed, |ep, _| {
-        let x = input_now(specs[0], ep, obs_dim, a_dim, &plain);
-        let s = input_now(specs[1], ep, obs_dim, a_dim, &plain);
-        let (a, lp) = nets_plain.pi.act(x, s, &bx, &mut rng, true);
+    let actor = Actor::Hier(nets_plain.pi.clone());
+    let (policy_return, _) = mean_return(dom.env.as_mut(), sched.eval_episodes, seed, |ep, _| {
+        let (a, lp) = act(
+            &actor, &dom.specs, ep, obs_dim, &dom.bx, &mut rng, true, &dom.plain,
+        );
         (a, None, lp)
     })?;
+    std::fs::create_dir_all(dir.join("priors"))?;
     let mut priors = BTreeMap::new();
     for (i, (name, prior)) in cfg.priors.iter().zip(&nets.priors).enumerate() {
         let path: PathBuf = dir.join("priors").join(name);
-        std::fs::create_dir_all(dir.join("priors"))?;
         let rho_m = models::density(&prior.mask);
         let manifest = Manifest {
             format: FORMAT,
             name: name.clone(),
-            env: env.id().to_string(),
+            env: dom.env.id().to_string(),
             obs_dim,
-            action_box: bx.clone(),
+            action_box: dom.bx.clone(),
             model: m.clone(),
             mask: prior.mask.clone(),
             rho_m,
@@ -551,23 +562,10 @@ fn finish_seed(
             },
         );
         if kinds[i] == PriorKind::Learned {
-            log_mask(
-                viz,
-                &format!("bc/mask/seed_{seed}"),
-                &prior.mask,
-                &m.inputs.prior,
-                a_dim,
-            )?;
-            let (w, h) = (m.inputs.prior.slot_width(a_dim), m.inputs.prior.slots);
-            let body = prior.mask[m.inputs.prior.current_width()..].to_vec();
-            crate::plot::gray_panels(
-                &dir.join(format!("mask_{name}.png")),
-                &format!("{name} mask after BC, seed {seed} (row = history slot, oldest on top; black = masked; ρ = {rho_m:.2})"),
-                &[(name.clone(), body, w, h)],
-            )?;
+            mask_figure(viz, dir, name, seed, &prior.mask, &m.inputs.prior, a_dim)?;
         }
     }
-    log_rollout(viz, cfg, &nets_plain, kinds, seed, dir)?;
+    log_rollout(viz, cfg, dom, &nets_plain, kinds, seed, dir)?;
     println!(
         "seed {seed}: source return {policy_return:.2}, held-out NLL {:.3}",
         terms.nll
@@ -582,15 +580,17 @@ fn finish_seed(
 }
 
 /// Figure 4.4: the mask as an image, one row per history slot (oldest on top), one column
-/// per slot entry; black = masked.
-fn log_mask(
+/// per slot entry, black = masked: in rerun (`bc/mask/seed_<s>`) and as `mask_<name>.png`.
+fn mask_figure(
     viz: &Viz,
-    path: &str,
+    dir: &Path,
+    name: &str,
+    seed: u64,
     mask: &[f32],
     spec: &crate::apes::inputs::InputSpec,
     a_dim: usize,
 ) -> Result<()> {
-    let w = spec.slot_width(a_dim);
+    let (w, h) = (spec.slot_width(a_dim), spec.slots);
     let body = &mask[spec.current_width()..];
     let rgb: Vec<u8> = body
         .iter()
@@ -600,27 +600,32 @@ fn log_mask(
         })
         .collect();
     viz.rec().log(
-        path,
-        &rerun::Image::from_rgb24(rgb, [w as u32, spec.slots as u32]),
+        format!("bc/mask/seed_{seed}"),
+        &rerun::Image::from_rgb24(rgb, [w as u32, h as u32]),
     )?;
-    Ok(())
+    crate::plot::gray_panels(
+        &dir.join(format!("mask_{name}.png")),
+        &format!(
+            "{name} mask after BC, seed {seed} (row = history slot, oldest on top; black = masked; ρ = {:.2})",
+            models::density(mask)
+        ),
+        &[(name.to_string(), body.to_vec(), w, h)],
+    )
 }
 
 /// Figure B.2: one greedy rollout of π with the per-step latent distributions of πH and of
 /// each latent-level prior, as bar charts on the `rollout_step` timeline.
+#[allow(clippy::too_many_arguments)]
 fn log_rollout(
     viz: &Viz,
     cfg: &BcConfig,
+    dom: &mut Domain,
     nets: &BcNets,
     kinds: &[PriorKind],
     seed: u64,
     dir: &Path,
 ) -> Result<()> {
-    let mut env = cfg.env.make().map_err(anyhow::Error::msg)?;
-    let obs_dim = env.observation_space().dim();
-    let bx = action_box(env.as_ref()).map_err(anyhow::Error::msg)?;
-    let a_dim = bx.dim();
-    let plain = cfg.device.device();
+    let (obs_dim, a_dim, plain) = (dom.obs_dim, dom.bx.dim(), dom.plain.clone());
     let m = &cfg.model;
     let mut rng = episode_rng(seed, u64::MAX - 2);
     let mut step = 0i64;
@@ -634,7 +639,8 @@ fn log_rollout(
         .collect();
     // per panel (πH, then each latent prior) the per-step distributions, step-major
     let mut hist: Vec<Vec<f32>> = vec![Vec::new(); 1 + latent_priors.len()];
-    run_episode(env.as_mut(), seed, |ep, _| {
+    let bx = dom.bx.clone();
+    run_episode(dom.env.as_mut(), seed, |ep, _| {
         let x = input_now(&m.inputs.high, ep, obs_dim, a_dim, &plain);
         let s = input_now(&m.inputs.low, ep, obs_dim, a_dim, &plain);
         let xp = input_now(&m.inputs.prior, ep, obs_dim, a_dim, &plain);

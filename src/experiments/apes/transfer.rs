@@ -28,7 +28,7 @@ use crate::device::Backend;
 use crate::progress::{bar, stop_requested};
 use crate::run::{
     latest_checkpoint, load_parts, read_state, save_checkpoint, save_parts, write_state,
-    Experiment, Metrics, Part, Started,
+    Experiment, Metrics, Started,
 };
 use crate::viz::Viz;
 
@@ -364,20 +364,9 @@ fn train_seed(
         ..Default::default()
     };
     std::fs::create_dir_all(dir)?;
-    macro_rules! parts {
-        () => {
-            vec![
-                Part::module("policy", &mut learner.policy),
-                Part::module("critic", &mut learner.critic),
-                Part::module("target", &mut learner.target),
-                Part::optimizer("adam_pi", &mut learner.opt_pi),
-                Part::optimizer("adam_q", &mut learner.opt_q),
-            ]
-        };
-    }
     if resume {
         if let Some(ck) = latest_checkpoint(dir)? {
-            load_parts(parts!(), &ck)?;
+            load_parts(learner.parts(), &ck)?;
             buffer = EpisodeBuffer::load(&ck.join("episodes.bin"), obs_dim, a_dim)?;
             state = read_state(&ck)?;
             println!(
@@ -473,7 +462,7 @@ fn train_seed(
         if state.episode % sched.checkpoint_every as u64 == 0 || stop || done {
             metrics.flush()?;
             save_checkpoint(dir, state.episode, 0, |d| {
-                save_parts(parts!(), d)?;
+                save_parts(learner.parts(), d)?;
                 buffer.save(&d.join("episodes.bin"))?;
                 write_state(d, &state)
             })?;
