@@ -69,6 +69,54 @@ fn call(a: &[String]) -> std::process::Output {
     run(BIN, &refs)
 }
 
+/// `apes transfer` on the sparse Nc = 2 task with [`TINY_RL`] and `extra` overrides.
+fn tiny_transfer(out: &std::path::Path, extra: &[String]) -> std::process::Output {
+    let sets: Vec<&str> = TINY_RL
+        .iter()
+        .copied()
+        .chain(extra.iter().map(String::as_str))
+        .collect();
+    call(&args(
+        "transfer",
+        "runs/apes/corridor_sparse2.toml",
+        out,
+        &sets,
+        &[],
+    ))
+}
+
+/// Runs `cmd CONFIG` with `sets` through to the end in `<tmp>/full`, and in `<tmp>/cut`
+/// stopped after 20 episodes (exit 130) and resumed; their metrics must agree row for row.
+/// Returns the two run folders.
+fn full_and_resumed(
+    tmp: &std::path::Path,
+    cmd: &str,
+    config: &str,
+    sets: &[&str],
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let full = tmp.join("full");
+    let o = call(&args(cmd, config, &full, sets, &[]));
+    assert!(o.status.success(), "{}", text(&o));
+    let cut = tmp.join("cut");
+    let o = call(&args(
+        cmd,
+        config,
+        &cut,
+        sets,
+        &["--stop-after".into(), "20".into()],
+    ));
+    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
+    let o = call(&[
+        cmd.to_string(),
+        "--resume".into(),
+        "--out".into(),
+        cut.display().to_string(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(metrics(&full), metrics(&cut));
+    (full, cut)
+}
+
 #[test]
 fn bc_exports_priors_and_transfer_loads_them_or_refuses() {
     let tmp = tempfile::tempdir().unwrap();
@@ -102,19 +150,9 @@ fn bc_exports_priors_and_transfer_loads_them_or_refuses() {
         ("sac_rec", None),
     ] {
         let out = tmp.path().join(format!("rl_{variant}"));
-        let mut sets: Vec<String> = TINY_RL.iter().map(|s| s.to_string()).collect();
-        sets.push(format!("variant={variant}"));
-        if let Some(p) = p {
-            sets.push(prior(p));
-        }
-        let refs: Vec<&str> = sets.iter().map(String::as_str).collect();
-        let o = call(&args(
-            "transfer",
-            "runs/apes/corridor_sparse2.toml",
-            &out,
-            &refs,
-            &[],
-        ));
+        let mut extra = vec![format!("variant={variant}")];
+        extra.extend(p.map(prior));
+        let o = tiny_transfer(&out, &extra);
         assert!(o.status.success(), "{variant}: {}", text(&o));
         let s = summary(&out);
         for key in [
@@ -159,26 +197,13 @@ fn bc_exports_priors_and_transfer_loads_them_or_refuses() {
     assert!(rep.join("table_4_3.csv").is_file() && rep.join("tables.md").is_file());
 
     // a prior that is not the variant's, and a variant that needs one without it
-    let mut sets: Vec<String> = TINY_RL.iter().map(|s| s.to_string()).collect();
-    sets.push("variant=h10".into());
-    sets.push(prior("h1"));
-    let refs: Vec<&str> = sets.iter().map(String::as_str).collect();
-    let o = call(&args(
-        "transfer",
-        "runs/apes/corridor_sparse2.toml",
+    let o = tiny_transfer(
         &tmp.path().join("bad1"),
-        &refs,
-        &[],
-    ));
+        &["variant=h10".into(), prior("h1")],
+    );
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     says(&text(&o), &["manifest.toml", "`h1`", "variant `h10`"]);
-    let o = call(&args(
-        "transfer",
-        "runs/apes/corridor_sparse2.toml",
-        &tmp.path().join("bad2"),
-        TINY_RL,
-        &[],
-    ));
+    let o = tiny_transfer(&tmp.path().join("bad2"), &[]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     says(&text(&o), &["prior", "--set prior=PATH"]);
     // a prior distilled for another observation layout
@@ -193,17 +218,10 @@ fn bc_exports_priors_and_transfer_loads_them_or_refuses() {
         .unwrap()
         .replace("obs_dim = 8", "obs_dim = 12");
     std::fs::write(bent.join("manifest.toml"), m).unwrap();
-    let mut sets: Vec<String> = TINY_RL.iter().map(|s| s.to_string()).collect();
-    sets.push("variant=h1".into());
-    sets.push(format!("prior={}", bent.display()));
-    let refs: Vec<&str> = sets.iter().map(String::as_str).collect();
-    let o = call(&args(
-        "transfer",
-        "runs/apes/corridor_sparse2.toml",
+    let o = tiny_transfer(
         &tmp.path().join("bad3"),
-        &refs,
-        &[],
-    ));
+        &["variant=h1".into(), format!("prior={}", bent.display())],
+    );
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     says(&text(&o), &["obs_dim", "12 entries", "has 8"]);
 }
@@ -234,32 +252,12 @@ fn transfer_resume_is_exact() {
         .copied()
         .chain(["variant=sac_hier_rec"])
         .collect();
-    let full = tmp.path().join("full");
-    let o = call(&args(
+    let (full, cut) = full_and_resumed(
+        tmp.path(),
         "transfer",
         "runs/apes/corridor_sparse2.toml",
-        &full,
         &sets,
-        &[],
-    ));
-    assert!(o.status.success(), "{}", text(&o));
-    let cut = tmp.path().join("cut");
-    let o = call(&args(
-        "transfer",
-        "runs/apes/corridor_sparse2.toml",
-        &cut,
-        &sets,
-        &["--stop-after".into(), "20".into()],
-    ));
-    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
-    let o = call(&[
-        "transfer".to_string(),
-        "--resume".into(),
-        "--out".into(),
-        cut.display().to_string(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    assert_eq!(metrics(&full), metrics(&cut));
+    );
     assert_eq!(summary(&full)["returns"], summary(&cut)["returns"]);
 }
 
@@ -298,32 +296,7 @@ fn bc_learns_the_expert_and_longer_histories_distil_better() {
 #[test]
 fn bc_resume_is_exact() {
     let tmp = tempfile::tempdir().unwrap();
-    let full = tmp.path().join("full");
-    let o = call(&args(
-        "bc",
-        "runs/apes/corridor_bc.toml",
-        &full,
-        TINY_BC,
-        &[],
-    ));
-    assert!(o.status.success(), "{}", text(&o));
-    let cut = tmp.path().join("cut");
-    let o = call(&args(
-        "bc",
-        "runs/apes/corridor_bc.toml",
-        &cut,
-        TINY_BC,
-        &["--stop-after".into(), "20".into()],
-    ));
-    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
-    let o = call(&[
-        "bc".to_string(),
-        "--resume".into(),
-        "--out".into(),
-        cut.display().to_string(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    assert_eq!(metrics(&full), metrics(&cut));
+    let (full, cut) = full_and_resumed(tmp.path(), "bc", "runs/apes/corridor_bc.toml", TINY_BC);
     // the exported priors measure the same (their files carry random parameter ids)
     let (a, b) = (summary(&full), summary(&cut));
     assert_eq!(
