@@ -96,6 +96,40 @@ impl EnsembleMlp {
         self.forward(x.reshape([1, b, d]).repeat_dim(0, self.members()))
     }
 
+    /// Every member on `[x_n, a_{n·k+j}]` for `j < k`: each row of `x` beside `k` rows of
+    /// `a`, as `forward_shared` on `x`'s rows repeated `k` times and concatenated with `a`,
+    /// but with `x`'s part of the first layer computed once per row of `x` and broadcast over
+    /// its `k` partners (a critic valuing `k` actions per state: `k`× fewer first-layer
+    /// products on the state, no repeated copy of it).
+    ///
+    /// # Shapes
+    /// - `x`: `[n, d_x]`, `a`: `[n·k, d_in − d_x]` -> `[members, n·k, d_out]`
+    pub fn forward_shared_repeated(&self, x: Tensor<2>, a: Tensor<2>, k: usize) -> Tensor<3> {
+        let l = self.members();
+        let ([n, dx], [na, da]) = (x.dims(), a.dims());
+        let first = &self.layers[0];
+        let [_, d_in, h] = first.weight.dims();
+        assert!(
+            na == n * k && dx + da == d_in,
+            "forward_shared_repeated: x {:?}, a {:?}, k {k}, first layer {:?}",
+            x.dims(),
+            a.dims(),
+            first.weight.dims()
+        );
+        let w = first.weight.val();
+        let wx = w.clone().slice([0..l, 0..dx, 0..h]);
+        let wa = w.slice([0..l, dx..d_in, 0..h]);
+        let px = x.reshape([1, n, dx]).repeat_dim(0, l).matmul(wx) + first.bias.val(); // [l, n, h]
+        let pa = a.reshape([1, na, da]).repeat_dim(0, l).matmul(wa); // [l, n·k, h]
+        let pre = (pa.reshape([l, n, k, h]) + px.reshape([l, n, 1, h])).reshape([l, na, h]);
+        match &self.layers[1..] {
+            [] => pre,
+            rest => chain(rest, &self.activation, self.activation.forward(pre), |layer, h| {
+                layer.forward(h)
+            }),
+        }
+    }
+
     /// Ensemble size.
     pub fn members(&self) -> usize {
         self.layers[0].weight.dims()[0]
@@ -184,5 +218,43 @@ mod tests {
         let b = ens.forward(x.reshape([1, 2, 2]).repeat_dim(0, 3));
         assert_eq!(a.dims(), [3, 2, 1]);
         assert!((a - b).abs().max().into_scalar::<f32>() < 1e-7);
+    }
+
+    /// The split first layer gives `forward_shared` on the repeated, concatenated rows, and
+    /// the same gradients w.r.t. the weights and the actions.
+    #[test]
+    fn repeated_rows_equal_the_concatenated_input() {
+        let d = test_device().autodiff();
+        d.seed(3);
+        let (n, k, dx, da) = (5, 3, 4, 2);
+        let ens = MlpConfig::new(dx + da, 1)
+            .with_hidden(vec![8, 6])
+            .ensemble(2)
+            .init(&d);
+        let normal = burn::tensor::Distribution::Normal(0.0, 1.0);
+        let x = Tensor::<2>::random([n, dx], normal, &d);
+        let a0 = Tensor::<2>::random([n * k, da], normal, &d).inner();
+        let run = |split: bool| {
+            let a = Tensor::<2>::from_inner(a0.clone()).require_grad();
+            let y = if split {
+                ens.forward_shared_repeated(x.clone(), a.clone(), k)
+            } else {
+                let xr = x.clone().reshape([n, 1, dx]).expand([n, k, dx]).reshape([n * k, dx]);
+                ens.forward_shared(Tensor::cat(vec![xr, a.clone()], 1))
+            };
+            let vals = |t: Tensor<3>| t.inner().into_data().try_to_vec::<f32>().unwrap();
+            let out = vals(y.clone());
+            let g = y.square().sum().backward();
+            let gw = vals(ens.layers()[0].weight.grad(&g).unwrap().reshape([1, 2 * (dx + da), 8]));
+            let ga = a.grad(&g).unwrap().into_data().try_to_vec::<f32>().unwrap();
+            (out, gw, ga)
+        };
+        let (split, plain) = (run(true), run(false));
+        for (u, v) in [(&split.0, &plain.0), (&split.1, &plain.1), (&split.2, &plain.2)] {
+            assert_eq!(u.len(), v.len());
+            for (p, q) in u.iter().zip(v.iter()) {
+                assert!((p - q).abs() < 1e-5 * (1.0 + q.abs()), "{p} vs {q}");
+            }
+        }
     }
 }

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use super::episodes::EpisodeBatch;
 use super::inputs::InputSpec;
 use super::model::{
-    flat_net, high_net, low_net, masked_mean, repeat_rows, HierPolicy, LatentView, ModelConfig,
+    flat_net, high_net, low_net, masked_mean, HierPolicy, LatentView, ModelConfig,
     Prior, PriorKind,
 };
 use super::retrace::{retrace_targets, RetraceInputs};
@@ -167,8 +167,27 @@ fn adam(eps: f32) -> ModuleOptimizer {
 
 /// The double-Q minimum `[rows, 1]` of an ensemble's two members.
 fn q_min(net: &EnsembleMlp, x: Tensor<2>) -> Tensor<2> {
-    let q = net.forward_shared(x); // [2, rows, 1]
-    let rows = q.dims()[1];
+    min_of_members(net.forward_shared(x))
+}
+
+/// States per critic pass in [`q_min_per_latent`]: its `[2, 10·128, 512]` activations
+/// stay a few MiB, which on the 2-core AVX-512 Xeon made the APES update ~10% faster than one
+/// pass over the batch's 39 680 rows (measured 1.42 -> 1.55 updates/s).
+const LATENT_CRITIC_CHUNK: usize = 128;
+
+/// The double-Q minimum `[N·K, 1]` of every state's `K` actions: state `n` with `a[n·K + z]`.
+fn q_min_per_latent(net: &EnsembleMlp, x: Tensor<2>, a: Tensor<2>, k: usize) -> Tensor<2> {
+    let ([n, dx], da) = (x.dims(), a.dims()[1]);
+    let parts = (0..n).step_by(LATENT_CRITIC_CHUNK).map(|s| {
+        let e = (s + LATENT_CRITIC_CHUNK).min(n);
+        let (xs, as_) = (x.clone().slice([s..e, 0..dx]), a.clone().slice([s * k..e * k, 0..da]));
+        min_of_members(net.forward_shared_repeated(xs, as_, k))
+    });
+    Tensor::cat(parts.collect(), 0)
+}
+
+fn min_of_members(q: Tensor<3>) -> Tensor<2> {
+    let rows = q.dims()[1]; // [2, rows, 1]
     q.min_dim(0).reshape([rows, 1])
 }
 
@@ -374,12 +393,8 @@ impl TransferLearner {
         let k = view.k();
         let samples = view.sample(normal(rng, n1 * k, a_dim, &device), bx);
         let p = view.high.probs(); // [N1, K]
-        let x_rep = repeat_rows(x_all.clone().inner(), k);
-        let q_z = q_min(
-            target,
-            Tensor::cat(vec![x_rep, samples.a.clone().inner()], 1),
-        )
-        .reshape([n1, k]);
+        let q_z = q_min_per_latent(target, x_all.clone().inner(), samples.a.clone().inner(), k)
+            .reshape([n1, k]);
         let v_all = (p.clone().inner() * q_z.clone()).sum_dim(1);
 
         // log π(a_t | x_t) from the same πL pass, at the step rows
@@ -397,11 +412,7 @@ impl TransferLearner {
         // the policy loss per state, then over the real steps
         let trains_low = self.policy.low.is_some();
         let q_for_pi = if trains_low {
-            q_min(
-                target,
-                Tensor::cat(vec![repeat_rows(x_all.clone(), k), samples.a.clone()], 1),
-            )
-            .reshape([n1, k])
+            q_min_per_latent(target, x_all.clone(), samples.a.clone(), k).reshape([n1, k])
         } else {
             q_z
         };

@@ -9,7 +9,9 @@
 #[path = "common/bench.rs"]
 mod bench;
 
-use bench::{matmul_gflops, mlp_step_rate, mlp_train_flop, rate, update_flop};
+use bench::{
+    apes_update_flop, matmul_gflops, mlp_step_rate, mlp_train_flop, rate, update_flop, ApesSizes,
+};
 use clap::Parser;
 use embodied::bbac::{self, Algo, ReplayBuffer};
 use embodied::Backend;
@@ -101,7 +103,8 @@ fn main() {
         );
     }
     if want("apes_transfer_update") {
-        let (u, n) = apes_transfer_rate(&device, args.secs);
+        let (u, n, sizes) = apes_transfer_rate(&device, args.secs);
+        let gflop = apes_update_flop(&sizes) / 1e9;
         emit(
             "apes_transfer_update",
             u,
@@ -109,7 +112,7 @@ fn main() {
             &args,
             serde_json::json!({"iterations": n, "batch_episodes": 128, "episode_steps": 30,
                 "hidden": [512, 512], "latents": 10, "high_history": 24, "prior_history": 20,
-                "variant": "h1", "config": APES_CONFIG}),
+                "variant": "h1", "config": APES_CONFIG, "gflop_per_update": gflop, "gflops": u * gflop}),
         );
     }
     if want("mlp_step") {
@@ -145,7 +148,7 @@ const APES_CONFIG: &str = "runs/apes/corridor_sparse2.toml";
 /// the closed-form KLs, πL once for all latents, Polyak) at the sizes of [`APES_CONFIG`],
 /// on 128 random-action CorridorMaze episodes of 30 steps, with an H1 prior and πL of
 /// random weights (the cost does not depend on them).
-fn apes_transfer_rate(device: &burn::tensor::Device, secs: f64) -> (f64, u64) {
+fn apes_transfer_rate(device: &burn::tensor::Device, secs: f64) -> (f64, u64, ApesSizes) {
     use embodied::apes::episodes::{EpisodeBatch, EpisodeBuffer};
     use embodied::apes::inputs::FixedMask;
     use embodied::apes::model::{low_net, Prior, PriorKind};
@@ -187,12 +190,23 @@ fn apes_transfer_rate(device: &burn::tensor::Device, secs: f64) -> (f64, u64) {
         device,
     );
     let max_len = buffer.max_len();
-    rate(secs, || {
+    let (u, n) = rate(secs, || {
         let sample = buffer.sample(128, &mut rng);
         let b = EpisodeBatch::new(&sample, max_len, &refs, obs_dim, 1, device);
         let s = learner.update(&b, &mut rng);
         assert!(s.critic_loss.is_finite());
-    })
+    });
+    let sizes = ApesSizes {
+        high_in: specs[0].width(1),
+        low_in: specs[1].width(1),
+        prior_in: specs[2].width(1),
+        act: 1,
+        latents: m.latents,
+        hidden: m.hidden.clone(),
+        episodes: 128,
+        steps: max_len,
+    };
+    (u, n, sizes)
 }
 
 /// The FLOP counts of `common/bench.rs` (tested here only: `bench_backends` includes the
@@ -216,5 +230,25 @@ mod tests {
         assert_eq!(update_flop(false, 1, 1, &[2], 1, 1), 108.0);
         // RP-BBAC with L = 1 does the same products as SAC* plus one behavioural actor step
         assert_eq!(update_flop(true, 1, 1, &[2], 1, 1), 108.0 + 56.0);
+    }
+
+    /// APES at toy sizes, counted by hand: inputs πH 2, πL 1, πH0 1, act 1, 2 latents, one
+    /// hidden layer of 2, 1 episode of 1 step (2 states, 1 step). πL 3-2-2 on 4 rows:
+    /// 2·4·(6+4) = 80; critics 3-2-1 on 4 rows: 2·(2·4·8) = 128, on 1 row: 2·16 = 32; critic
+    /// step 3·16 − 12 = 36, twice: 72; πH0 1-2-2 on 2 rows: 2·2·6 = 24; πH 2-2-2 on 2 rows:
+    /// pass 2·2·8 = 32, training step 96 − 16 = 80. Total 80+128+32+72+24+32+80 = 448.
+    #[test]
+    fn apes_update_flop_matches_a_hand_count() {
+        let z = ApesSizes {
+            high_in: 2,
+            low_in: 1,
+            prior_in: 1,
+            act: 1,
+            latents: 2,
+            hidden: vec![2],
+            episodes: 1,
+            steps: 1,
+        };
+        assert_eq!(apes_update_flop(&z), 448.0);
     }
 }

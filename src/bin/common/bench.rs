@@ -103,6 +103,45 @@ pub fn update_flop(
     }
 }
 
+/// The sizes of one APES transfer update (the H1 variant: frozen πL and πH0, trained πH).
+pub struct ApesSizes {
+    /// Input widths of πH (= the critic's state part), πL (without the one-hot) and πH0.
+    pub high_in: usize,
+    pub low_in: usize,
+    pub prior_in: usize,
+    pub act: usize,
+    pub latents: usize,
+    pub hidden: Vec<usize>,
+    pub episodes: usize,
+    pub steps: usize,
+}
+
+/// The matrix-product FLOPs of one APES transfer update computed the direct way, as the JAX
+/// reference does: πL on (s, one-hot z) for every latent at the `episodes·(steps + 1)`
+/// states; both target critics on every latent's action there and on the taken actions; the
+/// critic step on the steps; πH0 and πH forward at every state, and πH's training step.
+/// The Rust update computes the same values with fewer (πL once per distinct state row, the
+/// state's part of the critic's first layer once per state), so `updates/s × this` is the
+/// rate of the reference's work.
+pub fn apes_update_flop(z: &ApesSizes) -> f64 {
+    let widths = |d_in: usize, d_out: usize| -> Vec<usize> {
+        std::iter::once(d_in)
+            .chain(z.hidden.iter().copied())
+            .chain([d_out])
+            .collect()
+    };
+    let (states, steps) = (z.episodes * (z.steps + 1), z.episodes * z.steps);
+    let critic = widths(z.high_in + z.act, 1);
+    let high = widths(z.high_in, z.latents);
+    mlp_pass_flop(&widths(z.low_in + z.latents, 2 * z.act), states * z.latents)
+        + 2.0 * mlp_pass_flop(&critic, states * z.latents)
+        + 2.0 * mlp_pass_flop(&critic, steps)
+        + 2.0 * mlp_train_flop(&critic, steps)
+        + mlp_pass_flop(&widths(z.prior_in, z.latents), states)
+        + mlp_pass_flop(&high, states)
+        + mlp_train_flop(&high, states)
+}
+
 /// The machine's matmul ceiling on `device` (no autodiff): `threads` threads each multiplying
 /// two `[n, n]` matrices for `secs`; total GFLOP/s over all threads.
 pub fn matmul_gflops(device: &Device, n: usize, threads: usize, secs: f64) -> f64 {
