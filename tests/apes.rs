@@ -352,3 +352,70 @@ fn bad_apes_configs_name_the_file_and_key() {
         );
     }
 }
+
+/// The CubeStack configs parse, and πL and the prior πH0 read proprioception only (gripper
+/// position and grasp state, observation entries 0..4) and past actions, never a cube
+/// coordinate or the task id (thesis lines 9083–9087), while πH and the critic read both.
+#[test]
+fn cubestack_priors_read_proprioception_only() {
+    use embodied::experiments::apes::{bc::BcConfig, transfer::TransferConfig};
+    use envs::cubestack::{OBS_CUBES, OBS_PROPRIO, OBS_TASK};
+    let path = |p: &str| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p);
+    let bc: BcConfig = embodied::config::load(&path("runs/apes/cubestack_bc.toml"), &[])
+        .unwrap()
+        .config;
+    let rl: TransferConfig =
+        embodied::config::load(&path("runs/apes/cubestack_transfer4.toml"), &[])
+            .unwrap()
+            .config;
+    let reads = |spec: &embodied::apes::inputs::InputSpec, r: std::ops::Range<usize>| {
+        spec.current
+            .iter()
+            .chain(&spec.slot_obs)
+            .any(|[a, b]| *a < r.end && r.start < *b)
+    };
+    for m in [&bc.model, &rl.model] {
+        for (name, spec) in [("low", &m.inputs.low), ("prior", &m.inputs.prior)] {
+            assert!(reads(spec, OBS_PROPRIO), "{name} reads proprioception");
+            assert!(
+                !reads(spec, OBS_CUBES.start..OBS_TASK.end),
+                "{name} reads {spec:?}"
+            );
+        }
+        assert!(reads(&m.inputs.high, OBS_CUBES) && reads(&m.inputs.high, OBS_TASK));
+    }
+}
+
+/// The APES pipeline runs on CubeStack unchanged: BC on the source pairs exports priors
+/// whose fixed masks have table 4.3's CubeStack densities (S 0.03, H1 0.05, H10 0.50, H20
+/// 1.00 over 20 slots of proprioception and action), and transfer to four cubes loads one.
+#[test]
+fn cubestack_bc_exports_priors_that_transfer_loads() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bc = tmp.path().join("bc");
+    let mut sets: Vec<&str> = TINY_BC.to_vec();
+    sets.push("schedule.replay_episodes=48");
+    let o = call(&args("bc", "runs/apes/cubestack_bc.toml", &bc, &sets, &[]));
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&bc);
+    for (prior, rho) in [("s", 0.025), ("h1", 0.05), ("h10", 0.5), ("h20", 1.0)] {
+        let got = s["priors"][prior]["rho_m"].as_f64().unwrap();
+        assert!((got - rho).abs() < 1e-9, "{prior}: rho {got}");
+    }
+    let rl = tmp.path().join("rl");
+    let prior = format!("prior=\"{}\"", bc.join("priors/h1").display());
+    let mut sets: Vec<&str> = TINY_RL.to_vec();
+    sets.extend(["variant=\"h1\"", prior.as_str(), "schedule.env_steps=1300"]);
+    let o = call(&args(
+        "transfer",
+        "runs/apes/cubestack_transfer4.toml",
+        &rl,
+        &sets,
+        &[],
+    ));
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&rl);
+    assert_eq!(s["env"], "CubeStack");
+    assert_eq!(s["max_return"], 4.0);
+    assert!(s["return_mean"].as_f64().unwrap().is_finite());
+}

@@ -5,6 +5,8 @@
 //! - [`Env`], [`Step`], [`EnvError`]: the interface every environment implements.
 //! - [`checker`]: [`check_env`], an SB3-style conformance check run over every env in tests.
 //! - [`corridor_maze`]: CorridorMaze (thesis B.3.1), the controlled domain of APES.
+//! - [`cubestack`]: CubeStack (thesis B.3.1), APES' robotic domain: a mocap gripper stacking
+//!   four cubes of distinct masses, with a scripted expert.
 //! - [`sim`]: [`Sim`], MuJoCo model loading and stepping with typed errors and warnings.
 //! - [`mountain_car`]: `MountainCarContinuous-v0`, gym's exact dynamics, pure Rust.
 //! - [`policy_eval`]: policy-evaluation benchmarks with ground-truth values (thesis A.2).
@@ -28,6 +30,7 @@ pub mod assets;
 pub mod cartpole;
 pub mod checker;
 pub mod corridor_maze;
+pub mod cubestack;
 pub mod motion;
 pub mod mountain_car;
 pub mod policy_eval;
@@ -38,6 +41,7 @@ pub mod tasks;
 pub use cartpole::{Cartpole, CartpoleConfig, CartpoleReward};
 pub use checker::check_env;
 pub use corridor_maze::{CorridorMaze, CorridorMazeConfig, CorridorReward};
+pub use cubestack::{CubeStack, CubeStackConfig};
 pub use motion::{Motion, MotionError};
 pub use mountain_car::MountainCarContinuous;
 pub use sim::{Sim, SimError};

@@ -124,9 +124,12 @@ impl EnsembleMlp {
         let pre = (pa.reshape([l, n, k, h]) + px.reshape([l, n, 1, h])).reshape([l, na, h]);
         match &self.layers[1..] {
             [] => pre,
-            rest => chain(rest, &self.activation, self.activation.forward(pre), |layer, h| {
-                layer.forward(h)
-            }),
+            rest => chain(
+                rest,
+                &self.activation,
+                self.activation.forward(pre),
+                |layer, h| layer.forward(h),
+            ),
         }
     }
 
@@ -239,18 +242,32 @@ mod tests {
             let y = if split {
                 ens.forward_shared_repeated(x.clone(), a.clone(), k)
             } else {
-                let xr = x.clone().reshape([n, 1, dx]).expand([n, k, dx]).reshape([n * k, dx]);
+                let xr = x
+                    .clone()
+                    .reshape([n, 1, dx])
+                    .expand([n, k, dx])
+                    .reshape([n * k, dx]);
                 ens.forward_shared(Tensor::cat(vec![xr, a.clone()], 1))
             };
             let vals = |t: Tensor<3>| t.inner().into_data().try_to_vec::<f32>().unwrap();
             let out = vals(y.clone());
             let g = y.square().sum().backward();
-            let gw = vals(ens.layers()[0].weight.grad(&g).unwrap().reshape([1, 2 * (dx + da), 8]));
+            let gw = vals(
+                ens.layers()[0]
+                    .weight
+                    .grad(&g)
+                    .unwrap()
+                    .reshape([1, 2 * (dx + da), 8]),
+            );
             let ga = a.grad(&g).unwrap().into_data().try_to_vec::<f32>().unwrap();
             (out, gw, ga)
         };
         let (split, plain) = (run(true), run(false));
-        for (u, v) in [(&split.0, &plain.0), (&split.1, &plain.1), (&split.2, &plain.2)] {
+        for (u, v) in [
+            (&split.0, &plain.0),
+            (&split.1, &plain.1),
+            (&split.2, &plain.2),
+        ] {
             assert_eq!(u.len(), v.len());
             for (p, q) in u.iter().zip(v.iter()) {
                 assert!((p - q).abs() < 1e-5 * (1.0 + q.abs()), "{p} vs {q}");

@@ -18,7 +18,7 @@ pub mod model;
 pub mod retrace;
 pub mod transfer;
 
-use envs::{CorridorMaze, CorridorMazeConfig, Env, Space};
+use envs::{CorridorMaze, CorridorMazeConfig, CubeStack, CubeStackConfig, Env, Space};
 use models::ActionBox;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
@@ -41,12 +41,23 @@ impl ExpertEnv for CorridorMaze {
     }
 }
 
+impl ExpertEnv for CubeStack {
+    fn expert_action(&self, rng: &mut StdRng) -> Vec<f32> {
+        CubeStack::expert_action(self, rng)
+    }
+    fn max_return(&self) -> f64 {
+        CubeStack::max_return(self)
+    }
+}
+
 /// The APES domains (`[env.<name>]` of the configs).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum EnvConfig {
     /// CorridorMaze (B.3.1).
     CorridorMaze(CorridorMazeConfig),
+    /// CubeStack (B.3.1).
+    Cubestack(CubeStackConfig),
 }
 
 impl EnvConfig {
@@ -54,12 +65,16 @@ impl EnvConfig {
     pub fn make(&self) -> Result<Box<dyn ExpertEnv>, String> {
         match self {
             Self::CorridorMaze(c) => Ok(Box::new(CorridorMaze::new(c.clone())?)),
+            Self::Cubestack(c) => Ok(Box::new(
+                CubeStack::new(c.clone()).map_err(|e| e.to_string())?,
+            )),
         }
     }
     /// What is wrong with it, if anything.
     pub fn problem(&self) -> Option<String> {
         match self {
             Self::CorridorMaze(c) => c.problem(),
+            Self::Cubestack(c) => c.problem(),
         }
     }
 }

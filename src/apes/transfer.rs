@@ -27,8 +27,7 @@ use serde::{Deserialize, Serialize};
 use super::episodes::EpisodeBatch;
 use super::inputs::InputSpec;
 use super::model::{
-    flat_net, high_net, low_net, masked_mean, HierPolicy, LatentView, ModelConfig,
-    Prior, PriorKind,
+    flat_net, high_net, low_net, masked_mean, HierPolicy, LatentView, ModelConfig, Prior, PriorKind,
 };
 use super::retrace::{retrace_targets, RetraceInputs};
 use crate::bbac::normal;
@@ -180,7 +179,10 @@ fn q_min_per_latent(net: &EnsembleMlp, x: Tensor<2>, a: Tensor<2>, k: usize) -> 
     let ([n, dx], da) = (x.dims(), a.dims()[1]);
     let parts = (0..n).step_by(LATENT_CRITIC_CHUNK).map(|s| {
         let e = (s + LATENT_CRITIC_CHUNK).min(n);
-        let (xs, as_) = (x.clone().slice([s..e, 0..dx]), a.clone().slice([s * k..e * k, 0..da]));
+        let (xs, as_) = (
+            x.clone().slice([s..e, 0..dx]),
+            a.clone().slice([s * k..e * k, 0..da]),
+        );
         min_of_members(net.forward_shared_repeated(xs, as_, k))
     });
     Tensor::cat(parts.collect(), 0)

@@ -234,12 +234,23 @@ pub fn mean_return(
     env: &mut dyn ExpertEnv,
     episodes: usize,
     seed: u64,
-    mut choose: impl FnMut(&Episode, &dyn ExpertEnv) -> Choice,
+    choose: impl FnMut(&Episode, &dyn ExpertEnv) -> Choice,
 ) -> Result<(f64, f64)> {
-    let returns: Vec<f64> = (0..episodes)
+    Ok(crate::plot::mean_std(&returns(
+        env, episodes, seed, choose,
+    )?))
+}
+
+/// The returns of `episodes` episodes, seeded as [`mean_return`] seeds them.
+pub fn returns(
+    env: &mut dyn ExpertEnv,
+    episodes: usize,
+    seed: u64,
+    mut choose: impl FnMut(&Episode, &dyn ExpertEnv) -> Choice,
+) -> Result<Vec<f64>> {
+    (0..episodes)
         .map(|i| run_episode(env, seed ^ (i as u64) << 16, &mut choose).map(|e| e.total_reward()))
-        .collect::<Result<_>>()?;
-    Ok(crate::plot::mean_std(&returns))
+        .collect()
 }
 
 /// `apes expert CONFIG`: the expert's mean return over `episodes` episodes on the config's
@@ -256,6 +267,10 @@ pub struct ExpertReport {
     pub max_return: f64,
     /// Episodes.
     pub episodes: usize,
+    /// The fraction of episodes that earned the maximum return (CubeStack: every cube stacked).
+    pub expert_success_rate: f64,
+    /// `return_mean` again, under the name the CubeStack tables read.
+    pub expert_return_mean: f64,
 }
 
 /// Runs the expert of `path`'s env and prints an [`ExpertReport`] as one JSON line.
@@ -284,17 +299,22 @@ pub fn expert(path: &std::path::Path, episodes: usize) -> Result<i32> {
         .map_err(|e: toml::de::Error| field(e.to_string()))?;
     let mut env = env_cfg.make().map_err(field)?;
     let mut rng = StdRng::seed_from_u64(0);
-    let (m, s) = mean_return(env.as_mut(), episodes, 0, |_, env| {
+    let rets = returns(env.as_mut(), episodes, 0, |_, env| {
         let a = env.expert_action(&mut rng);
         (a, None, 0.0)
     })
     .context("expert rollout")?;
+    let (m, s) = crate::plot::mean_std(&rets);
+    let max_return = env.max_return();
+    let wins = rets.iter().filter(|&&r| r >= max_return - 1e-9).count();
     let report = ExpertReport {
         config: path.display().to_string(),
         return_mean: m,
         return_std: s,
-        max_return: env.max_return(),
+        max_return,
         episodes,
+        expert_success_rate: wins as f64 / episodes.max(1) as f64,
+        expert_return_mean: m,
     };
     println!("{}", serde_json::to_string(&report)?);
     Ok(0)
