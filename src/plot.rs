@@ -450,3 +450,87 @@ mod tests {
         assert!(gray_panels(&g, "t", &[("m".into(), vec![0.0], 2, 2)]).is_err());
     }
 }
+
+/// One path of [`paths_panels`].
+pub struct PathTrack<'a> {
+    /// Legend label (drawn at the end marker).
+    pub name: &'a str,
+    /// Colour.
+    pub rgba: [u8; 4],
+    /// Dashed (objects) or dotted (the end effector).
+    pub dashed: bool,
+    /// Positions, one per step.
+    pub points: &'a [[f32; 3]],
+}
+
+/// Figure 4.6 as one PNG: a rollout's paths seen from above (x →, y ↑) and from the side
+/// (x →, z ↑), objects dashed and the end effector dotted, with a labelled marker where each
+/// ended.
+pub fn paths_panels(path: &Path, title: &str, tracks: &[PathTrack]) -> Result<()> {
+    if tracks.iter().all(|t| t.points.is_empty()) {
+        bail!("paths {}: nothing to draw", path.display());
+    }
+    let text = font_ready();
+    let root = BitMapBackend::new(path, (1200, 600)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = if text {
+        root.titled(title, ("sans-serif", 20))?
+    } else {
+        root
+    };
+    let (left, right) = root.split_horizontally(600);
+    for (area, axis, names) in [
+        (left, 1, ("x (m)", "y (m)")),
+        (right, 2, ("x (m)", "z (m)")),
+    ] {
+        let range = |i: usize| {
+            let vals = tracks
+                .iter()
+                .flat_map(|t| t.points.iter().map(move |p| p[i] as f64));
+            let (lo, hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            });
+            let pad = ((hi - lo) * 0.08).max(0.02);
+            (lo - pad)..(hi + pad)
+        };
+        let mut builder = ChartBuilder::on(&area);
+        builder
+            .margin(16)
+            .x_label_area_size(if text { 36 } else { 8 })
+            .y_label_area_size(if text { 56 } else { 8 });
+        let mut chart = builder.build_cartesian_2d(range(0), range(axis))?;
+        let mut mesh = chart.configure_mesh();
+        if text {
+            mesh.x_desc(names.0).y_desc(names.1);
+        } else {
+            mesh.disable_x_mesh().disable_y_mesh();
+        }
+        mesh.draw()?;
+        for t in tracks {
+            let c = RGBColor(t.rgba[0], t.rgba[1], t.rgba[2]);
+            let pts: Vec<(f64, f64)> = t
+                .points
+                .iter()
+                .map(|p| (p[0] as f64, p[axis] as f64))
+                .collect();
+            if t.dashed {
+                chart.draw_series(DashedLineSeries::new(pts.clone(), 8, 5, c.stroke_width(2)))?;
+            } else {
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, c.filled())))?;
+            }
+            if let Some(&end) = pts.last() {
+                chart.draw_series([Circle::new(end, 6, c.filled())])?;
+                if text {
+                    chart.draw_series([Text::new(
+                        t.name.to_string(),
+                        end,
+                        ("sans-serif", 13).into_font(),
+                    )])?;
+                }
+            }
+        }
+    }
+    root.present()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}

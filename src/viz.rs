@@ -264,27 +264,29 @@ pub fn write_blueprint_file(app_id: &'static str, bp: &Blueprint, path: &Path) -
 }
 
 /// Draws every capsule, sphere, box and cylinder geom of `sim` (current positions) under
-/// `path`, in one archetype per shape kind. Planes are skipped (the ground is drawn once).
-pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: [u8; 4]) -> Result<()> {
+/// `path`, in one archetype per shape kind, in `rgba` or, with `None`, in each geom's own
+/// colour from the model (transparency included). Planes are skipped (the ground is drawn
+/// once).
+pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: Option<[u8; 4]>) -> Result<()> {
     use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
     let m = sim.model().ffi();
     let d = sim.data();
     let (xpos, xmat) = (d.geom_xpos(), d.geom_xmat());
-    let (mut cf, mut ct, mut cr) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut sc, mut sr) = (Vec::new(), Vec::new());
-    let (mut bc, mut bh, mut bq) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut cf, mut ct, mut cr, mut cc) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut sc, mut sr, mut scc) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut bc, mut bh, mut bq, mut bcc) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for g in 0..m.ngeom as usize {
-        // SAFETY: per-geom arrays have ngeom entries (size: 3·ngeom).
-        let (ty, size) = unsafe {
+        // SAFETY: per-geom arrays have ngeom entries (size: 3·ngeom, rgba: 4·ngeom).
+        let (ty, size, own) = unsafe {
+            let at = |i: usize| *m.geom_size.add(3 * g + i);
+            let c = |i: usize| (*m.geom_rgba.add(4 * g + i)).clamp(0.0, 1.0);
             (
                 *m.geom_type.add(g) as u32,
-                [
-                    *m.geom_size.add(3 * g),
-                    *m.geom_size.add(3 * g + 1),
-                    *m.geom_size.add(3 * g + 2),
-                ],
+                [at(0), at(1), at(2)],
+                [0, 1, 2, 3].map(|i| (c(i) * 255.0).round() as u8),
             )
         };
+        let col = color(rgba.unwrap_or(own));
         let p = xpos[g];
         let r = xmat[g];
         let z = [r[2], r[5], r[8]];
@@ -294,6 +296,7 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: [u8; 4]) -> Resul
             2 => {
                 sc.push(f(p));
                 sr.push(size[0] as f32);
+                scc.push(col);
             }
             // mjGEOM_CAPSULE, mjGEOM_CYLINDER (drawn as capsules)
             3 | 5 => {
@@ -301,6 +304,7 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: [u8; 4]) -> Resul
                 cf.push(f([p[0] - z[0] * h, p[1] - z[1] * h, p[2] - z[2] * h]));
                 ct.push(f([p[0] + z[0] * h, p[1] + z[1] * h, p[2] + z[2] * h]));
                 cr.push(size[0] as f32);
+                cc.push(col);
             }
             // mjGEOM_BOX
             6 => {
@@ -308,22 +312,29 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: [u8; 4]) -> Resul
                 let q = UnitQuaternion::from_rotation_matrix(&rot);
                 bc.push(f(p));
                 bh.push(f(size));
-                bq.push([q.i as f32, q.j as f32, q.k as f32, q.w as f32]);
+                bq.push(rerun::Quaternion::from_xyzw([
+                    q.i as f32, q.j as f32, q.k as f32, q.w as f32,
+                ]));
+                bcc.push(col);
             }
             _ => {}
         }
     }
+    let rec = viz.rec();
     if !cf.is_empty() {
-        viz.capsules(&format!("{path}/capsules"), &cf, &ct, &cr, rgba)?;
+        let c = rerun::Capsules3D::from_endpoints_and_radii(cf, ct, cr).with_colors(cc);
+        rec.log(format!("{path}/capsules"), &c)?;
     }
     if !sc.is_empty() {
-        let pts = rerun::Points3D::new(sc)
-            .with_radii(sr)
-            .with_colors([color(rgba)]);
-        viz.rec().log(format!("{path}/spheres"), &pts)?;
+        let pts = rerun::Points3D::new(sc).with_radii(sr).with_colors(scc);
+        rec.log(format!("{path}/spheres"), &pts)?;
     }
     if !bc.is_empty() {
-        viz.boxes(&format!("{path}/boxes"), &bc, &bh, &bq, rgba)?;
+        let b = rerun::Boxes3D::from_centers_and_half_sizes(bc, bh)
+            .with_quaternions(bq)
+            .with_colors(bcc)
+            .with_fill_mode(rerun::FillMode::Solid);
+        rec.log(format!("{path}/boxes"), &b)?;
     }
     Ok(())
 }

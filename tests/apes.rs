@@ -419,3 +419,59 @@ fn cubestack_bc_exports_priors_that_transfer_loads() {
     assert_eq!(s["max_return"], 4.0);
     assert!(s["return_mean"].as_f64().unwrap().is_finite());
 }
+
+/// Figure 4.6's scene: a CubeStack rollout draws the gripper (dotted) and the four cubes
+/// (dashed, labelled by their place in the mass order) with one point per step, where they
+/// really were; CorridorMaze has no scene and draws nothing.
+#[test]
+fn cubestack_rollout_scene_tracks_the_gripper_and_cubes() {
+    use embodied::apes::EnvConfig;
+    use embodied::experiments::apes::{run_episode, SceneLog};
+    use rand::SeedableRng;
+    let tmp = tempfile::tempdir().unwrap();
+    let viz = embodied::viz::Viz::create(
+        "embodied_apes",
+        "scene",
+        &tmp.path().join("r.rrd"),
+        &embodied::viz::Live::Off,
+    )
+    .unwrap();
+    let cfg: EnvConfig =
+        toml::from_str("[cubestack]\ntask_cubes = 2\nmax_episode_steps = 12").unwrap();
+    let mut env = cfg.make().unwrap();
+    let mut scene = SceneLog::new("rollout/scene/seed_0".into());
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    let mut grips = Vec::new();
+    let ep = run_episode(env.as_mut(), 3, |ep, env| {
+        scene.step(&viz, env).unwrap();
+        let t = ep.obs.len() / 32 - 1;
+        grips.push([ep.obs[32 * t], ep.obs[32 * t + 1], ep.obs[32 * t + 2]]);
+        (env.expert_action(&mut rng), None, 0.0)
+    })
+    .unwrap();
+    let tracks = scene.tracks();
+    let names: Vec<&str> = tracks.iter().map(|(t, _)| t.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "gripper",
+            "1. cube 0, 0.40 kg",
+            "2. cube 1, 0.30 kg",
+            "3. cube 2, 0.20 kg",
+            "4. cube 3, 0.10 kg"
+        ]
+    );
+    assert!(!tracks[0].0.dashed && tracks[1..].iter().all(|(t, _)| t.dashed));
+    assert_eq!(tracks[0].1.len(), ep.reward.len());
+    for (p, q) in tracks[0].1.iter().zip(&grips) {
+        assert!((0..3).all(|i| (p[i] - q[i]).abs() < 1e-5), "{p:?} vs {q:?}");
+    }
+    let png = tmp.path().join("paths.png");
+    scene.finish(&viz, &png, "paths").unwrap();
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    let corridor: EnvConfig = toml::from_str(
+        "[corridor_maze]\nsequence = [1]\nreward = \"sparse\"\ndepth = 6\nwidth = 0.9\nmax_episode_steps = 12",
+    )
+    .unwrap();
+    assert!(corridor.make().unwrap().scene().is_none());
+}

@@ -291,6 +291,16 @@ impl CubeStack {
         q[self.ids.finger_qpos[0]] + q[self.ids.finger_qpos[1]]
     }
 
+    /// Cube `c`'s mass (kg).
+    pub fn cube_mass(&self, c: usize) -> f64 {
+        self.sim.model().body_mass()[self.ids.cube_body[c]]
+    }
+
+    /// Cube `c`'s colour (RGBA in 0..1, from the model).
+    pub fn cube_rgba(&self, c: usize) -> [f32; 4] {
+        self.sim.model().geom_rgba()[self.ids.cube_geom[c]]
+    }
+
     /// Moves cube `c` to `pos` at rest, upright (for tests and scripted scenes).
     pub fn place_cube(&mut self, c: usize, pos: [f64; 3]) {
         let (a, d) = (self.ids.cube_qpos[c], self.ids.cube_dof[c]);

@@ -30,6 +30,23 @@ pub trait ExpertEnv: Env + Send {
     fn expert_action(&self, rng: &mut StdRng) -> Vec<f32>;
     /// The most a policy can earn in one episode.
     fn max_return(&self) -> f64;
+    /// The MuJoCo scene to draw at each step of a rollout, and the points whose paths the
+    /// rollout figure draws (figure 4.6); `None` for envs without a 3D scene.
+    fn scene(&self) -> Option<(&envs::Sim, Vec<Track>)> {
+        None
+    }
+}
+
+/// A point of a scene whose path a rollout figure draws.
+pub struct Track {
+    /// Entity name and label (e.g. `1. cube 0, 0.40 kg`).
+    pub name: String,
+    /// Where it is now.
+    pub pos: [f64; 3],
+    /// Its colour.
+    pub rgba: [u8; 4],
+    /// Dashed (objects) or dotted (the end effector).
+    pub dashed: bool,
 }
 
 impl ExpertEnv for CorridorMaze {
@@ -47,6 +64,26 @@ impl ExpertEnv for CubeStack {
     }
     fn max_return(&self) -> f64 {
         CubeStack::max_return(self)
+    }
+    fn scene(&self) -> Option<(&envs::Sim, Vec<Track>)> {
+        let gripper = Track {
+            name: "gripper".into(),
+            pos: self.grip(),
+            rgba: [40, 40, 40, 255],
+            dashed: false,
+        };
+        // figure 4.6 labels the cubes by their place in the mass order
+        let cubes = self
+            .by_mass()
+            .into_iter()
+            .enumerate()
+            .map(|(rank, c)| Track {
+                name: format!("{}. cube {c}, {:.2} kg", rank + 1, self.cube_mass(c)),
+                pos: self.cube(c),
+                rgba: self.cube_rgba(c).map(|v| (v * 255.0).round() as u8),
+                dashed: true,
+            });
+        Some((self.sim(), std::iter::once(gripper).chain(cubes).collect()))
     }
 }
 

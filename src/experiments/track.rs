@@ -490,7 +490,7 @@ pub fn track_clip(
         }
         if let Some(v) = draw {
             v.set_step("global_step", step as i64);
-            log_geoms(v, &ep.sim, "world/humanoid", [200, 150, 100, 255])?;
+            log_geoms(v, &ep.sim, "world/humanoid", Some([200, 150, 100, 255]))?;
             let refs: Vec<[f32; 3]> = m_hat
                 .iter()
                 .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])

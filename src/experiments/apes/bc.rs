@@ -640,11 +640,16 @@ fn log_rollout(
     // per panel (πH, then each latent prior) the per-step distributions, step-major
     let mut hist: Vec<Vec<f32>> = vec![Vec::new(); 1 + latent_priors.len()];
     let bx = dom.bx.clone();
-    run_episode(dom.env.as_mut(), seed, |ep, _| {
+    let mut scene = super::SceneLog::new(format!("rollout/scene/seed_{seed}"));
+    let mut drawn = Ok(());
+    run_episode(dom.env.as_mut(), seed, |ep, env| {
         let x = input_now(&m.inputs.high, ep, obs_dim, a_dim, &plain);
         let s = input_now(&m.inputs.low, ep, obs_dim, a_dim, &plain);
         let xp = input_now(&m.inputs.prior, ep, obs_dim, a_dim, &plain);
         viz.set_step("rollout_step", step);
+        if drawn.is_ok() {
+            drawn = scene.step(viz, env);
+        }
         let p = crate::tensors::to_vec(nets.pi.view(x.clone(), s.clone()).high.probs());
         let _ = viz.rec().log(
             format!("rollout/pi_h/seed_{seed}"),
@@ -666,6 +671,14 @@ fn log_rollout(
         let (a, lp) = nets.pi.act(x, s, &bx, &mut rng, true);
         (a, None, lp)
     })?;
+    drawn?;
+    viz.set_step("rollout_step", step);
+    scene.step(viz, dom.env.as_ref())?;
+    scene.finish(
+        viz,
+        &dir.join("rollout_paths.png"),
+        &format!("greedy rollout, seed {seed}: gripper (dotted) and cubes (dashed), top and side"),
+    )?;
     // figure B.2: one panel per distribution, a column per step, a row per latent (dark = likely)
     let k = m.latents;
     let names = std::iter::once("πH(z | x_k)".to_string())

@@ -15,7 +15,7 @@ use burn::prelude::*;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use rerun::blueprint::{
-    BarChartView, Blueprint, Horizontal, Spatial2DView, TimeSeriesView, Vertical,
+    BarChartView, Blueprint, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView, Vertical,
 };
 use serde::Serialize;
 
@@ -24,6 +24,7 @@ use crate::apes::inputs::InputSpec;
 use crate::apes::transfer::Actor;
 use crate::apes::{EnvConfig, ExpertEnv};
 use crate::tensors::{matrix, to_vec};
+use crate::viz::Viz;
 
 /// The rerun application of both stages.
 pub const APP_ID: &str = "embodied_apes";
@@ -42,6 +43,9 @@ pub fn blueprint() -> Blueprint {
             BarChartView::new("πH0(z | IGF(x)) along a rollout")
                 .with_origin("rollout/pi_h0")
                 .into(),
+            Spatial3DView::new("rollout scene and paths (figure 4.6)")
+                .with_origin("rollout/scene")
+                .into(),
         ])
         .into(),
         Horizontal::new([
@@ -55,6 +59,96 @@ pub fn blueprint() -> Blueprint {
         ])
         .into(),
     ]))
+}
+
+/// Figure 4.6 for envs with a 3D scene ([`ExpertEnv::scene`]): the scene at every step of a
+/// rollout (timeline `rollout_step`), then each track's whole path, dotted for the end
+/// effector and dashed for objects, with a labelled marker where it ended.
+pub struct SceneLog {
+    path: String,
+    tracks: Vec<(crate::apes::Track, Vec<[f32; 3]>)>,
+}
+
+impl SceneLog {
+    /// A log under `path` (e.g. `rollout/scene/seed_0`).
+    pub fn new(path: String) -> Self {
+        Self {
+            path,
+            tracks: Vec::new(),
+        }
+    }
+
+    /// Draws `env`'s scene now and extends the paths.
+    pub fn step(&mut self, viz: &Viz, env: &dyn ExpertEnv) -> Result<()> {
+        let Some((sim, tracks)) = env.scene() else {
+            return Ok(());
+        };
+        crate::viz::log_geoms(viz, sim, &format!("{}/geoms", self.path), None)?;
+        for t in tracks {
+            let p = t.pos.map(|v| v as f32);
+            match self.tracks.iter_mut().find(|(u, _)| u.name == t.name) {
+                Some((_, pts)) => pts.push(p),
+                None => self.tracks.push((t, vec![p])),
+            }
+        }
+        Ok(())
+    }
+
+    /// The tracks so far and their paths.
+    pub fn tracks(&self) -> &[(crate::apes::Track, Vec<[f32; 3]>)] {
+        &self.tracks
+    }
+
+    /// Logs the paths (static: they stand beside every step of the rollout) and, when there
+    /// are any, draws them as the PNG `png` too.
+    pub fn finish(self, viz: &Viz, png: &std::path::Path, title: &str) -> Result<()> {
+        if self.tracks.is_empty() {
+            return Ok(());
+        }
+        let panels: Vec<crate::plot::PathTrack> = self
+            .tracks
+            .iter()
+            .map(|(t, pts)| crate::plot::PathTrack {
+                name: &t.name,
+                rgba: t.rgba,
+                dashed: t.dashed,
+                points: pts,
+            })
+            .collect();
+        crate::plot::paths_panels(png, title, &panels)?;
+        let rec = viz.rec();
+        for (i, (t, pts)) in self.tracks.iter().enumerate() {
+            let base = format!("{}/paths/track_{i}", self.path);
+            let c = rerun::Color::from_unmultiplied_rgba(t.rgba[0], t.rgba[1], t.rgba[2], 255);
+            if t.dashed {
+                let dashes: Vec<Vec<[f32; 3]>> =
+                    pts.windows(2).step_by(2).map(<[_]>::to_vec).collect();
+                rec.log_static(
+                    format!("{base}/path"),
+                    &rerun::LineStrips3D::new(dashes)
+                        .with_colors([c])
+                        .with_radii([0.002]),
+                )?;
+            } else {
+                rec.log_static(
+                    format!("{base}/path"),
+                    &rerun::Points3D::new(pts.iter().copied())
+                        .with_colors([c])
+                        .with_radii([0.003]),
+                )?;
+            }
+            if let Some(&end) = pts.last() {
+                rec.log_static(
+                    format!("{base}/end"),
+                    &rerun::Points3D::new([end])
+                        .with_colors([c])
+                        .with_radii([0.01])
+                        .with_labels([t.name.as_str()]),
+                )?;
+            }
+        }
+        Ok(())
+    }
 }
 
 /// How one seed's training ended.
