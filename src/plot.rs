@@ -413,44 +413,6 @@ pub fn gray_panels(
     Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn table(steps: &[u64], v: &[f64]) -> MetricsTable {
-        MetricsTable {
-            columns: vec!["r".into()],
-            steps: steps.to_vec(),
-            wall_time: vec![0.0; steps.len()],
-            values: vec![v.to_vec()],
-        }
-    }
-
-    #[test]
-    fn aggregate_takes_mean_and_population_std_on_common_steps() {
-        let a = table(&[1, 2, 3], &[1.0, 2.0, 3.0]);
-        let b = table(&[1, 2], &[3.0, 4.0]);
-        let c = aggregate(&[a, b], "r", "x").unwrap();
-        assert_eq!(c.x, vec![1.0, 2.0]);
-        assert_eq!(c.mean, vec![2.0, 3.0]);
-        assert_eq!(c.std, vec![1.0, 1.0]);
-    }
-
-    #[test]
-    fn draws_a_png() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("c.png");
-        let c = aggregate(&[table(&[1, 2, 3], &[1.0, 0.5, 0.2])], "r", "x").unwrap();
-        draw(&p, "t", "step", "r", &[c], true).unwrap();
-        let bytes = std::fs::read(&p).unwrap();
-        assert_eq!(&bytes[1..4], b"PNG");
-        let g = dir.path().join("g.png");
-        gray_panels(&g, "t", &[("m".into(), vec![0.0, 1.0, 1.0, 0.0], 2, 2)]).unwrap();
-        assert_eq!(&std::fs::read(&g).unwrap()[1..4], b"PNG");
-        assert!(gray_panels(&g, "t", &[("m".into(), vec![0.0], 2, 2)]).is_err());
-    }
-}
-
 /// One path of [`paths_panels`].
 pub struct PathTrack<'a> {
     /// Legend label (drawn at the end marker).
@@ -533,4 +495,42 @@ pub fn paths_panels(path: &Path, title: &str, tracks: &[PathTrack]) -> Result<()
     root.present()
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(steps: &[u64], v: &[f64]) -> MetricsTable {
+        MetricsTable {
+            columns: vec!["r".into()],
+            steps: steps.to_vec(),
+            wall_time: vec![0.0; steps.len()],
+            values: vec![v.to_vec()],
+        }
+    }
+
+    #[test]
+    fn aggregate_takes_mean_and_population_std_on_common_steps() {
+        let a = table(&[1, 2, 3], &[1.0, 2.0, 3.0]);
+        let b = table(&[1, 2], &[3.0, 4.0]);
+        let c = aggregate(&[a, b], "r", "x").unwrap();
+        assert_eq!(c.x, vec![1.0, 2.0]);
+        assert_eq!(c.mean, vec![2.0, 3.0]);
+        assert_eq!(c.std, vec![1.0, 1.0]);
+    }
+
+    #[test]
+    fn draws_a_png() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.png");
+        let c = aggregate(&[table(&[1, 2, 3], &[1.0, 0.5, 0.2])], "r", "x").unwrap();
+        draw(&p, "t", "step", "r", &[c], true).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        let g = dir.path().join("g.png");
+        gray_panels(&g, "t", &[("m".into(), vec![0.0, 1.0, 1.0, 0.0], 2, 2)]).unwrap();
+        assert_eq!(&std::fs::read(&g).unwrap()[1..4], b"PNG");
+        assert!(gray_panels(&g, "t", &[("m".into(), vec![0.0], 2, 2)]).is_err());
+    }
 }
