@@ -137,40 +137,41 @@ impl Viz {
         Ok(())
     }
 
-    /// Boxes with centres, half sizes and orientations (quaternions `[x, y, z, w]`).
+    /// Boxes with centres, half sizes and orientations (quaternions `[x, y, z, w]`), in one
+    /// colour for all or one per box.
     pub fn boxes(
         &self,
         path: &str,
         centers: &[Point],
         half_sizes: &[Point],
         quats_xyzw: &[[f32; 4]],
-        rgba: Rgba,
+        rgba: &[Rgba],
     ) -> Result<()> {
         let b = rerun::Boxes3D::from_centers_and_half_sizes(
             centers.iter().copied(),
             half_sizes.iter().copied(),
         )
         .with_quaternions(quats_xyzw.iter().map(|q| rerun::Quaternion::from_xyzw(*q)))
-        .with_colors([color(rgba)])
+        .with_colors(rgba.iter().map(|c| color(*c)))
         .with_fill_mode(rerun::FillMode::Solid);
         Ok(self.rec.log(path, &b)?)
     }
 
-    /// Capsules from segment endpoints and radii.
+    /// Capsules from segment endpoints and radii, in one colour for all or one per capsule.
     pub fn capsules(
         &self,
         path: &str,
         from: &[Point],
         to: &[Point],
         radii: &[f32],
-        rgba: Rgba,
+        rgba: &[Rgba],
     ) -> Result<()> {
         let c = rerun::Capsules3D::from_endpoints_and_radii(
             from.iter().copied(),
             to.iter().copied(),
             radii.iter().copied(),
         )
-        .with_colors([color(rgba)]);
+        .with_colors(rgba.iter().map(|c| color(*c)));
         Ok(self.rec.log(path, &c)?)
     }
 
@@ -286,7 +287,7 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: Option<[u8; 4]>) 
                 [0, 1, 2, 3].map(|i| (c(i) * 255.0).round() as u8),
             )
         };
-        let col = color(rgba.unwrap_or(own));
+        let col = rgba.unwrap_or(own);
         let p = xpos[g];
         let r = xmat[g];
         let z = [r[2], r[5], r[8]];
@@ -312,29 +313,23 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: Option<[u8; 4]>) 
                 let q = UnitQuaternion::from_rotation_matrix(&rot);
                 bc.push(f(p));
                 bh.push(f(size));
-                bq.push(rerun::Quaternion::from_xyzw([
-                    q.i as f32, q.j as f32, q.k as f32, q.w as f32,
-                ]));
+                bq.push([q.i as f32, q.j as f32, q.k as f32, q.w as f32]);
                 bcc.push(col);
             }
             _ => {}
         }
     }
-    let rec = viz.rec();
     if !cf.is_empty() {
-        let c = rerun::Capsules3D::from_endpoints_and_radii(cf, ct, cr).with_colors(cc);
-        rec.log(format!("{path}/capsules"), &c)?;
+        viz.capsules(&format!("{path}/capsules"), &cf, &ct, &cr, &cc)?;
     }
     if !sc.is_empty() {
-        let pts = rerun::Points3D::new(sc).with_radii(sr).with_colors(scc);
-        rec.log(format!("{path}/spheres"), &pts)?;
+        let pts = rerun::Points3D::new(sc)
+            .with_radii(sr)
+            .with_colors(scc.into_iter().map(color));
+        viz.rec().log(format!("{path}/spheres"), &pts)?;
     }
     if !bc.is_empty() {
-        let b = rerun::Boxes3D::from_centers_and_half_sizes(bc, bh)
-            .with_quaternions(bq)
-            .with_colors(bcc)
-            .with_fill_mode(rerun::FillMode::Solid);
-        rec.log(format!("{path}/boxes"), &b)?;
+        viz.boxes(&format!("{path}/boxes"), &bc, &bh, &bq, &bcc)?;
     }
     Ok(())
 }

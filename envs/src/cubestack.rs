@@ -323,6 +323,11 @@ impl CubeStack {
         self.touches(0, c) && self.touches(1, c)
     }
 
+    /// Neither finger touches cube `c`.
+    fn released(&self, c: usize) -> bool {
+        !self.touches(0, c) && !self.touches(1, c)
+    }
+
     /// The observation of the current state.
     pub fn observation(&self) -> Vec<f32> {
         let g = self.grip();
@@ -362,8 +367,7 @@ impl CubeStack {
             && (p[1] - pad[1]).abs() < 0.03
             && (p[2] - self.stack_height(self.stacked)).abs() < 0.02
             && speed < 0.05
-            && !self.touches(0, c)
-            && !self.touches(1, c)
+            && self.released(c)
     }
 
     /// The expert's phase (1..=6 of the module doc) in the current state, its end-effector
@@ -378,7 +382,7 @@ impl CubeStack {
         // phases begin (its reward may come a step or two later, when it comes to rest)
         let dropped = |c: usize| {
             let p = self.cube(c);
-            xy(p, pad) < 0.03 && p[2] - pad[2] < 0.14 && !self.touches(0, c) && !self.touches(1, c)
+            xy(p, pad) < 0.03 && p[2] - pad[2] < 0.14 && self.released(c)
         };
         let mut k = self.stacked;
         while self.order.get(k).is_some_and(|&c| dropped(c)) {
@@ -436,8 +440,8 @@ impl CubeStack {
         self.cfg.task_cubes as f64
     }
 
-    /// Sets the finger targets for `action` and returns the end effector's target.
-    fn apply(&mut self, action: &[f32]) -> [f64; 3] {
+    /// The end effector's target and the finger actuators' controls for `action`.
+    fn targets(&self, action: &[f32]) -> ([f64; 3], Vec<f64>) {
         let g = self.grip();
         let target: [f64; 3] = std::array::from_fn(|i| {
             (g[i] + STEP_SCALE * action[i] as f64).clamp(WORK_LO[i], WORK_HI[i])
@@ -449,8 +453,7 @@ impl CubeStack {
             .iter()
             .map(|&a| (q[a] - action[3] as f64).clamp(0.0, FINGER_MAX))
             .collect();
-        self.sim.data_mut().ctrl_mut().copy_from_slice(&ctrl);
-        target
+        (target, ctrl)
     }
 }
 
@@ -481,8 +484,7 @@ impl Env for CubeStack {
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
         self.clock.check(&self.spec.action, action)?;
-        let target = self.apply(action);
-        let ctrl = self.sim.data().ctrl().to_vec();
+        let (target, ctrl) = self.targets(action);
         // the mocap eases to the target over the step (a cosine profile) and the gripper
         // arrives nearly at rest: a jump would jerk it at hundreds of m/s² and shake a held
         // cube loose, and a cube let go at speed flies past the tube

@@ -315,14 +315,14 @@ fn cartpole_rollout(cfg: &DemoConfig, viz: &Viz) -> Result<CartpoleRollout> {
                 &[[x, 0.0, 1.0]],
                 &[[0.2, 0.15, 0.1]],
                 &[[0.0, 0.0, 0.0, 1.0]],
-                [180, 130, 80, 255],
+                &[[180, 130, 80, 255]],
             )?;
             viz.capsules(
                 "world/cartpole/pole",
                 &[[x, 0.0, 1.0]],
                 &[[x + sin, 0.0, 1.0 + cos]],
                 &[0.045],
-                [200, 150, 90, 255],
+                &[[200, 150, 90, 255]],
             )?;
             viz.scalar("charts/cartpole_reward", s.reward)?;
             viz.scalar("charts/cartpole_cos_theta", cos as f64)?;

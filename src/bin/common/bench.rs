@@ -67,6 +67,14 @@ pub fn mlp_train_flop(widths: &[usize], batch: usize) -> f64 {
     3.0 * mlp_pass_flop(widths, batch) - mlp_pass_flop(&widths[..2], batch)
 }
 
+/// The layer widths of an MLP: `d_in`, the hidden widths, `d_out`.
+fn widths(d_in: usize, hidden: &[usize], d_out: usize) -> Vec<usize> {
+    std::iter::once(d_in)
+        .chain(hidden.iter().copied())
+        .chain([d_out])
+        .collect()
+}
+
 /// The matrix-product FLOPs of one learner update at batch `batch` (elementwise work left
 /// out): what an implementation of the algorithm must compute, whatever its framework, so
 /// `updates/s × flop` is the rate it sustains against the machine's matmul peak.
@@ -79,13 +87,7 @@ pub fn update_flop(
     batch: usize,
     ensemble: usize,
 ) -> f64 {
-    let widths = |d_in: usize, d_out: usize| -> Vec<usize> {
-        std::iter::once(d_in)
-            .chain(hidden.iter().copied())
-            .chain([d_out])
-            .collect()
-    };
-    let (a, c) = (widths(obs, 2 * act), widths(obs + act, 1));
+    let (a, c) = (widths(obs, hidden, 2 * act), widths(obs + act, hidden, 1));
     let (pa, pc) = (mlp_pass_flop(&a, batch), mlp_pass_flop(&c, batch));
     let n = ensemble as f64;
     // a critic trained on replay actions
@@ -124,12 +126,7 @@ pub struct ApesSizes {
 /// state's part of the critic's first layer once per state), so `updates/s × this` is the
 /// rate of the reference's work.
 pub fn apes_update_flop(z: &ApesSizes) -> f64 {
-    let widths = |d_in: usize, d_out: usize| -> Vec<usize> {
-        std::iter::once(d_in)
-            .chain(z.hidden.iter().copied())
-            .chain([d_out])
-            .collect()
-    };
+    let widths = |d_in: usize, d_out: usize| widths(d_in, &z.hidden, d_out);
     let (states, steps) = (z.episodes * (z.steps + 1), z.episodes * z.steps);
     let critic = widths(z.high_in + z.act, 1);
     let high = widths(z.high_in, z.latents);
