@@ -7,13 +7,17 @@
   means what it means there; only the arm's kinematics (and its reach limits) are gone.
 
   Units: metres, kilograms, seconds. World z = 0 is the floor; the table top is at z = 0.4.
+  - Lip: a 4 cm rim along the table's edges (not on Fetch's table), so a cube that random
+    exploration shoves or flings stays on the table and every task stays solvable.
   - Pad: light blue, 6 cm square, at the table's centre (x = y = 0). Visual only.
   - Tube: four transparent walls around the pad, inner half-width 4.5 cm (2 cm of clearance on
     each side of a 5 cm cube, room for a cube dropped 1.8 cm off centre), 16 cm tall (a third
     cube still ends inside it), so a stack cannot topple; its top (z = 0.56) is
     below a held cube's bottom when the gripper is 20 cm above a cube's spawn height.
-  - Cubes: 5 cm, spawned 14 cm from the pad's centre at the four compass points (open fingers
-    around a cube there clear the tube by 2.5 cm). Masses
+  - Cubes: 5 cm, spawned 14 cm from the pad's centre on the diagonals, at (±0.1, ±0.1): open
+    fingers around a cube there clear the tube by 2.5 cm, and a move between a cube and the
+    pad is 10 cm along both x and y, which two saturated 5 cm steps cover (Fetch clips the
+    action per axis). Masses
     0.4, 0.3, 0.2, 0.1 kg (cube 0 heaviest: the stacking order is by mass, heaviest first);
     colours red, green, blue, yellow.
   - Gripper: spawned with its grip site 30 cm above the pad. Fingers on slide joints (0 =
@@ -47,24 +51,29 @@
           contype="0" conaffinity="0"/>
     <site name="pad" pos="0 0 0.4" size="0.005" rgba="0.55 0.8 1 1"/>
 
+    <geom name="lip_px" type="box" pos="0.395 0 0.42" size="0.005 0.4 0.02" rgba="0.5 0.37 0.25 1"/>
+    <geom name="lip_nx" type="box" pos="-0.395 0 0.42" size="0.005 0.4 0.02" rgba="0.5 0.37 0.25 1"/>
+    <geom name="lip_py" type="box" pos="0 0.395 0.42" size="0.39 0.005 0.02" rgba="0.5 0.37 0.25 1"/>
+    <geom name="lip_ny" type="box" pos="0 -0.395 0.42" size="0.39 0.005 0.02" rgba="0.5 0.37 0.25 1"/>
+
     <geom name="tube_px" class="wall" pos="0.05 0 0.48" size="0.005 0.055 0.08"/>
     <geom name="tube_nx" class="wall" pos="-0.05 0 0.48" size="0.005 0.055 0.08"/>
     <geom name="tube_py" class="wall" pos="0 0.05 0.48" size="0.045 0.005 0.08"/>
     <geom name="tube_ny" class="wall" pos="0 -0.05 0.48" size="0.045 0.005 0.08"/>
 
-    <body name="cube0" pos="0.14 0 0.425">
+    <body name="cube0" pos="0.1 0.1 0.425">
       <freejoint name="cube0"/>
       <geom name="cube0" class="cube" mass="0.4" rgba="0.85 0.2 0.2 1"/>
     </body>
-    <body name="cube1" pos="0 0.14 0.425">
+    <body name="cube1" pos="-0.1 0.1 0.425">
       <freejoint name="cube1"/>
       <geom name="cube1" class="cube" mass="0.3" rgba="0.2 0.7 0.3 1"/>
     </body>
-    <body name="cube2" pos="-0.14 0 0.425">
+    <body name="cube2" pos="-0.1 -0.1 0.425">
       <freejoint name="cube2"/>
       <geom name="cube2" class="cube" mass="0.2" rgba="0.2 0.4 0.9 1"/>
     </body>
-    <body name="cube3" pos="0 -0.14 0.425">
+    <body name="cube3" pos="0.1 -0.1 0.425">
       <freejoint name="cube3"/>
       <geom name="cube3" class="cube" mass="0.1" rgba="0.95 0.85 0.2 1"/>
     </body>

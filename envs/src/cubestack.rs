@@ -4,8 +4,9 @@
 //!
 //! **Action** `[dx, dy, dz, g] ∈ [−1, 1]⁴`. The end effector's target is its current position
 //! plus `5 cm · (dx, dy, dz)` (Fetch's scale), clamped to the workspace above the table; the
-//! mocap eases there (a cosine profile) during the step's 60 physics sub-steps of 2 ms and
-//! the weld pulls the gripper along, so it arrives nearly at rest. `g` is the gripper
+//! mocap eases there (a cosine profile) during the first 45 of the step's 60 physics
+//! sub-steps of 2 ms and holds for the rest; the weld pulls the gripper along, so it arrives
+//! at rest within a millimetre of the target. `g` is the gripper
 //! command, **positive closes**, as the thesis' expert uses it (+0.05 closes, −0.1 opens,
 //! the reverse of stock Fetch): each finger's position target is its current opening minus
 //! `g` metres (Fetch's relative control, sign flipped), within `[0, 0.05]`. Both rules read
@@ -21,9 +22,10 @@
 //! tasks a random pair ([`CubeStackConfig::task_cubes`] = 2), transfer all four. The reward
 //! is 1 when the next cube of the order comes to rest on top of the stack inside the tube:
 //! within 3 cm of the pad along x and y (anywhere inside the tube, which leaves an upright
-//! cube 2 cm of play and a leaning one a little more), at the height of the stack so far
-//! ±2 cm (a tilted cube rests a little high; one on the wrong level is 5 cm off), slower
-//! than 5 cm/s and touching neither finger. Then the following cube is next; anything else
+//! cube 2 cm of play and a leaning one a little more), half a cube above the top of the
+//! stack so far (the pad, or the last stacked cube where it came to rest) ±2 cm (a tilted
+//! cube rests a little high; one on the wrong level is 5 cm off), slower than 5 cm/s and
+//! touching neither finger. Then the following cube is next; anything else
 //! pays 0, so a wrong cube in the tube spoils the stack for good. The episode terminates once
 //! the whole order is stacked.
 //!
@@ -31,12 +33,13 @@
 //! simulator state at every step so DAgger can hand control to it anywhere: (1) above the
 //! next cube at 20 cm, open; (2) down to 5 mm above its centre; (3) close (+0.05) until both
 //! fingers touch it; (4) lift to 20 cm above its spawn height; (5) carry it over the pad;
-//! (6) open (−0.1) until it has dropped within 14 cm of the pad, when the next cube's phases
-//! begin. The displacement is a P controller with gain 21 (thesis) on the position error,
+//! (6) open (−0.1) until it has dropped within 14 cm of the pad (or come to rest on a stack
+//! that leaning cubes have raised), when the next cube's phases begin. The displacement is a P controller with gain 21 (thesis) on the position error,
 //! no D term: the action sets the next target relative to where the gripper is, so the loop
 //! is first order and there is no momentum to damp (error × |1 − 21·0.05| = 0.05 per
-//! step). Gaussian noise σ = 0.2 goes on the xyz dimensions only. In this geometry it needs
-//! ~19 steps per cube, a little more than the thesis' 35 / 65-step episodes allow.
+//! step). Gaussian noise σ = 0.2 goes on the xyz dimensions only. It needs ~16 steps per
+//! cube: inside the thesis' 35 steps it stacks 94% of pairs, inside its 65 steps 78% of
+//! fours (99% in 80; 200 seeded episodes each).
 use std::path::PathBuf;
 
 use mujoco_rs::prelude::*;
@@ -72,9 +75,10 @@ const CUBE: f64 = 0.05;
 const FINGER_MAX: f64 = 0.05;
 /// Table top height (m).
 const TABLE_Z: f64 = 0.4;
-/// Workspace of the end-effector target: x, y within the table, z from 1 cm above it.
-const WORK_LO: [f64; 3] = [-0.35, -0.35, TABLE_Z + 0.01];
-const WORK_HI: [f64; 3] = [0.35, 0.35, TABLE_Z + 0.45];
+/// Workspace of the end-effector target: z from 1 cm above the table; x, y 15 cm inside its
+/// ±0.4 m edges, so that open fingers (5.5 cm out) cannot shove a cube off it.
+const WORK_LO: [f64; 3] = [-0.25, -0.25, TABLE_Z + 0.01];
+const WORK_HI: [f64; 3] = [0.25, 0.25, TABLE_Z + 0.45];
 
 /// CubeStack settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -349,9 +353,22 @@ impl CubeStack {
         o
     }
 
-    /// The height a cube's centre has on top of `n` stacked cubes.
-    fn stack_height(&self, n: usize) -> f64 {
-        self.pad()[2] + CUBE * (n as f64 + 0.5)
+    /// The height the next cube's centre has when it rests on top of the stack: half a cube
+    /// above the pad or above the top of the last cube stacked, wherever that came to rest
+    /// (a cube that lands leaning on the tube lifts the stack above it by a centimetre or two).
+    fn stack_height(&self) -> f64 {
+        let top = match self.stacked.checked_sub(1) {
+            Some(k) => self.cube(self.order[k])[2] + 0.5 * CUBE,
+            None => self.pad()[2],
+        };
+        top + 0.5 * CUBE
+    }
+
+    /// Whether cube `c` is at rest: slower than 5 cm/s.
+    fn at_rest(&self, c: usize) -> bool {
+        let d = self.ids.cube_dof[c];
+        let v = &self.sim.data().qvel()[d..d + 3];
+        (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() < 0.05
     }
 
     /// Whether the next cube has just come to rest on top of the stack (the reward event).
@@ -360,13 +377,10 @@ impl CubeStack {
             return false;
         };
         let (p, pad) = (self.cube(c), self.pad());
-        let d = self.ids.cube_dof[c];
-        let v = &self.sim.data().qvel()[d..d + 3];
-        let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         (p[0] - pad[0]).abs() < 0.03
             && (p[1] - pad[1]).abs() < 0.03
-            && (p[2] - self.stack_height(self.stacked)).abs() < 0.02
-            && speed < 0.05
+            && (p[2] - self.stack_height()).abs() < 0.02
+            && self.at_rest(c)
             && self.released(c)
     }
 
@@ -379,10 +393,13 @@ impl CubeStack {
         let pad = self.pad();
         let xy = |a: [f64; 3], b: [f64; 3]| (a[0] - b[0]).hypot(a[1] - b[1]);
         // B.3.1: once the released cube has dropped within 14 cm of the pad, the next one's
-        // phases begin (its reward may come a step or two later, when it comes to rest)
+        // phases begin (its reward may come a step or two later, when it comes to rest); a
+        // third cube on a leaning stack may rest higher, so coming to rest ends the drop too
         let dropped = |c: usize| {
             let p = self.cube(c);
-            xy(p, pad) < 0.03 && p[2] - pad[2] < 0.14 && self.released(c)
+            xy(p, pad) < 0.03
+                && (p[2] - pad[2] < 0.14 || self.at_rest(c))
+                && self.released(c)
         };
         let mut k = self.stacked;
         while self.order.get(k).is_some_and(|&c| dropped(c)) {
@@ -409,7 +426,7 @@ impl CubeStack {
             (6, above_pad, OPEN) // dropping into the tube
         } else if xy(g, p) > 0.03 {
             (1, [p[0], p[1], p[2] + 0.2], OPEN) // above the cube
-        } else if g[2] > p[2] + 0.005 + 0.01 || xy(g, p) > 0.018 {
+        } else if g[2] > p[2] + 0.005 + 0.015 || xy(g, p) > 0.02 {
             (2, [p[0], p[1], p[2] + 0.005], OPEN) // down to it, re-centring on the way
         } else {
             (3, [p[0], p[1], p[2] + 0.005], CLOSE) // grasp
@@ -487,11 +504,15 @@ impl Env for CubeStack {
         let (target, ctrl) = self.targets(action);
         // the mocap eases to the target over the step (a cosine profile) and the gripper
         // arrives nearly at rest: a jump would jerk it at hundreds of m/s² and shake a held
-        // cube loose, and a cube let go at speed flies past the tube
+        // cube loose, and a cube let go at speed flies past the tube; the last quarter holds
+        // still so the weld's lag (4 mm at the end of a full-length ease) can close, else each
+        // step falls short by it and every phase takes a step more
         let start = self.sim.data().mocap_pos()[0];
         let n = self.cfg.substeps;
+        let ease = (n * 3).div_ceil(4);
         for i in 1..=n {
-            let f = 0.5 - 0.5 * (std::f64::consts::PI * i as f64 / n as f64).cos();
+            let u = (i as f64 / ease as f64).min(1.0);
+            let f = 0.5 - 0.5 * (std::f64::consts::PI * u).cos();
             self.sim.data_mut().mocap_pos_mut()[0] =
                 std::array::from_fn(|k| start[k] + f * (target[k] - start[k]));
             self.sim.step(&ctrl, 1)?;
@@ -669,20 +690,21 @@ mod tests {
         wins
     }
 
-    /// The noisy expert stacks a pair in at least 90% of seeded episodes. The episodes are
-    /// 60 steps: in this geometry it needs ~19 steps per cube (14 cm to the cube, 20 cm down
-    /// and up, 14 cm to the pad at ≤ 5 cm per step), so inside the thesis' 35 it stacks only
-    /// some pairs (measured; README).
+    /// The noisy expert stacks a pair in at least 90% of seeded episodes of the thesis' 35
+    /// steps (it needs ~16 steps per cube: 2 to reach a cube, 4 down, 1 to grasp, 4 up, 2
+    /// to the pad, 2 to drop, plus what the noise costs).
     #[test]
     fn expert_stacks_a_pair() {
-        let wins = expert_wins(2, 60, 20);
+        let wins = expert_wins(2, 35, 20);
         assert!(wins >= 18, "{wins}/20 pairs stacked");
     }
 
-    /// The same for all four cubes, in 100 steps (the thesis: 65).
+    /// The same for all four cubes, in 80 steps: in the thesis' 65 it stacks 78% of fours
+    /// (measured over 200 episodes; README).
     #[test]
     fn expert_stacks_four_cubes() {
-        let wins = expert_wins(4, 100, 20);
+        let wins = expert_wins(4, 80, 20);
         assert!(wins >= 18, "{wins}/20 stacks of four");
     }
 }
+
