@@ -397,9 +397,7 @@ impl CubeStack {
         // third cube on a leaning stack may rest higher, so coming to rest ends the drop too
         let dropped = |c: usize| {
             let p = self.cube(c);
-            xy(p, pad) < 0.03
-                && (p[2] - pad[2] < 0.14 || self.at_rest(c))
-                && self.released(c)
+            xy(p, pad) < 0.03 && (p[2] - pad[2] < 0.14 || self.at_rest(c)) && self.released(c)
         };
         let mut k = self.stacked;
         while self.order.get(k).is_some_and(|&c| dropped(c)) {
@@ -707,4 +705,3 @@ mod tests {
         assert!(wins >= 18, "{wins}/20 stacks of four");
     }
 }
-

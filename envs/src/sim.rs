@@ -249,7 +249,9 @@ impl Sim {
 
     /// Discrete-time transition Jacobians by finite differences (`mjd_transitionFD`) at the
     /// current state and `ctrl`: `a` is `(2nv+na) × (2nv+na)` and `b` is `(2nv+na) × nu`,
-    /// both row-major, in MuJoCo's tangent-space state `[dq, dv, da]`.
+    /// both row-major, in MuJoCo's tangent-space state `[dq, dv, da]`. With `b = None` the
+    /// control perturbations are skipped (nu fewer steps; see [`Sim::control_jacobian`]).
+    /// The solver warm-starts from `qacc_warmstart` as it is: [`Sim::set_warmstart`] first.
     ///
     /// # Panics
     /// If `a` or `b` has the wrong length.
@@ -259,15 +261,22 @@ impl Sim {
         eps: f64,
         centered: bool,
         a: &mut [f64],
-        b: &mut [f64],
+        b: Option<&mut [f64]>,
     ) {
         let (_, nv, nu, na) = self.dims();
         let nx = 2 * nv + na;
         assert_eq!(a.len(), nx * nx, "transition_fd: a must be nx*nx");
-        assert_eq!(b.len(), nx * nu, "transition_fd: b must be nx*nu");
+        let b = match b {
+            Some(b) => {
+                assert_eq!(b.len(), nx * nu, "transition_fd: b must be nx*nu");
+                b.as_mut_ptr()
+            }
+            None => std::ptr::null_mut(),
+        };
         self.data.ctrl_mut().copy_from_slice(ctrl);
         // SAFETY: model and data belong together (data was made from this model); the output
-        // buffers have the sizes MuJoCo writes (checked above); C and D are not requested.
+        // buffers have the sizes MuJoCo writes (checked above) or are null, which MuJoCo
+        // reads as "not requested", as are C and D.
         unsafe {
             mujoco_rs::mujoco_c::mjd_transitionFD(
                 self.model.ffi(),
@@ -275,11 +284,75 @@ impl Sim {
                 eps,
                 centered,
                 a.as_mut_ptr(),
-                b.as_mut_ptr(),
+                b,
                 std::ptr::null_mut(),
                 std::ptr::null_mut(),
             );
         }
+    }
+
+    /// A signature of the current contact set: a hash of the sorted geom pairs in contact
+    /// (after collision detection, e.g. [`Sim::step1`]); equal sets give equal signatures.
+    pub fn contact_signature(&self) -> u64 {
+        let mut pairs: Vec<(i32, i32)> = self
+            .data
+            .contact()
+            .iter()
+            .map(|c| (c.geom1.min(c.geom2), c.geom1.max(c.geom2)))
+            .collect();
+        pairs.sort_unstable();
+        pairs.dedup();
+        // FNV-1a over the pairs
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for (g1, g2) in pairs {
+            for v in [g1, g2] {
+                for byte in v.to_le_bytes() {
+                    h = (h ^ byte as u64).wrapping_mul(0x0100_0000_01b3);
+                }
+            }
+        }
+        h
+    }
+
+    /// The accelerations of the last forward computation (`qacc`, length nv).
+    pub fn qacc(&self) -> &[f64] {
+        self.data.qacc()
+    }
+
+    /// Sets the constraint solver's warm start (`qacc_warmstart`, length nv): the `qacc` of a
+    /// step from this very state makes the solver start at its answer.
+    pub fn set_warmstart(&mut self, qacc: &[f64]) {
+        self.data.qacc_warmstart_mut().copy_from_slice(qacc);
+    }
+
+    /// The transition's control Jacobian in closed form, where the model makes it known:
+    /// every actuator a first-order filter (`dyntype` `filter` or `filterexact`, one
+    /// unclamped activation, `actearly` off), so a control moves only its own next
+    /// activation, `∂act'_i/∂ctrl_i = dt/θ_i` (Euler) or `1 − exp(−dt/θ_i)` (exact), and
+    /// reaches positions and velocities one step later. Returns, per actuator, the row of
+    /// B (in `[dq, dv, da]`) that holds that gain and the gain; `None` for any other model.
+    pub fn control_jacobian(&self) -> Option<Vec<(usize, f64)>> {
+        let m = &self.model;
+        let (_, nv, nu, na) = self.dims();
+        if nu == 0 || na != nu {
+            return None;
+        }
+        let dt = self.timestep();
+        (0..nu)
+            .map(|i| {
+                let theta = m.actuator_dynprm()[i][0];
+                let gain = match m.actuator_dyntype()[i] {
+                    MjtDyn::mjDYN_FILTER => dt / theta,
+                    MjtDyn::mjDYN_FILTEREXACT => 1.0 - (-dt / theta).exp(),
+                    _ => return None,
+                };
+                let simple = m.actuator_actnum()[i] == 1
+                    && !m.actuator_actearly()[i]
+                    && !m.actuator_actlimited()[i]
+                    && theta > 0.0;
+                simple.then_some((2 * nv + m.actuator_actadr()[i] as usize, gain))
+            })
+            .collect()
     }
 
     fn fatal_warning_counts(&self) -> [i32; 3] {
@@ -324,6 +397,99 @@ fn obj_kind_name(kind: MjtObjBase) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// SimpleHumanoid dropped on the floor for 0.3 s with zero controls: a state with
+    /// contacts; returns it with its controls.
+    fn humanoid_in_contact() -> (Sim, Vec<f64>) {
+        let mut sim = Sim::from_xml(crate::assets::path("simple_humanoid.xml")).unwrap();
+        sim.reset();
+        let ctrl = vec![0.3; sim.dims().2];
+        sim.step(&ctrl, 18).unwrap();
+        assert!(
+            !sim.data().contact().is_empty(),
+            "the humanoid touches the floor"
+        );
+        (sim, ctrl)
+    }
+
+    /// `(A, B)` at the sim's state with `qacc_warmstart = warm`; the state is left as it was.
+    fn jacobians(sim: &mut Sim, ctrl: &[f64], warm: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let (_, nv, nu, na) = sim.dims();
+        let nx = 2 * nv + na;
+        let (mut a, mut b) = (vec![0.0; nx * nx], vec![0.0; nx * nu]);
+        let state = sim.state();
+        sim.load_state(&state);
+        sim.set_warmstart(warm);
+        sim.transition_fd(ctrl, 1e-6, false, &mut a, Some(&mut b));
+        sim.load_state(&state);
+        (a, b)
+    }
+
+    fn max_diff(x: &[f64], y: &[f64]) -> f64 {
+        x.iter()
+            .zip(y)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// Warm-starting the finite-difference solves from the state's own `qacc` changes A and
+    /// B only within the solver's tolerance (the forward difference's own error is ~1e-3).
+    #[test]
+    fn warm_started_jacobians_agree_with_cold_ones() {
+        let (mut sim, ctrl) = humanoid_in_contact();
+        let state = sim.state();
+        sim.step1(&ctrl);
+        sim.step2().unwrap();
+        let qacc = sim.qacc().to_vec();
+        sim.load_state(&state);
+        let nv = qacc.len();
+        let (a_warm, b_warm) = jacobians(&mut sim, &ctrl, &qacc);
+        let (a_cold, b_cold) = jacobians(&mut sim, &ctrl, &vec![0.0; nv]);
+        let (da, db) = (max_diff(&a_warm, &a_cold), max_diff(&b_warm, &b_cold));
+        eprintln!("warm vs cold: |ΔA| {da:.2e}, |ΔB| {db:.2e}");
+        assert!(da < 1e-5 && db < 1e-5, "|ΔA| {da}, |ΔB| {db}");
+        assert!(a_warm.iter().any(|&v| v.abs() > 1e-3), "A is not all zero");
+    }
+
+    /// The closed-form B of filter actuators is the finite-difference B, and A's activation
+    /// rows are `(1 − g)` on the diagonal and zero elsewhere (what the structured backward
+    /// pass relies on); a motor-driven model has no closed form.
+    #[test]
+    fn closed_form_control_jacobian_matches_finite_differences() {
+        let (mut sim, ctrl) = humanoid_in_contact();
+        let (_, nv, nu, na) = sim.dims();
+        let nx = 2 * nv + na;
+        let rows = sim
+            .control_jacobian()
+            .expect("SimpleHumanoid has filter actuators");
+        assert_eq!(rows.len(), nu);
+        let (a, b) = jacobians(&mut sim, &ctrl, &vec![0.0; nv]);
+        let mut b_closed = vec![0.0; nx * nu];
+        for (j, &(r, g)) in rows.iter().enumerate() {
+            assert!(
+                (g - sim.timestep() / 0.03).abs() < 1e-12,
+                "dt/θ with θ = 0.03: {g}"
+            );
+            b_closed[r * nu + j] = g;
+            for c in 0..nx {
+                let want = if c == r { 1.0 - g } else { 0.0 };
+                let got = a[r * nx + c];
+                assert!(
+                    (got - want).abs() < 1e-6,
+                    "A[{r}, {c}] = {got}, want {want}"
+                );
+            }
+        }
+        let d = max_diff(&b, &b_closed);
+        eprintln!("closed-form vs finite-difference B: {d:.2e}");
+        assert!(d < 1e-6, "|ΔB| {d}");
+        let motor = Sim::from_xml_string(
+            "<mujoco><worldbody><body><joint name='h' type='hinge'/><geom size='.1' fromto='0 0 0 0 0 1' type='capsule'/></body></worldbody>\
+             <actuator><motor joint='h'/></actuator></mujoco>",
+        )
+        .unwrap();
+        assert!(motor.control_jacobian().is_none());
+    }
 
     #[test]
     fn malformed_mjcf_is_a_typed_error_naming_the_file() {

@@ -58,7 +58,7 @@ fn main() {
                             let (mut a, mut b) = (vec![0.0; nx * nx], vec![0.0; nx * nu]);
                             for _ in (w..horizon - 1).step_by(threads) {
                                 sim.load_state(state);
-                                sim.transition_fd(ctrl, 1e-6, false, &mut a, &mut b);
+                                sim.transition_fd(ctrl, 1e-6, false, &mut a, Some(&mut b));
                             }
                         });
                     }
@@ -83,6 +83,7 @@ fn main() {
         ] {
             line(&format!("ilqg_{k}_s"), v, "s/iteration");
         }
+        line("ilqg_knots_exact", t.knots_exact, "fraction");
         line("planner_overhead", t.total_s / floor2, "x");
         Ok(0)
     })

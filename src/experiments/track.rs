@@ -526,6 +526,7 @@ pub fn track_clip(
         &mut timing.backward_s,
         &mut timing.rollouts_s,
         &mut timing.total_s,
+        &mut timing.knots_exact,
     ] {
         *v /= n;
     }
@@ -545,6 +546,7 @@ fn accumulate(acc: &mut planners::IterStats, it: &planners::IterStats) {
     acc.backward_s += it.backward_s;
     acc.rollouts_s += it.rollouts_s;
     acc.total_s += it.total_s;
+    acc.knots_exact += it.knots_exact;
 }
 
 impl TrackConfig {
@@ -643,6 +645,9 @@ pub struct Summary {
     pub success_vs_tau: SuccessVsTau,
     /// The first clip's planner time per iteration, by part [s].
     pub planner_time_per_iteration_s: IterationTimes,
+    /// The first clip's fraction of knots whose dynamics derivatives were computed, not
+    /// reused (iLQG; 0 for sampling).
+    pub derivative_knots_exact: f64,
     /// Wall time of the run [s].
     pub wall_time_s: f64,
     /// The resolved config.
@@ -748,6 +753,7 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
             rollouts: timing.rollouts_s,
             total: timing.total_s,
         },
+        derivative_knots_exact: timing.knots_exact,
         wall_time_s: run.wall_time(),
         config: cfg,
     };

@@ -40,6 +40,8 @@ pub struct IterStats {
     pub step: f64,
     /// Regularisation after the iteration (iLQG).
     pub regularization: f64,
+    /// Fraction of knots whose dynamics derivatives were computed, not reused (iLQG).
+    pub knots_exact: f64,
 }
 
 /// A time-varying feedback policy the agent can query without the planner (a snapshot).

@@ -14,6 +14,11 @@ pub struct Trajectory {
     pub actions: Vec<Vec<f64>>,
     /// Residuals // (horizon, dim_r)
     pub residuals: Vec<Vec<f64>>,
+    /// Accelerations computed at each knot // (horizon, nv): the warm start of that knot's
+    /// derivative solves
+    pub qacc: Vec<Vec<f64>>,
+    /// Contact set of each knot ([`Sim::contact_signature`]) // (horizon)
+    pub contacts: Vec<u64>,
     /// Cost per knot // (horizon)
     pub costs: Vec<f64>,
     /// Sum of `costs`.
@@ -24,9 +29,11 @@ pub struct Trajectory {
 
 impl Trajectory {
     /// Buffers for `horizon` knots.
-    pub fn allocate(horizon: usize, state_dim: usize, nu: usize, nr: usize) -> Self {
+    pub fn allocate(horizon: usize, state_dim: usize, nu: usize, nr: usize, nv: usize) -> Self {
         Self {
             horizon,
+            qacc: vec![vec![0.0; nv]; horizon],
+            contacts: vec![0; horizon],
             states: vec![vec![0.0; state_dim]; horizon],
             actions: vec![vec![0.0; nu]; horizon],
             residuals: vec![vec![0.0; nr]; horizon],
@@ -65,14 +72,19 @@ pub fn rollout(
             traj.actions[k].copy_from_slice(&last);
         }
         sim.step1(&traj.actions[k]);
+        traj.contacts[k] = sim.contact_signature();
         let time = traj.states[k][0];
         task.residual(sim, time, &traj.actions[k], &mut traj.residuals[k]);
         traj.costs[k] = task.cost(&traj.residuals[k]);
         traj.total += traj.costs[k];
-        if k + 1 < h && sim.step2().is_err() {
-            traj.failed = true;
-            traj.total = f64::INFINITY;
-            return Ok(());
+        if k + 1 < h {
+            if sim.step2().is_err() {
+                traj.failed = true;
+                traj.total = f64::INFINITY;
+                return Ok(());
+            }
+            // step2 computed this knot's acceleration (integration leaves qacc alone)
+            traj.qacc[k].copy_from_slice(sim.qacc());
         }
     }
     if !traj.total.is_finite() {

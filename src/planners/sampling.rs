@@ -133,7 +133,7 @@ impl Planner for Sampling {
             values: vec![vec![0.0; nu]; p],
             ctrl_range: range,
         };
-        let traj = Trajectory::allocate(max_horizon, sd, nu, task.residual_dim());
+        let traj = Trajectory::allocate(max_horizon, sd, nu, task.residual_dim(), nv);
         self.candidates = (0..self.settings.num_samples)
             .map(|_| (self.nominal.clone(), traj.clone()))
             .collect();

@@ -7,6 +7,7 @@
 //! 4. forward pass: line search over α in parallel, `u = ū + αk + K(x ⊖ x̄)`, best kept if it
 //!    lowers the cost; the regularisation schedule of Tassa 2012 (II.F) either way.
 pub mod backward_pass;
+pub mod boxqp;
 pub mod policy;
 pub mod settings;
 
@@ -19,7 +20,7 @@ use envs::tasks::Task;
 use envs::Sim;
 use nalgebra::{DMatrix, DVector};
 
-pub use backward_pass::{backward_pass, Gains};
+pub use backward_pass::{backward_pass, FilterRows, Gains, Limits};
 pub use policy::{state_difference, IlqgPolicy};
 pub use settings::IlqgSettings;
 
@@ -48,6 +49,23 @@ pub struct Ilqg {
     gains: Gains,
     mu: f64,
     delta: f64,
+    /// B's non-zero entries `(row, gain)` per control when the model makes them known
+    /// ([`Sim::control_jacobian`]); B is then filled once and never finite-differenced.
+    control_jacobian: Option<Vec<(usize, f64)>>,
+    reuse: Reuse,
+}
+
+/// What the derivative schedule remembers of the stored `A_t, B_t` (one entry per knot).
+#[derive(Clone, Debug, Default)]
+struct Reuse {
+    /// Time of knot 0 when they were last scheduled.
+    start: Option<f64>,
+    /// Iterations since each was computed.
+    age: Vec<usize>,
+    /// Contact signature of the state each was computed at.
+    contacts: Vec<u64>,
+    /// Whether each holds a derivative at all.
+    valid: Vec<bool>,
 }
 
 impl Ilqg {
@@ -70,6 +88,8 @@ impl Ilqg {
             gains: Gains::default(),
             mu: 0.0,
             delta: 1.0,
+            control_jacobian: None,
+            reuse: Reuse::default(),
         })
     }
 
@@ -93,19 +113,68 @@ impl Ilqg {
         };
     }
 
-    /// Dynamics derivatives and residual Jacobians of every knot, split across the workers.
+    /// Which knots get exact dynamics derivatives this iteration; shifts the stored ones to
+    /// this iteration's times first, so that `a[t]` holds the derivative reused for knot t.
+    fn schedule_derivatives(&mut self, horizon: usize) -> Vec<bool> {
+        let s = &self.settings;
+        let reuse = &mut self.reuse;
+        let t0 = self.state[0];
+        // knots the stored derivatives lag behind: 1 per control step in sync mode
+        let shift = reuse
+            .start
+            .map(|p| ((t0 - p) / self.dt).round())
+            .filter(|&d| d >= 0.0 && d < reuse.valid.len() as f64)
+            .map(|d| d as usize);
+        match shift {
+            Some(d) if s.derivative_reuse => {
+                for v in [&mut self.a, &mut self.b] {
+                    v.rotate_left(d);
+                }
+                reuse.age.rotate_left(d);
+                reuse.contacts.rotate_left(d);
+                reuse.valid.rotate_left(d);
+                let n = reuse.valid.len();
+                reuse.valid[n - d..].fill(false);
+            }
+            _ => reuse.valid.fill(false),
+        }
+        reuse.start = Some(t0);
+        let exact: Vec<bool> = (0..horizon - 1)
+            .map(|t| {
+                t < s.exact_knots
+                    || !reuse.valid[t]
+                    || reuse.age[t] >= s.max_reuse_age
+                    || reuse.contacts[t] != self.nominal.contacts[t]
+            })
+            .collect();
+        for (t, &e) in exact.iter().enumerate() {
+            if e {
+                reuse.age[t] = 0;
+                reuse.contacts[t] = self.nominal.contacts[t];
+                reuse.valid[t] = true;
+            } else {
+                reuse.age[t] += 1;
+            }
+        }
+        // knots past this horizon keep nothing
+        reuse.valid[horizon - 1..].fill(false);
+        exact
+    }
+
+    /// Dynamics derivatives of the knots marked `exact` and residual Jacobians of every knot,
+    /// split across the workers.
     fn derivatives(
         &mut self,
         task: &dyn Task,
         horizon: usize,
+        exact: &[bool],
     ) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
         let (nx, nu, nr) = (self.nx(), self.dims.2, self.dims.4);
         let (eps, centered) = (self.settings.fd_eps, self.settings.fd_centered);
+        let warmstart = self.settings.warmstart;
+        let fd_b = self.control_jacobian.is_none();
         let nominal = &self.nominal;
-        let step = self.settings.derivative_skip + 1;
-        // knots whose A, B are computed; the others are interpolated below
-        let exact = |t: usize| t % step == 0 || t + 2 == horizon;
-        // per knot: (A, B, residual Jacobian wrt x, wrt u); A and B stay empty where interpolated
+        // per knot: (A, B, residual Jacobian wrt x, wrt u); A and B stay empty where reused
         let mut out: Vec<[Vec<f64>; 4]> = vec![Default::default(); horizon];
         on_workers(
             &mut self.workers,
@@ -116,11 +185,19 @@ impl Ilqg {
                 sim.kinematics();
                 task.residual_jacobians(sim, nominal.states[t][0], &mut jx, &mut ju);
                 let (mut a, mut b) = (Vec::new(), Vec::new());
-                if t + 1 < horizon && exact(t) {
+                if exact.get(t) == Some(&true) {
                     a = vec![0.0; nx * nx];
-                    b = vec![0.0; nx * nu];
                     sim.load_state(&nominal.states[t]);
-                    sim.transition_fd(&nominal.actions[t], eps, centered, &mut a, &mut b);
+                    if warmstart {
+                        sim.set_warmstart(&nominal.qacc[t]);
+                    }
+                    let ctrl = &nominal.actions[t];
+                    if fd_b {
+                        b = vec![0.0; nx * nu];
+                        sim.transition_fd(ctrl, eps, centered, &mut a, Some(&mut b));
+                    } else {
+                        sim.transition_fd(ctrl, eps, centered, &mut a, None);
+                    }
                 }
                 *slot = [a, b, jx, ju];
                 Ok(())
@@ -130,23 +207,11 @@ impl Ilqg {
         for (t, [a, b, jx, ju]) in out.into_iter().enumerate() {
             if !a.is_empty() {
                 self.a[t] = DMatrix::from_row_slice(nx, nx, &a);
+            }
+            if !b.is_empty() {
                 self.b[t] = DMatrix::from_row_slice(nx, nu, &b);
             }
             jac.push((jx, ju));
-        }
-        if step > 1 {
-            for t in 0..horizon - 1 {
-                if exact(t) {
-                    continue;
-                }
-                let (lo, hi) = (
-                    (t / step) * step,
-                    (((t / step) + 1) * step).min(horizon - 2),
-                );
-                let w = (t - lo) as f64 / (hi - lo) as f64;
-                self.a[t] = &self.a[lo] * (1.0 - w) + &self.a[hi] * w;
-                self.b[t] = &self.b[lo] * (1.0 - w) + &self.b[hi] * w;
-            }
         }
         Ok(jac)
     }
@@ -217,13 +282,31 @@ impl Planner for Ilqg {
             .collect();
         let sd = 1 + nq + nv + na;
         self.state = vec![0.0; sd];
-        self.nominal = Trajectory::allocate(max_horizon, sd, nu, nr);
+        self.nominal = Trajectory::allocate(max_horizon, sd, nu, nr, nv);
         self.candidates = (0..self.settings.linesearch_steps)
-            .map(|_| Trajectory::allocate(max_horizon, sd, nu, nr))
+            .map(|_| Trajectory::allocate(max_horizon, sd, nu, nr, nv))
             .collect();
         let nx = 2 * nv + na;
         self.a = vec![DMatrix::zeros(nx, nx); max_horizon];
         self.b = vec![DMatrix::zeros(nx, nu); max_horizon];
+        self.reuse = Reuse {
+            start: None,
+            age: vec![0; max_horizon],
+            contacts: vec![0; max_horizon],
+            valid: vec![false; max_horizon],
+        };
+        self.control_jacobian = if self.settings.closed_form_b {
+            sim.control_jacobian()
+        } else {
+            None
+        };
+        if let Some(cj) = &self.control_jacobian {
+            for b in &mut self.b {
+                for (i, &(row, gain)) in cj.iter().enumerate() {
+                    b[(row, i)] = gain;
+                }
+            }
+        }
     }
 
     fn reset(&mut self, horizon: usize, initial_action: Option<&[f64]>) {
@@ -235,6 +318,7 @@ impl Planner for Ilqg {
         self.gains = Gains::default();
         self.mu = 0.0;
         self.delta = 1.0;
+        self.reuse.start = None;
     }
 
     fn set_state(&mut self, state: &[f64]) {
@@ -276,7 +360,9 @@ impl Planner for Ilqg {
 
         // 2. derivatives
         let t1 = Instant::now();
-        let jac = self.derivatives(task, horizon)?;
+        let exact = self.schedule_derivatives(horizon);
+        stats.knots_exact = exact.iter().filter(|&&e| e).count() as f64 / exact.len() as f64;
+        let jac = self.derivatives(task, horizon, &exact)?;
         stats.derivatives_s = t1.elapsed().as_secs_f64();
         let t2 = Instant::now();
         let grads = residual_gradients(
@@ -302,12 +388,28 @@ impl Planner for Ilqg {
 
         // 3. backward pass, raising μ until Q_uu is positive definite
         let t3 = Instant::now();
+        let filter_rows = self.control_jacobian.clone();
+        let filter = filter_rows.as_deref().map(|rows| FilterRows {
+            dense: 2 * self.dims.1,
+            rows,
+        });
+        // copies: the loop below raises μ through &mut self
+        let (nominal_u, ranges) = (
+            self.nominal.actions[..horizon].to_vec(),
+            self.ctrl_range.clone(),
+        );
+        let limits = self.settings.box_qp.then_some(Limits {
+            nominal: &nominal_u,
+            range: &ranges,
+        });
         let gains = loop {
             match backward_pass(
                 &self.a[..horizon - 1],
                 &self.b[..horizon - 1],
                 &costs,
                 self.mu,
+                filter,
+                limits,
             ) {
                 Some(g) => break Some(g),
                 None => {
@@ -379,5 +481,108 @@ impl Planner for Ilqg {
                 dims: (self.dims.0, self.dims.1, self.dims.3),
             }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A planner whose schedule can be driven by hand: 10 knots of 0.1 s, A_t tagged by the
+    /// time of the knot it was computed for (A[0, 0] = that time).
+    fn planner(reuse: bool) -> Ilqg {
+        let settings = IlqgSettings {
+            derivative_reuse: reuse,
+            exact_knots: 2,
+            max_reuse_age: 3,
+            ..IlqgSettings::default()
+        };
+        let mut p = Ilqg::new(settings, crate::device::Backend::Flex.device()).unwrap();
+        let h = 10;
+        p.dt = 0.1;
+        p.state = vec![0.0];
+        p.nominal = Trajectory::allocate(h, 1, 1, 1, 1);
+        p.a = vec![DMatrix::zeros(1, 1); h];
+        p.b = vec![DMatrix::zeros(1, 1); h];
+        p.reuse = Reuse {
+            start: None,
+            age: vec![0; h],
+            contacts: vec![0; h],
+            valid: vec![false; h],
+        };
+        p
+    }
+
+    /// One control step later: schedule, then "compute" the exact knots by tagging them.
+    fn iterate(p: &mut Ilqg, time: f64) -> Vec<bool> {
+        p.state[0] = time;
+        let exact = p.schedule_derivatives(10);
+        for (t, &e) in exact.iter().enumerate() {
+            if e {
+                p.a[t][(0, 0)] = time + t as f64 * p.dt;
+            }
+        }
+        exact
+    }
+
+    /// The schedule: everything on the first iteration; then the first `exact_knots`, the
+    /// new last knot and any knot whose contacts changed, the rest reused time-aligned (old
+    /// knot t+1 for new knot t) until `max_reuse_age`; a reset forgets everything; without
+    /// reuse every knot is exact.
+    #[test]
+    fn derivative_schedule_reuses_time_aligned_knots_until_contacts_change_or_they_age() {
+        let mut p = planner(true);
+        assert!(
+            iterate(&mut p, 0.0).iter().all(|&e| e),
+            "first iteration: all exact"
+        );
+        let exact = iterate(&mut p, 0.1);
+        let want: Vec<bool> = (0..9).map(|t| t < 2 || t == 8).collect();
+        assert_eq!(exact, want);
+        for t in 0..9 {
+            // every A is the one of its own time, computed now or reused from before
+            let time = 0.1 + t as f64 * 0.1;
+            assert!(
+                (p.a[t][(0, 0)] - time).abs() < 1e-12,
+                "knot {t}: {}",
+                p.a[t]
+            );
+        }
+        // a contact appears at knot 5 (and moves along with time): recomputed there only
+        let at = |ts: &[usize]| {
+            (0..9)
+                .map(|t| t < 2 || t == 8 || ts.contains(&t))
+                .collect::<Vec<_>>()
+        };
+        p.nominal.contacts[5] = 7;
+        assert_eq!(iterate(&mut p, 0.2), at(&[5]));
+        p.nominal.contacts.fill(0);
+        p.nominal.contacts[4] = 7;
+        assert_eq!(iterate(&mut p, 0.3), at(&[]));
+        // used at ages 1, 2, 3, then recomputed: the knots 2 and 4 of now came from the
+        // first iteration, knot 3 from the contact's recomputation
+        p.nominal.contacts.fill(0);
+        p.nominal.contacts[3] = 7;
+        assert_eq!(iterate(&mut p, 0.4), at(&[2, 4]));
+        for t in 0..9 {
+            let time = 0.4 + t as f64 * 0.1;
+            assert!(
+                (p.a[t][(0, 0)] - time).abs() < 1e-12,
+                "knot {t}: {}",
+                p.a[t]
+            );
+            assert!(p.reuse.age[t] <= 3, "knot {t} is {} old", p.reuse.age[t]);
+        }
+        p.reset(10, None);
+        assert!(
+            iterate(&mut p, 0.4).iter().all(|&e| e),
+            "after a reset: all exact"
+        );
+        let mut q = planner(false);
+        iterate(&mut q, 0.0);
+        assert!(
+            iterate(&mut q, 0.1).iter().all(|&e| e),
+            "no reuse: all exact"
+        );
     }
 }

@@ -21,11 +21,30 @@ pub struct IlqgSettings {
     pub fd_eps: f64,
     /// Centred (true) or forward (false) differences for the dynamics derivatives.
     pub fd_centered: bool,
-    /// Dynamics derivatives only at every `(derivative_skip + 1)`-th knot (and the last),
-    /// linearly interpolated in between (MJPC's derivative skip); 0 = every knot.
-    pub derivative_skip: usize,
+    /// Reuse the previous iteration's dynamics derivatives, time-aligned (its knot t+1 for
+    /// this knot t in sync mode), where the dynamics cannot have changed much: never at the
+    /// first `exact_knots`, nor where the nominal's contact set differs from the one they
+    /// were computed at, nor once they are `max_reuse_age` iterations old. False: every
+    /// knot exactly, every iteration.
+    pub derivative_reuse: bool,
+    /// Knots from the start whose derivatives are always computed (their feedback is
+    /// applied next).
+    pub exact_knots: usize,
+    /// Iterations a reused derivative may age before it is recomputed.
+    pub max_reuse_age: usize,
     /// Worker threads for derivatives and rollouts (0 = every core).
     pub workers: usize,
+    /// Warm-start each knot's finite-difference solves from that knot's `qacc` in the
+    /// nominal rollout (exact up to solver tolerance); false: whatever the worker last held.
+    pub warmstart: bool,
+    /// Fill B in closed form where the model makes it known (filter actuators:
+    /// [`envs::Sim::control_jacobian`]) and skip the control perturbations; false: always
+    /// by finite differences.
+    pub closed_form_b: bool,
+    /// Solve the control step as a box QP so that `ū + k` respects the control limits and
+    /// `K` acts on the free controls only (Tassa et al. 2014; MJPC); false: unconstrained
+    /// Newton step, controls clamped in the rollout.
+    pub box_qp: bool,
 }
 
 impl Default for IlqgSettings {
@@ -38,8 +57,13 @@ impl Default for IlqgSettings {
             regularization_factor: 1.6,
             fd_eps: 1e-6,
             fd_centered: false,
-            derivative_skip: 0,
+            derivative_reuse: false,
+            exact_knots: 6,
+            max_reuse_age: 4,
             workers: 0,
+            warmstart: true,
+            closed_form_b: true,
+            box_qp: true,
         }
     }
 }
@@ -68,7 +92,8 @@ impl IlqgSettings {
             "a number > 1",
         );
         c.range("fd_eps", self.fd_eps, 1e-12, 1e-1);
-        c.range("derivative_skip", self.derivative_skip, 0, 64);
+        c.range("exact_knots", self.exact_knots, 1, 10_000);
+        c.range("max_reuse_age", self.max_reuse_age, 1, 10_000);
         c.range("workers", self.workers, 0, 256);
     }
 }
