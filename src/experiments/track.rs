@@ -228,13 +228,19 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
     let cols: Vec<usize> = task.sites().iter().map(|s| s.1).collect();
     let f0: Vec<[f64; 3]> = cols.iter().map(|&c| motion.frames[0][c]).collect();
     let f1: Vec<[f64; 3]> = cols.iter().map(|&c| motion.frames[1][c]).collect();
-    // start from the model's default pose moved to the first frame's pelvis
+    // start from the model's default pose moved to the first frame's pelvis and turned to
+    // its heading (from the hips, when the site map has them), so a clip that does not face
+    // +x starts right
     sim.reset();
     let mut init = sim.data().qpos().to_vec();
     if let Ok(root_joint) = sim.id(MjtObjBase::mjOBJ_JOINT, "root") {
         let adr = unsafe { *sim.model().ffi().jnt_qposadr.add(root_joint) } as usize;
         let p = f0[root];
         init[adr..adr + 3].copy_from_slice(&p);
+        let at = |name: &str| site_map.iter().position(|(k, _)| k == name).map(|i| f0[i]);
+        if let (Some(l), Some(r)) = (at("lhip"), at("rhip")) {
+            init[adr + 3..adr + 7].copy_from_slice(&ik::heading_quat(l, r));
+        }
     }
     let settings = IkSettings {
         damping: cfg.ik_damping,
@@ -318,6 +324,9 @@ pub struct TrackResult {
     pub iterations: usize,
     /// First-frame IK error (mean, max).
     pub ik_error: (f64, f64),
+    /// Every state the simulation passed through, with the controls applied there (for
+    /// benchmarks that time the planner's work at the states it met).
+    pub visited: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
 /// Tracks one clip; logs to `viz` and `metrics` when given.
@@ -391,6 +400,7 @@ pub fn track_clip(
             (Some(handle), None)
         }
     };
+    let mut visited = Vec::with_capacity(ep.steps);
     for step in 0..ep.steps {
         if stop_requested() {
             break;
@@ -427,6 +437,7 @@ pub fn track_clip(
                 );
             }
         }
+        visited.push((state.clone(), ctrl.clone()));
         if let Err(e) = ep.sim.step(&ctrl, 1) {
             errors.simulation_failed();
             pb.finish_and_clear();
@@ -537,6 +548,7 @@ pub fn track_clip(
         timing,
         iterations,
         ik_error: ep.ik_error,
+        visited,
     })
 }
 
@@ -714,8 +726,8 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
         )?;
         let s = &r.summary;
         println!(
-            "{:<14} frames {:>4}  MPJPE-g {:.4} m  MPJPE-l {:.4} m  success T^max_0.5 {}  T^mean_0.5 {}  real-time factor {:.3}  (IK: mean {:.3} m, max {:.3} m)",
-            s.clip, s.frames, s.mpjpe_g, s.mpjpe_l, s.success_max_0_5, s.success_mean_0_5, s.realtime_factor, r.ik_error.0, r.ik_error.1
+            "{:<14} frames {:>4}  MPJPE-g {:.4} m  MPJPE-l {:.4} m (PHC {:.4})  success T^max_0.5 {}  T^mean_0.5 {}  real-time factor {:.3}  (IK: mean {:.3} m, max {:.3} m)",
+            s.clip, s.frames, s.mpjpe_g, s.mpjpe_l, s.mpjpe_l_phc, s.success_max_0_5, s.success_mean_0_5, s.realtime_factor, r.ik_error.0, r.ik_error.1
         );
         results.push(r);
         if stop_requested() {
@@ -776,16 +788,17 @@ fn write_tables(
     sr_mean: &[f64],
 ) -> Result<()> {
     let mut csv = String::from(
-        "clip,frames,mpjpe_g,mpjpe_l,success_max_0_5,success_mean_0_5,realtime_factor\n",
+        "clip,frames,mpjpe_g,mpjpe_l,mpjpe_l_phc,success_max_0_5,success_mean_0_5,realtime_factor\n",
     );
     for r in results {
         let s = &r.summary;
         csv.push_str(&format!(
-            "{},{},{:.5},{:.5},{},{},{:.4}\n",
+            "{},{},{:.5},{:.5},{:.5},{},{},{:.4}\n",
             s.clip,
             s.frames,
             s.mpjpe_g,
             s.mpjpe_l,
+            s.mpjpe_l_phc,
             s.success_max_0_5,
             s.success_mean_0_5,
             s.realtime_factor

@@ -14,6 +14,17 @@ use super::rollout::{check_horizon, fill_plan, interpolate, on_workers, rollout,
 use super::{worker_count, IterStats, Planner, Policy};
 use crate::config::Checks;
 
+/// How the spline passes through its knots.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Interpolation {
+    /// Piecewise linear.
+    Linear,
+    /// Cubic Hermite with finite-difference slopes (MJPC's spline).
+    #[default]
+    Cubic,
+}
+
 /// Predictive-sampling hyperparameters (MJPC humanoid tracking: 16 points, 0.15, 32).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -22,8 +33,10 @@ pub struct SamplingSettings {
     pub num_samples: usize,
     /// Spline knots over the horizon.
     pub spline_points: usize,
-    /// Noise std as a fraction of each actuator's control range.
+    /// Noise std as a fraction of each actuator's half range `(hi − lo)/2` (MJPC).
     pub noise_std: f64,
+    /// Spline through the knots (MJPC: cubic).
+    pub interpolation: Interpolation,
     /// Seed of the sampling noise.
     pub seed: u64,
     /// Worker threads (0 = every core).
@@ -36,6 +49,7 @@ impl Default for SamplingSettings {
             num_samples: 32,
             spline_points: 16,
             noise_std: 0.15,
+            interpolation: Interpolation::Cubic,
             seed: 0,
             workers: 0,
         }
@@ -52,7 +66,7 @@ impl SamplingSettings {
     }
 }
 
-/// A linear spline of actions over time.
+/// A spline of actions over time.
 #[derive(Clone, Debug, Default)]
 pub struct SplinePolicy {
     /// Knot times.
@@ -61,6 +75,23 @@ pub struct SplinePolicy {
     pub values: Vec<Vec<f64>>,
     /// Control range.
     pub ctrl_range: Vec<[f64; 2]>,
+    /// Between the knots: linear or cubic.
+    pub interpolation: Interpolation,
+}
+
+impl SplinePolicy {
+    /// The slope of every dimension at knot `i`: central differences inside, one-sided at
+    /// the ends.
+    fn slope(&self, i: usize, d: usize) -> f64 {
+        let n = self.values.len();
+        let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
+        let dt = self.times[b] - self.times[a];
+        if dt > 0.0 {
+            (self.values[b][d] - self.values[a][d]) / dt
+        } else {
+            0.0
+        }
+    }
 }
 
 impl Policy for SplinePolicy {
@@ -75,6 +106,26 @@ impl Policy for SplinePolicy {
             1.0
         };
         interpolate(&self.values, self.times[0], dt, time, action);
+        let n = self.values.len();
+        if self.interpolation == Interpolation::Cubic && n > 1 && dt > 0.0 {
+            // Hermite basis on the segment [i, i+1], in the same clamped local coordinate
+            let x = ((time - self.times[0]) / dt).clamp(0.0, (n - 1) as f64);
+            let i = (x.floor() as usize).min(n - 2);
+            let s = x - i as f64;
+            let (s2, s3) = (s * s, s * s * s);
+            let (h00, h10, h01, h11) = (
+                2.0 * s3 - 3.0 * s2 + 1.0,
+                s3 - 2.0 * s2 + s,
+                -2.0 * s3 + 3.0 * s2,
+                s3 - s2,
+            );
+            for (d, a) in action.iter_mut().enumerate() {
+                *a = h00 * self.values[i][d]
+                    + h10 * dt * self.slope(i, d)
+                    + h01 * self.values[i + 1][d]
+                    + h11 * dt * self.slope(i + 1, d);
+            }
+        }
         for (a, r) in action.iter_mut().zip(&self.ctrl_range) {
             *a = a.clamp(r[0], r[1]);
         }
@@ -132,6 +183,7 @@ impl Planner for Sampling {
             times: vec![0.0; p],
             values: vec![vec![0.0; nu]; p],
             ctrl_range: range,
+            interpolation: self.settings.interpolation,
         };
         let traj = Trajectory::allocate(max_horizon, sd, nu, task.residual_dim(), nv);
         self.candidates = (0..self.settings.num_samples)
@@ -169,12 +221,12 @@ impl Planner for Sampling {
                 v.copy_from_slice(base);
                 if i > 0 {
                     for (x, r) in v.iter_mut().zip(&pol.ctrl_range) {
-                        let width = if (r[1] - r[0]).is_finite() {
-                            r[1] - r[0]
+                        let half = if (r[1] - r[0]).is_finite() {
+                            0.5 * (r[1] - r[0])
                         } else {
-                            2.0
+                            1.0
                         };
-                        *x = (*x + self.settings.noise_std * width * normal.sample(&mut self.rng))
+                        *x = (*x + self.settings.noise_std * half * normal.sample(&mut self.rng))
                             .clamp(r[0], r[1]);
                     }
                 }
@@ -218,5 +270,47 @@ impl Planner for Sampling {
 
     fn policy(&self) -> Box<dyn Policy> {
         Box::new(self.nominal.clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spline(f: impl Fn(f64) -> f64, interpolation: Interpolation) -> SplinePolicy {
+        let times: Vec<f64> = (0..6).map(|i| 1.0 + 0.5 * i as f64).collect();
+        SplinePolicy {
+            values: times.iter().map(|&t| vec![f(t)]).collect(),
+            times,
+            ctrl_range: vec![[-100.0, 100.0]],
+            interpolation,
+        }
+    }
+
+    /// The cubic spline passes through its knots, reproduces a quadratic exactly on the
+    /// interior segments (central slopes are exact there), clamps outside and to the
+    /// control range; the linear one is linear between knots.
+    #[test]
+    fn cubic_spline_interpolates_knots_and_quadratics() {
+        let q = |t: f64| 0.7 * t * t - 2.0 * t + 0.3;
+        let p = spline(q, Interpolation::Cubic);
+        let mut a = [0.0];
+        for (t, v) in p.times.iter().zip(&p.values) {
+            p.action(&mut a, None, *t);
+            assert!((a[0] - v[0]).abs() < 1e-12, "knot {t}");
+        }
+        for t in [1.6, 1.95, 2.3, 2.8, 2.95] {
+            p.action(&mut a, None, t);
+            assert!((a[0] - q(t)).abs() < 1e-12, "t = {t}: {} vs {}", a[0], q(t));
+        }
+        p.action(&mut a, None, 99.0);
+        assert!((a[0] - q(3.5)).abs() < 1e-12, "held after the last knot");
+        let mut tight = spline(q, Interpolation::Cubic);
+        tight.ctrl_range = vec![[-0.5, 0.5]];
+        tight.action(&mut a, None, 3.5);
+        assert_eq!(a[0], 0.5);
+        let l = spline(q, Interpolation::Linear);
+        l.action(&mut a, None, 1.25);
+        assert!((a[0] - 0.5 * (q(1.0) + q(1.5))).abs() < 1e-12);
     }
 }

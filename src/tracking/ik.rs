@@ -54,6 +54,18 @@ fn site_errors(sim: &Sim, sites: &[usize], targets: &[[f64; 3]]) -> (Vec<f64>, f
     (e, sum / sites.len() as f64, max)
 }
 
+/// The root orientation facing where a clip's pelvis faces: a yaw about +z taking the
+/// model's left (+y when it faces +x, as MuJoCo humanoids do) onto the horizontal direction
+/// from the right hip to the left hip. Returns MuJoCo's `(w, x, y, z)`.
+pub fn heading_quat(lhip: [f64; 3], rhip: [f64; 3]) -> [f64; 4] {
+    let (lx, ly) = (lhip[0] - rhip[0], lhip[1] - rhip[1]);
+    if lx.hypot(ly) < 1e-9 {
+        return [1.0, 0.0, 0.0, 0.0];
+    }
+    let yaw = ly.atan2(lx) - std::f64::consts::FRAC_PI_2;
+    [(0.5 * yaw).cos(), 0.0, 0.0, (0.5 * yaw).sin()]
+}
+
 /// Solves for `qpos` placing `sites` at `targets`, starting from `init` (`nq`), keeping hinge
 /// and slide joints inside their ranges. Leaves `sim` at the solution (velocities zeroed).
 pub fn solve(
@@ -153,4 +165,19 @@ pub fn initial_state(
     sim.model()
         .differentiate_pos_into(dt, &r0.qpos, &r1.qpos, &mut v0);
     Ok((r0, v0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Hips along −x (left hip at −x): the pelvis faces +y, a +90° yaw; along +y: no turn.
+    #[test]
+    fn heading_follows_the_hips() {
+        let q = heading_quat([-0.1, 0.0, 1.0], [0.1, 0.0, 1.0]);
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        assert!((q[0] - h).abs() < 1e-12 && (q[3] - h).abs() < 1e-12, "{q:?}");
+        let q = heading_quat([0.0, 0.1, 1.0], [0.0, -0.1, 0.9]);
+        assert!((q[0] - 1.0).abs() < 1e-12 && q[3].abs() < 1e-12, "{q:?}");
+    }
 }

@@ -1,5 +1,6 @@
 //! Tracking metrics (thesis section 5.5.1): MPJPE-g `= mean_{t,j} ‖m − m̂‖`, MPJPE-l the same
-//! after subtracting the pelvis from both, and the failure criteria `T^mean_τ` (eq. 5.4: the
+//! after subtracting the pelvis from both (over the other sites; `mpjpe_l_phc` as PHC computes
+//! it, the root's zero error counted in the mean), and the failure criteria `T^mean_τ` (eq. 5.4: the
 //! mean site error exceeds τ at some step) and `T^max_τ` (eq. 5.5: any site error exceeds τ).
 use serde::Serialize;
 
@@ -30,8 +31,11 @@ pub struct ClipSummary {
     pub frames: usize,
     /// MPJPE-g (metres).
     pub mpjpe_g: f64,
-    /// MPJPE-l (metres).
+    /// MPJPE-l (metres): root-relative, the root excluded.
     pub mpjpe_l: f64,
+    /// MPJPE-l as PHC computes it (metres): root-relative, the root's zero error included
+    /// in the mean, so `mpjpe_l · (J − 1) / J` for J sites.
+    pub mpjpe_l_phc: f64,
     /// Success under `T^max_0.5` (no site ever more than 0.5 m off).
     pub success_max_0_5: bool,
     /// Success under `T^mean_0.5`.
@@ -94,6 +98,10 @@ impl TrackingErrors {
     pub fn mpjpe_l(&self) -> f64 {
         self.sum_l / self.n_l.max(1) as f64
     }
+    /// MPJPE-l as PHC: root-relative over all sites, the root contributing its zero.
+    pub fn mpjpe_l_phc(&self) -> f64 {
+        self.sum_l / (self.n_l + self.step_mean.len()).max(1) as f64
+    }
     /// Records that the simulation became unstable at the next step: tracking ends, and the
     /// clip fails every criterion from that step.
     pub fn simulation_failed(&mut self) {
@@ -124,6 +132,7 @@ impl TrackingErrors {
             frames: self.step_mean.len(),
             mpjpe_g: self.mpjpe_g(),
             mpjpe_l: self.mpjpe_l(),
+            mpjpe_l_phc: self.mpjpe_l_phc(),
             success_max_0_5: self.fail_step_max(0.5).is_none(),
             success_mean_0_5: self.fail_step_mean(0.5).is_none(),
             fail_step_max_0_5: self.fail_step_max(0.5),
@@ -165,6 +174,8 @@ mod tests {
         );
         assert!((e.mpjpe_g() - 1.5 / 4.0).abs() < 1e-12);
         assert!((e.mpjpe_l() - 0.15).abs() < 1e-12);
+        // PHC's: local errors [0, 0.3] and [0, 0] over four entries
+        assert!((e.mpjpe_l_phc() - 0.3 / 4.0).abs() < 1e-12);
         assert_eq!(e.fail_step_max(0.5), Some(1));
         assert_eq!(e.fail_step_mean(0.5), Some(1));
         assert_eq!(e.fail_step_mean(0.7), None);

@@ -4,6 +4,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::boxqp::box_qp;
+use super::settings::Regularization;
 use crate::planners::cost::KnotCost;
 
 /// Feedforward `k_t` and feedback `K_t` of every knot but the last, and the expected cost
@@ -41,17 +42,22 @@ pub struct Limits<'a> {
     pub range: &'a [[f64; 2]],
 }
 
-/// Runs the recursion with regularisation `mu` added to `Q_uu`. `a[t]`, `b[t]` are the
+/// Runs the recursion with regularisation `mu` of kind `reg` (Tassa et al. 2012, eq. 10:
+/// `Q̃_uu = Q_uu + μBᵀB`, `Q̃_ux = Q_ux + μBᵀA` for [`Regularization::StateControl`];
+/// `Q̃_uu = Q_uu + μI` for [`Regularization::Control`]; `k`, `K` from the regularised terms,
+/// the value update from the plain ones). `a[t]`, `b[t]` are the
 /// dynamics Jacobians of knot `t < H-1`; `costs[t]` the cost model of every knot. With
 /// `filter`, B and A's activation rows are read from it instead (A's rows below
 /// `filter.dense` and `b` are not used). With `limits`, the control step is the box QP of
 /// Tassa et al. 2014 ([`box_qp`]); without, the unconstrained Newton step.
-/// Returns `None` when some `Q_uu + μI` is not positive definite (raise `μ` and retry).
+/// Returns `None` when some `Q̃_uu` is not positive definite (raise `μ` and retry).
+#[allow(clippy::too_many_arguments)]
 pub fn backward_pass(
     a: &[DMatrix<f64>],
     b: &[DMatrix<f64>],
     costs: &[KnotCost],
     mu: f64,
+    reg: Regularization,
     filter: Option<FilterRows>,
     limits: Option<Limits>,
 ) -> Option<Gains> {
@@ -75,13 +81,30 @@ pub fn backward_pass(
             None => q_dense(&a[t], &b[t], &costs[t], &vx, &vxx),
             Some(f) => q_filter(&a[t], f, &costs[t], &vx, &vxx),
         };
-        let quu_reg = &quu + DMatrix::<f64>::identity(nu, nu) * mu;
+        let (quu_reg, qux_reg) = match (reg, filter) {
+            (Regularization::Control, _) => {
+                (&quu + DMatrix::<f64>::identity(nu, nu) * mu, qux.clone())
+            }
+            (Regularization::StateControl, None) => {
+                let bt_t = b[t].transpose();
+                (&quu + &bt_t * &b[t] * mu, &qux + &bt_t * &a[t] * mu)
+            }
+            (Regularization::StateControl, Some(f)) => {
+                // BᵀB = diag(g²); BᵀA has g_j(1 − g_j) at (j, row_j) only
+                let (mut quu_reg, mut qux_reg) = (quu.clone(), qux.clone());
+                for (j, &(r, g)) in f.rows.iter().enumerate() {
+                    quu_reg[(j, j)] += mu * g * g;
+                    qux_reg[(j, r)] += mu * g * (1.0 - g);
+                }
+                (quu_reg, qux_reg)
+            }
+        };
         let (k, big_k) = match limits {
             None => {
                 let chol = quu_reg.cholesky()?;
-                (-chol.solve(&qu), -chol.solve(&qux))
+                (-chol.solve(&qu), -chol.solve(&qux_reg))
             }
-            Some(l) => control_step_in_box(&quu_reg, &qu, &qux, &l.nominal[t], l.range)?,
+            Some(l) => control_step_in_box(&quu_reg, &qu, &qux_reg, &l.nominal[t], l.range)?,
         };
         gains.dv[0] += k.dot(&qu);
         gains.dv[1] += 0.5 * k.dot(&(&quu * &k));
@@ -227,6 +250,7 @@ mod tests {
             &vec![b.clone(); h - 1],
             &costs,
             0.0,
+            Regularization::Control,
             None,
             None,
         )
@@ -291,7 +315,8 @@ mod tests {
                 }
             })
             .collect();
-        let dense = backward_pass(&a, &b, &costs, 0.1, None, None).unwrap();
+        for reg in [Regularization::Control, Regularization::StateControl] {
+        let dense = backward_pass(&a, &b, &costs, 0.1, reg, None, None).unwrap();
         let filter = FilterRows {
             dense: n,
             rows: &rows,
@@ -303,7 +328,8 @@ mod tests {
                 at.row_mut(row).fill(f64::NAN);
             }
         }
-        let structured = backward_pass(&a_bent, &[], &costs, 0.1, Some(filter), None).unwrap();
+        let structured =
+            backward_pass(&a_bent, &[], &costs, 0.1, reg, Some(filter), None).unwrap();
         for t in 0..h - 1 {
             assert!((&dense.k[t] - &structured.k[t]).amax() < 1e-10, "k at {t}");
             assert!(
@@ -313,6 +339,7 @@ mod tests {
         }
         assert!((dense.dv[0] - structured.dv[0]).abs() < 1e-9);
         assert!(dense.k[0].amax() > 1e-3, "a non-trivial problem");
+        }
     }
 
     /// With a non-zero gradient, `k` is the exact minimiser of the one-step quadratic model.
@@ -337,7 +364,7 @@ mod tests {
             },
         ];
         // total model: 0.4u + u² + (1·u + 1.5u²) -> minimiser u = -1.4/5
-        let g = backward_pass(&[a], &[b], &costs, 0.0, None, None).unwrap();
+        let g = backward_pass(&[a], &[b], &costs, 0.0, Regularization::Control, None, None).unwrap();
         assert!((g.k[0][0] + 1.4 / 5.0).abs() < 1e-12);
         assert!(
             backward_pass(
@@ -351,6 +378,7 @@ mod tests {
                     costs[1].clone()
                 ],
                 0.0,
+                Regularization::Control,
                 None,
                 None
             )

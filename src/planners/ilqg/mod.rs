@@ -86,7 +86,7 @@ impl Ilqg {
             a: Vec::new(),
             b: Vec::new(),
             gains: Gains::default(),
-            mu: 0.0,
+            mu: 1.0,
             delta: 1.0,
             control_jacobian: None,
             reuse: Reuse::default(),
@@ -97,20 +97,43 @@ impl Ilqg {
         2 * self.dims.1 + self.dims.3
     }
 
-    fn increase_mu(&mut self) {
-        let d0 = self.settings.regularization_factor;
-        self.delta = (self.delta * d0).max(d0);
-        self.mu = (self.mu * self.delta).max(self.settings.regularization_min);
+    /// Scales μ's rate by `factor` and μ by the rate, within `[μ_min, μ_max]` (MJPC's
+    /// schedule: the rate compounds while the direction holds, so μ moves fast when it must).
+    fn scale_mu(&mut self, factor: f64) {
+        let s = &self.settings;
+        self.delta = if factor > 1.0 {
+            (self.delta * factor).max(factor)
+        } else {
+            (self.delta * factor).min(factor)
+        };
+        self.mu = (self.mu * self.delta).clamp(s.regularization_min, s.regularization_max);
     }
 
-    fn decrease_mu(&mut self) {
-        let d0 = self.settings.regularization_factor;
-        self.delta = (self.delta / d0).min(1.0 / d0);
-        self.mu = if self.mu * self.delta > self.settings.regularization_min {
-            self.mu * self.delta
-        } else {
-            0.0
-        };
+    /// The μ update after a line search from the surprise `z = actual / expected
+    /// improvement` (clamped to [0, 2]) and the step `α` taken (Tassa 2012 II.F as MJPC).
+    fn update_mu(&mut self, z: f64, step: f64) {
+        let f = self.settings.regularization_factor;
+        if !z.is_finite() || !step.is_finite() {
+            self.scale_mu(f * f);
+        } else if z > 0.5 || step > 0.3 {
+            self.scale_mu(1.0 / f);
+        } else if z < 0.1 || step < 0.06 {
+            self.scale_mu(f);
+        }
+    }
+
+    /// Line-search step sizes: log-spaced from 1 to `linesearch_min_step`, then 0 (MJPC).
+    fn alphas(&self) -> Vec<f64> {
+        let n = self.settings.linesearch_steps;
+        let lo = self.settings.linesearch_min_step.ln();
+        let mut a: Vec<f64> = (0..n - 1)
+            .map(|i| {
+                let w = if n > 2 { i as f64 / (n - 2) as f64 } else { 0.0 };
+                (w * lo).exp()
+            })
+            .collect();
+        a.push(0.0);
+        a
     }
 
     /// Which knots get exact dynamics derivatives this iteration; shifts the stored ones to
@@ -219,9 +242,7 @@ impl Ilqg {
     /// Rolls out every line-search step in parallel; returns the index of the best candidate.
     fn line_search(&mut self, task: &dyn Task, horizon: usize) -> Result<usize> {
         let n = self.settings.linesearch_steps;
-        let alphas: Vec<f64> = (0..n)
-            .map(|i| self.settings.linesearch_ratio.powi(i as i32))
-            .collect();
+        let alphas = self.alphas();
         let (nominal, gains, state, range) =
             (&self.nominal, &self.gains, &self.state, &self.ctrl_range);
         let model = self.workers[0].model().clone();
@@ -316,7 +337,8 @@ impl Planner for Ilqg {
         );
         self.policy = None;
         self.gains = Gains::default();
-        self.mu = 0.0;
+        // MJPC's initial regularisation and rate
+        self.mu = 1.0;
         self.delta = 1.0;
         self.reuse.start = None;
     }
@@ -402,27 +424,25 @@ impl Planner for Ilqg {
             nominal: &nominal_u,
             range: &ranges,
         });
-        let gains = loop {
-            match backward_pass(
+        let mut gains = None;
+        for _ in 0..self.settings.regularization_retries {
+            gains = backward_pass(
                 &self.a[..horizon - 1],
                 &self.b[..horizon - 1],
                 &costs,
                 self.mu,
+                self.settings.regularization_type,
                 filter,
                 limits,
-            ) {
-                Some(g) => break Some(g),
-                None => {
-                    self.increase_mu();
-                    if self.mu > self.settings.regularization_max {
-                        break None;
-                    }
-                }
+            );
+            if gains.is_some() {
+                break;
             }
-        };
+            self.scale_mu(self.settings.regularization_factor);
+        }
         stats.backward_s = t3.elapsed().as_secs_f64();
         let Some(gains) = gains else {
-            self.mu = self.settings.regularization_max;
+            // no positive-definite control step within the retries: keep the nominal
             stats.cost_after = stats.cost_before;
             stats.regularization = self.mu;
             self.policy = Some(self.snapshot(horizon));
@@ -431,19 +451,24 @@ impl Planner for Ilqg {
         };
         self.gains = gains;
 
-        // 4. line search
+        // 4. line search; the best candidate is kept if it improves on the nominal, and
+        // its surprise (actual over expected improvement, ΔV(α)) steers μ
         let t4 = Instant::now();
         let best = self.line_search(task, horizon)?;
         stats.rollouts_s += t4.elapsed().as_secs_f64();
-        if self.candidates[best].total < self.nominal.total {
+        let alpha = self.alphas()[best];
+        let dv = self.gains.dv;
+        let expected = -alpha * (dv[0] + alpha * dv[1]) + 1e-16;
+        let improvement = self.nominal.total - self.candidates[best].total;
+        let z = (improvement / expected).clamp(0.0, 2.0);
+        if improvement > 0.0 && z > 0.0 {
             std::mem::swap(&mut self.nominal, &mut self.candidates[best]);
-            stats.step = self.settings.linesearch_ratio.powi(best as i32);
-            self.decrease_mu();
+            stats.step = alpha;
         } else {
             stats.step = 0.0;
             self.gains.k.iter_mut().for_each(|k| k.fill(0.0));
-            self.increase_mu();
         }
+        self.update_mu(if improvement.is_finite() { z } else { f64::NAN }, stats.step);
         stats.cost_after = self.nominal.total;
         stats.regularization = self.mu;
         self.policy = Some(self.snapshot(horizon));

@@ -3,20 +3,37 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Checks;
 
+/// How the regularisation `μ` enters the control step (Tassa et al. 2012, eq. 10).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Regularization {
+    /// `Q_uu + μI`.
+    Control,
+    /// `Q_uu + μBᵀB`, `Q_ux + μBᵀA`: μ on the next state's value (MJPC's default).
+    StateControl,
+}
+
 /// iLQG (iLQR) hyperparameters (Tassa et al. 2012; MJPC's defaults where it has one).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct IlqgSettings {
-    /// Line-search step sizes tried in parallel: `α = 1, β, β², ...` (this many).
+    /// Line-search candidates rolled out in parallel: step sizes log-spaced from 1 down to
+    /// `linesearch_min_step` and a last one of 0 (the nominal with feedback), as MJPC.
     pub linesearch_steps: usize,
-    /// Ratio `β` between consecutive line-search steps.
-    pub linesearch_ratio: f64,
-    /// Smallest regularisation `μ_min`; below it `μ` snaps to 0.
+    /// Smallest non-zero line-search step (MJPC: 1e-3).
+    pub linesearch_min_step: f64,
+    /// How `μ` enters the control step (MJPC's default: state-control).
+    pub regularization_type: Regularization,
+    /// Smallest regularisation `μ_min` (MJPC: 1e-6).
     pub regularization_min: f64,
-    /// Largest regularisation; the iteration fails beyond it.
+    /// Largest regularisation (MJPC: 1e6).
     pub regularization_max: f64,
-    /// Growth factor `Δ0` of the regularisation schedule (Tassa 2012, section II.F).
+    /// Factor of the μ schedule (MJPC: 2): raised by it per failed backward pass and after
+    /// an insufficient step, lowered after a good one, by the surprise `actual / expected`
+    /// improvement (Tassa 2012 II.F as MJPC implements it).
     pub regularization_factor: f64,
+    /// Backward-pass retries with raised μ before the iteration gives up (MJPC: 5).
+    pub regularization_retries: usize,
     /// Finite-difference step of `mjd_transitionFD`.
     pub fd_eps: f64,
     /// Centred (true) or forward (false) differences for the dynamics derivatives.
@@ -51,10 +68,12 @@ impl Default for IlqgSettings {
     fn default() -> Self {
         Self {
             linesearch_steps: 6,
-            linesearch_ratio: 0.5,
+            linesearch_min_step: 1e-3,
+            regularization_type: Regularization::StateControl,
             regularization_min: 1e-6,
-            regularization_max: 1e8,
-            regularization_factor: 1.6,
+            regularization_max: 1e6,
+            regularization_factor: 2.0,
+            regularization_retries: 5,
             fd_eps: 1e-6,
             fd_centered: false,
             derivative_reuse: false,
@@ -71,13 +90,14 @@ impl Default for IlqgSettings {
 impl IlqgSettings {
     /// Range checks (keys under `section`).
     pub fn validate(&self, c: &mut Checks) {
-        c.range("linesearch_steps", self.linesearch_steps, 1, 64);
+        c.range("linesearch_steps", self.linesearch_steps, 2, 64);
         c.require(
-            self.linesearch_ratio > 0.0 && self.linesearch_ratio < 1.0,
-            "linesearch_ratio",
-            self.linesearch_ratio,
+            self.linesearch_min_step > 0.0 && self.linesearch_min_step < 1.0,
+            "linesearch_min_step",
+            self.linesearch_min_step,
             "a number in (0, 1)",
         );
+        c.range("regularization_retries", self.regularization_retries, 1, 100);
         c.positive("regularization_min", self.regularization_min);
         c.require(
             self.regularization_max > self.regularization_min,
