@@ -183,6 +183,13 @@ impl Viz {
         Ok(self.rec.log(path, &p)?)
     }
 
+    /// Straight segments `a → b`, one per pair, in one colour.
+    pub fn segments(&self, path: &str, pairs: &[(Point, Point)], rgba: Rgba) -> Result<()> {
+        let l = rerun::LineStrips3D::new(pairs.iter().map(|&(a, b)| vec![a, b]))
+            .with_colors([color(rgba)]);
+        Ok(self.rec.log(path, &l)?)
+    }
+
     /// One polyline.
     pub fn line_strip(
         &self,

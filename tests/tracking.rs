@@ -122,6 +122,25 @@ fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
     assert!(w["mpjpe_g"].as_f64().unwrap() < 0.15, "{w}");
 }
 
+/// Run and jump, their first second with the default iLQG: no site ever 0.5 m off, and
+/// MPJPE-g under 5 cm (measured 0.032 and 0.029 m in a release build).
+#[test]
+fn ilqg_tracks_the_first_second_of_run_and_jump() {
+    let Some(dir) = motions() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    for (clip, file) in [
+        ("run", "CMU-CMU-108-108_13_poses.xml"),
+        ("jump", "CMU-CMU-02-02_04_poses.xml"),
+    ] {
+        let out = tmp.path().join(clip);
+        track_walk(&dir.join(file), "1", &out, &[]);
+        let s = common::summary(&out);
+        let c = &s["clips"][clip];
+        assert_eq!(c["success_max_0_5"], true, "{c}");
+        assert!(c["mpjpe_g"].as_f64().unwrap() < 0.05, "{c}");
+    }
+}
+
 #[test]
 fn bad_motion_inputs_are_clear_errors() {
     let tmp = tempfile::tempdir().unwrap();

@@ -29,6 +29,15 @@
   sides and no range is mirrored. This is also MJPC's convention. Plain dm_control differs on
   the left ankle_x and left shoulders (axes not negated, ranges mirrored instead, e.g. shoulders
   -60..85); with those axes the clips' first-frame qpos puts the left hand/elbow ~0.5-0.7 m off.
+
+  Two model choices, decided by measurement (track --eval shared/motions/cmu --seconds 0, all 7
+  clips, iLQG defaults, 2026-12-16):
+  - Activation dynamics `filter` (Euler, per-step gain dt/theta = 0.556), not `filterexact`
+    (0.426): mean MPJPE-g over the 7 clips 0.0395 m against 0.0396 m, all 7 succeeding under
+    T^max_0.5 with either; filter keeps MuJoCo's usual first-order servo of thesis C.3.
+  - No hamstring tendons: MJPC's humanoid couples hip_y and knee by fixed tendons
+    (0.5*hip_y - 0.5*knee within [-0.3, 2]); with them the 7-clip mean MPJPE-g rose to 0.0408 m
+    (walk 0.0374 against 0.0325 m), all 7 still succeeding. Table C.1 lists none.
 -->
 <mujoco model="SimpleHumanoid">
   <compiler angle="radian" autolimits="true"/>

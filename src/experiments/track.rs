@@ -507,6 +507,14 @@ pub fn track_clip(
                 .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
                 .collect();
             v.spheres("world/reference", &refs, 0.03, [40, 220, 40, 255])?;
+            // each site's error as a line from the model's site to its reference
+            let pairs: Vec<([f32; 3], [f32; 3])> = m
+                .iter()
+                .zip(&refs)
+                .map(|(a, &b)| ([a[0] as f32, a[1] as f32, a[2] as f32], b))
+                .collect();
+            v.segments("world/site_error", &pairs, [230, 40, 40, 255])?;
+
             for (name, e) in names.iter().zip(&errs) {
                 v.scalar(&format!("eval/site_error/{name}"), *e)?;
             }

@@ -42,6 +42,9 @@ pub struct IterStats {
     pub regularization: f64,
     /// Fraction of knots whose dynamics derivatives were computed, not reused (iLQG).
     pub knots_exact: f64,
+    /// Whether the nominal was the previous one shifted by a knot, not a fresh rollout
+    /// (iLQG, sync mode).
+    pub nominal_shifted: bool,
 }
 
 /// A time-varying feedback policy the agent can query without the planner (a snapshot).

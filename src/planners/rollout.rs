@@ -53,13 +53,27 @@ pub fn rollout(
     start: &[f64],
     ctrl_range: &[[f64; 2]],
     traj: &mut Trajectory,
-    mut policy: impl FnMut(usize, &[f64], &mut [f64]),
+    policy: impl FnMut(usize, &[f64], &mut [f64]),
 ) -> Result<()> {
     sim.load_state(start);
+    continue_rollout(sim, task, ctrl_range, traj, 0, policy)
+}
+
+/// [`rollout`] from knot `k0` of `traj`, whose earlier knots (states, actions, costs) are
+/// kept; the simulation must hold knot `k0`'s state. The policy sees the action already in
+/// the trajectory at each knot and may leave it.
+pub fn continue_rollout(
+    sim: &mut Sim,
+    task: &dyn Task,
+    ctrl_range: &[[f64; 2]],
+    traj: &mut Trajectory,
+    k0: usize,
+    mut policy: impl FnMut(usize, &[f64], &mut [f64]),
+) -> Result<()> {
     traj.failed = false;
-    traj.total = 0.0;
+    traj.total = traj.costs[..k0].iter().sum();
     let h = traj.horizon;
-    for k in 0..h {
+    for k in k0..h {
         sim.read_state(&mut traj.states[k]);
         if k + 1 < h {
             let (states, actions) = (&traj.states, &mut traj.actions);

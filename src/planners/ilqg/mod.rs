@@ -25,7 +25,9 @@ pub use policy::{state_difference, IlqgPolicy};
 pub use settings::IlqgSettings;
 
 use super::cost::{knot_cost, residual_gradients, KnotCost};
-use super::rollout::{check_horizon, fill_plan, interpolate, on_workers, rollout, Trajectory};
+use super::rollout::{
+    check_horizon, continue_rollout, fill_plan, interpolate, on_workers, rollout, Trajectory,
+};
 use super::{worker_count, IterStats, Planner, Policy};
 
 /// The iLQG planner.
@@ -120,6 +122,37 @@ impl Ilqg {
         } else if z < 0.1 || step < 0.06 {
             self.scale_mu(f);
         }
+    }
+
+    /// In sync mode the state one control step later is the nominal's knot 1, up to the
+    /// solver's tolerance; the previous policy's rollout from it is then the nominal itself
+    /// shifted by one knot, and only the new last knot needs simulating. Does that and returns
+    /// true, or returns false (nothing changed) when the state is anywhere else.
+    fn shift_nominal(&mut self, task: &dyn Task, horizon: usize) -> Result<bool> {
+        const TOL: f64 = 1e-6;
+        let n = &mut self.nominal;
+        let fits = self.policy.is_some()
+            && !n.failed
+            && n.horizon == horizon
+            && horizon >= 3
+            && n.states[1]
+                .iter()
+                .zip(&self.state)
+                .all(|(a, b)| (a - b).abs() <= TOL);
+        if !fits {
+            return Ok(false);
+        }
+        for v in [&mut n.states, &mut n.actions, &mut n.residuals, &mut n.qacc] {
+            v[..horizon].rotate_left(1);
+        }
+        n.costs[..horizon].rotate_left(1);
+        n.contacts[..horizon].rotate_left(1);
+        n.states[0].copy_from_slice(&self.state);
+        // the old terminal knot (now H−2) keeps its repeated action; simulate from it
+        let sim = &mut self.workers[0];
+        sim.load_state(&n.states[horizon - 2]);
+        continue_rollout(sim, task, &self.ctrl_range, n, horizon - 2, |_, _, _| {})?;
+        Ok(!n.failed)
     }
 
     /// Line-search step sizes: log-spaced from 1 to `linesearch_min_step`, then 0 (MJPC).
@@ -359,8 +392,13 @@ impl Planner for Ilqg {
         let range = self.ctrl_range.clone();
         self.nominal.horizon = horizon;
         let state = self.state.clone();
+        let shifted = self.settings.shift_nominal && self.shift_nominal(task, horizon)?;
+        stats.nominal_shifted = shifted;
         // the warm start; if it is unstable, hold its first action instead
         for hold in [false, true] {
+            if shifted {
+                break;
+            }
             rollout(
                 &mut self.workers[0],
                 task,

@@ -62,6 +62,9 @@ pub struct IlqgSettings {
     /// `K` acts on the free controls only (Tassa et al. 2014; MJPC); false: unconstrained
     /// Newton step, controls clamped in the rollout.
     pub box_qp: bool,
+    /// When the state is where the nominal said it would be one knot on (sync mode), take
+    /// the nominal shifted by one knot instead of rolling the previous policy out afresh.
+    pub shift_nominal: bool,
 }
 
 impl Default for IlqgSettings {
@@ -83,6 +86,7 @@ impl Default for IlqgSettings {
             warmstart: true,
             closed_form_b: true,
             box_qp: true,
+            shift_nominal: true,
         }
     }
 }
