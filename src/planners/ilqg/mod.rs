@@ -161,7 +161,11 @@ impl Ilqg {
         let lo = self.settings.linesearch_min_step.ln();
         let mut a: Vec<f64> = (0..n - 1)
             .map(|i| {
-                let w = if n > 2 { i as f64 / (n - 2) as f64 } else { 0.0 };
+                let w = if n > 2 {
+                    i as f64 / (n - 2) as f64
+                } else {
+                    0.0
+                };
                 (w * lo).exp()
             })
             .collect();
@@ -506,7 +510,10 @@ impl Planner for Ilqg {
             stats.step = 0.0;
             self.gains.k.iter_mut().for_each(|k| k.fill(0.0));
         }
-        self.update_mu(if improvement.is_finite() { z } else { f64::NAN }, stats.step);
+        self.update_mu(
+            if improvement.is_finite() { z } else { f64::NAN },
+            stats.step,
+        );
         stats.cost_after = self.nominal.total;
         stats.regularization = self.mu;
         self.policy = Some(self.snapshot(horizon));
@@ -550,6 +557,155 @@ impl Planner for Ilqg {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// MJPC's step sizes: 1 down to the minimum, log-spaced, then 0.
+    #[test]
+    fn line_search_steps_are_log_spaced_then_zero() {
+        let p = Ilqg::new(
+            IlqgSettings::default(),
+            crate::device::Backend::Flex.device(),
+        )
+        .unwrap();
+        let a = p.alphas();
+        let want = [
+            1.0,
+            10f64.powf(-0.75),
+            10f64.powf(-1.5),
+            10f64.powf(-2.25),
+            1e-3,
+            0.0,
+        ];
+        assert_eq!(a.len(), want.len());
+        for (x, y) in a.iter().zip(want) {
+            assert!((x - y).abs() < 1e-12, "{a:?}");
+        }
+    }
+
+    /// The μ schedule by hand (factor 2): two good steps halve the rate and then μ twice
+    /// (1 → 0.5 → 0.125), a poor one turns the rate up to 2 (0.25), a non-finite surprise
+    /// multiplies it by 4 (→ 8, μ = 2), and μ never leaves [μ_min, μ_max].
+    #[test]
+    fn mu_follows_the_surprise_within_its_bounds() {
+        let mut p = Ilqg::new(
+            IlqgSettings::default(),
+            crate::device::Backend::Flex.device(),
+        )
+        .unwrap();
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        p.update_mu(1.0, 1.0);
+        assert!(
+            close(p.mu, 0.5) && close(p.delta, 0.5),
+            "{} {}",
+            p.mu,
+            p.delta
+        );
+        p.update_mu(0.9, 0.5);
+        assert!(close(p.mu, 0.125) && close(p.delta, 0.25));
+        p.update_mu(0.2, 0.1); // neither good nor poor: unchanged
+        assert!(close(p.mu, 0.125));
+        p.update_mu(0.05, 0.01);
+        assert!(close(p.mu, 0.25) && close(p.delta, 2.0));
+        p.update_mu(f64::NAN, 0.0);
+        assert!(close(p.mu, 2.0) && close(p.delta, 8.0));
+        for _ in 0..20 {
+            p.update_mu(0.0, 0.0);
+        }
+        assert_eq!(p.mu, p.settings.regularization_max);
+        for _ in 0..80 {
+            p.update_mu(1.0, 1.0);
+        }
+        assert_eq!(p.mu, p.settings.regularization_min);
+    }
+
+    /// A pendulum on a filtered position servo, asked to hold its angle at 0.
+    struct Hold;
+    impl Task for Hold {
+        fn terms(&self) -> &[envs::tasks::Term] {
+            static TERMS: std::sync::OnceLock<Vec<envs::tasks::Term>> = std::sync::OnceLock::new();
+            TERMS.get_or_init(|| {
+                vec![envs::tasks::Term {
+                    name: "angle".into(),
+                    dim: 1,
+                    weight: 1.0,
+                    norm: envs::tasks::Norm::Quadratic,
+                }]
+            })
+        }
+        fn residual(&self, sim: &Sim, _time: f64, _ctrl: &[f64], r: &mut [f64]) {
+            r[0] = sim.data().qpos()[0];
+        }
+        fn residual_jacobians(&self, _sim: &Sim, _time: f64, jx: &mut [f64], ju: &mut [f64]) {
+            jx.fill(0.0);
+            ju.fill(0.0);
+            jx[0] = 1.0;
+        }
+    }
+
+    fn pendulum() -> Sim {
+        Sim::from_xml_string(
+            "<mujoco><option timestep='0.02'/><worldbody><body><joint name='h' type='hinge' axis='0 1 0' damping='0.1'/>\
+             <geom type='capsule' fromto='0 0 0 0.3 0 0' size='0.03' mass='1'/></body></worldbody>\
+             <actuator><general joint='h' dyntype='filter' dynprm='0.05' gaintype='fixed' gainprm='5' biastype='affine' biasprm='0 -5 0' ctrllimited='true' ctrlrange='-2 2'/></actuator></mujoco>",
+        )
+        .unwrap()
+    }
+
+    /// The shifted nominal is the previous policy's rollout from the state the real system
+    /// reached, and a state elsewhere is refused.
+    #[test]
+    fn shifted_nominal_equals_a_fresh_rollout_and_needs_the_predicted_state() {
+        let mut real = pendulum();
+        let mut sim_state = real.state();
+        sim_state[1] = 0.4;
+        real.set_state(&sim_state);
+        let task = Hold;
+        let h = 12;
+        let mut p = Ilqg::new(
+            IlqgSettings::default(),
+            crate::device::Backend::Flex.autodiff(),
+        )
+        .unwrap();
+        p.allocate(&real, &task, h);
+        p.reset(h, None);
+        p.set_state(&real.state());
+        p.optimize_policy(&task, h).unwrap();
+        let mut u = vec![0.0];
+        let s0 = real.state();
+        p.action_from_policy(&mut u, Some(&s0), s0[0]);
+        real.step(&u, 1).unwrap();
+        let s1 = real.state();
+        // a fresh rollout of the previous policy from s1
+        let previous = p.policy.clone().unwrap();
+        let mut fresh = Trajectory::allocate(h, s1.len(), 1, 1, 1);
+        let range = p.ctrl_range.clone();
+        rollout(
+            &mut p.workers[0],
+            &task,
+            &s1,
+            &range,
+            &mut fresh,
+            |t, x, u| previous.action(u, Some(x), s1[0] + t as f64 * p.dt),
+        )
+        .unwrap();
+        let mut far = s1.clone();
+        far[1] += 0.01;
+        p.set_state(&far);
+        assert!(
+            !p.shift_nominal(&task, h).unwrap(),
+            "a state off the plan is refused"
+        );
+        p.set_state(&s1);
+        assert!(p.shift_nominal(&task, h).unwrap());
+        for t in 0..h {
+            let d = p.nominal.states[t]
+                .iter()
+                .zip(&fresh.states[t])
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(d < 1e-6, "knot {t}: {d}");
+        }
+        assert!((p.nominal.total - fresh.total).abs() < 1e-6 * fresh.total.max(1.0));
+    }
 
     /// A planner whose schedule can be driven by hand: 10 knots of 0.1 s, A_t tagged by the
     /// time of the knot it was computed for (A[0, 0] = that time).
