@@ -42,7 +42,10 @@ fn table() -> Option<Vec<Row>> {
         };
         let f: Vec<&str> = line.split(',').collect();
         assert_eq!(f.len(), 13, "table C.1 row {line}");
-        let num = |i: usize| f[i].parse::<f64>().unwrap_or_else(|_| panic!("{line}: {}", f[i]));
+        let num = |i: usize| {
+            f[i].parse::<f64>()
+                .unwrap_or_else(|_| panic!("{line}: {}", f[i]))
+        };
         let key = if f[2] == "-" {
             f[0].to_string()
         } else {
@@ -85,11 +88,18 @@ fn simple_humanoid_matches_table_c1() {
             assert!(close(m.dof_damping()[dof], r.damping), "{name} damping");
             // the degrees column is rounded to whole degrees
             let [lo, hi] = m.jnt_range()[j];
-            assert!((lo - r.qmin).abs() < 0.01 && (hi - r.qmax).abs() < 0.01, "{name} range");
+            assert!(
+                (lo - r.qmin).abs() < 0.01 && (hi - r.qmax).abs() < 0.01,
+                "{name} range"
+            );
             let a = sim
                 .id(MjtObjBase::mjOBJ_ACTUATOR, &name)
                 .unwrap_or_else(|e| panic!("actuator {name}: {e}"));
-            assert_eq!(m.actuator_trnid()[a][0] as usize, j, "{name} drives its joint");
+            assert_eq!(
+                m.actuator_trnid()[a][0] as usize,
+                j,
+                "{name} drives its joint"
+            );
             let [umin, umax] = m.actuator_ctrlrange()[a];
             let slope = (hi - lo) / (umax - umin);
             let (gain, bias) = (m.actuator_gainprm()[a][0], m.actuator_biasprm()[a]);

@@ -94,7 +94,11 @@ fn run_lines(r: &TrackResult, suffix: &str) {
     ] {
         line(&format!("ilqg_{k}_s{suffix}"), v, "s/iteration");
     }
-    line(&format!("ilqg_knots_exact{suffix}"), t.knots_exact, "fraction");
+    line(
+        &format!("ilqg_knots_exact{suffix}"),
+        t.knots_exact,
+        "fraction",
+    );
 }
 
 fn main() {
@@ -153,7 +157,11 @@ fn main() {
                 sim.step1(u);
                 let ok = sim.step2().is_ok();
                 let qacc = sim.qacc().to_vec();
-                (x.clone(), u.clone(), if ok { qacc } else { vec![0.0; qacc.len()] })
+                (
+                    x.clone(),
+                    u.clone(),
+                    if ok { qacc } else { vec![0.0; qacc.len()] },
+                )
             })
             .collect();
         anyhow::ensure!(!visited.is_empty(), "the walk ran no step");
@@ -161,7 +169,15 @@ fn main() {
         let mut warm2 = 0.0;
         for threads in [1, 2] {
             for warm in [true, false] {
-                let f = floor(&ep.sim, &visited, horizon - 1, threads, warm, with_b, args.reps);
+                let f = floor(
+                    &ep.sim,
+                    &visited,
+                    horizon - 1,
+                    threads,
+                    warm,
+                    with_b,
+                    args.reps,
+                );
                 let w = if warm { "warm" } else { "cold" };
                 line(&format!("fd_floor_{w}_{threads}t_s"), f, "s");
                 if warm && threads == 2 {

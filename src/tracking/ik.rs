@@ -176,7 +176,10 @@ mod tests {
     fn heading_follows_the_hips() {
         let q = heading_quat([-0.1, 0.0, 1.0], [0.1, 0.0, 1.0]);
         let h = std::f64::consts::FRAC_1_SQRT_2;
-        assert!((q[0] - h).abs() < 1e-12 && (q[3] - h).abs() < 1e-12, "{q:?}");
+        assert!(
+            (q[0] - h).abs() < 1e-12 && (q[3] - h).abs() < 1e-12,
+            "{q:?}"
+        );
         let q = heading_quat([0.0, 0.1, 1.0], [0.0, -0.1, 0.9]);
         assert!((q[0] - 1.0).abs() < 1e-12 && q[3].abs() < 1e-12, "{q:?}");
     }

@@ -316,29 +316,29 @@ mod tests {
             })
             .collect();
         for reg in [Regularization::Control, Regularization::StateControl] {
-        let dense = backward_pass(&a, &b, &costs, 0.1, reg, None, None).unwrap();
-        let filter = FilterRows {
-            dense: n,
-            rows: &rows,
-        };
-        // B and A's activation rows must not be read: pass garbage there
-        let mut a_bent = a.clone();
-        for at in &mut a_bent {
-            for &(row, _) in &rows {
-                at.row_mut(row).fill(f64::NAN);
+            let dense = backward_pass(&a, &b, &costs, 0.1, reg, None, None).unwrap();
+            let filter = FilterRows {
+                dense: n,
+                rows: &rows,
+            };
+            // B and A's activation rows must not be read: pass garbage there
+            let mut a_bent = a.clone();
+            for at in &mut a_bent {
+                for &(row, _) in &rows {
+                    at.row_mut(row).fill(f64::NAN);
+                }
             }
-        }
-        let structured =
-            backward_pass(&a_bent, &[], &costs, 0.1, reg, Some(filter), None).unwrap();
-        for t in 0..h - 1 {
-            assert!((&dense.k[t] - &structured.k[t]).amax() < 1e-10, "k at {t}");
-            assert!(
-                (&dense.big_k[t] - &structured.big_k[t]).amax() < 1e-10,
-                "K at {t}"
-            );
-        }
-        assert!((dense.dv[0] - structured.dv[0]).abs() < 1e-9);
-        assert!(dense.k[0].amax() > 1e-3, "a non-trivial problem");
+            let structured =
+                backward_pass(&a_bent, &[], &costs, 0.1, reg, Some(filter), None).unwrap();
+            for t in 0..h - 1 {
+                assert!((&dense.k[t] - &structured.k[t]).amax() < 1e-10, "k at {t}");
+                assert!(
+                    (&dense.big_k[t] - &structured.big_k[t]).amax() < 1e-10,
+                    "K at {t}"
+                );
+            }
+            assert!((dense.dv[0] - structured.dv[0]).abs() < 1e-9);
+            assert!(dense.k[0].amax() > 1e-3, "a non-trivial problem");
         }
     }
 
@@ -364,7 +364,8 @@ mod tests {
             },
         ];
         // total model: 0.4u + u² + (1·u + 1.5u²) -> minimiser u = -1.4/5
-        let g = backward_pass(&[a], &[b], &costs, 0.0, Regularization::Control, None, None).unwrap();
+        let g =
+            backward_pass(&[a], &[b], &costs, 0.0, Regularization::Control, None, None).unwrap();
         assert!((g.k[0][0] + 1.4 / 5.0).abs() < 1e-12);
         assert!(
             backward_pass(

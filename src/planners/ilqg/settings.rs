@@ -101,7 +101,12 @@ impl IlqgSettings {
             self.linesearch_min_step,
             "a number in (0, 1)",
         );
-        c.range("regularization_retries", self.regularization_retries, 1, 100);
+        c.range(
+            "regularization_retries",
+            self.regularization_retries,
+            1,
+            100,
+        );
         c.positive("regularization_min", self.regularization_min);
         c.require(
             self.regularization_max > self.regularization_min,
