@@ -190,6 +190,40 @@ impl Viz {
         Ok(self.rec.log(path, &l)?)
     }
 
+    /// A pinhole camera at `target + offset` looking at `target` (z up), for a 2D view that
+    /// follows what it looks at (the 3D view's own eye cannot be set from Rust's blueprint API).
+    pub fn look_at_camera(&self, path: &str, target: Point, offset: Point) -> Result<()> {
+        let norm = |v: [f32; 3]| {
+            let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-9);
+            [v[0] / n, v[1] / n, v[2] / n]
+        };
+        let cross = |a: [f32; 3], b: [f32; 3]| {
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
+        };
+        let eye = [
+            target[0] + offset[0],
+            target[1] + offset[1],
+            target[2] + offset[2],
+        ];
+        // the camera's axes in the world: x right, y down, z forward (rerun's RDF)
+        let f = norm([-offset[0], -offset[1], -offset[2]]);
+        let r = norm(cross(f, [0.0, 0.0, 1.0]));
+        let d = cross(f, r);
+        self.rec.log(
+            path,
+            &rerun::Transform3D::from_translation_mat3x3(eye, [r, d, f]),
+        )?;
+        self.rec.log(
+            path,
+            &rerun::Pinhole::from_focal_length_and_resolution([900.0, 900.0], [1280.0, 720.0]),
+        )?;
+        Ok(())
+    }
+
     /// One polyline.
     pub fn line_strip(
         &self,
@@ -328,6 +362,11 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: Option<[u8; 4]>) 
     }
     if !cf.is_empty() {
         viz.capsules(&format!("{path}/capsules"), &cf, &ct, &cr, &cc)?;
+        // their axes as lines too: 2D views through a pinhole project lines, not capsules
+        let bones = rerun::LineStrips3D::new(cf.iter().zip(&ct).map(|(a, b)| vec![*a, *b]))
+            .with_radii(cr.iter().map(|r| 0.5 * r))
+            .with_colors(cc.iter().copied().map(color));
+        viz.rec().log(format!("{path}/bones"), &bones)?;
     }
     if !sc.is_empty() {
         let pts = rerun::Points3D::new(sc)

@@ -47,11 +47,13 @@ pub enum SimError {
     },
 }
 
-/// Warnings that make a step's result meaningless (indices of `mjtWarning`).
+/// Warnings that make a step's result meaningless (indices of `mjtWarning`, from the enum:
+/// their numbers moved between MuJoCo versions, and literal 4, 5, 6 once read BADQVEL,
+/// BADQACC and BADCTRL under the wrong names and missed BADQPOS).
 const FATAL_WARNINGS: [(usize, &str); 3] = [
-    (4, "mjWARN_BADQPOS"),
-    (5, "mjWARN_BADQVEL"),
-    (6, "mjWARN_BADQACC"),
+    (MjtWarning::mjWARN_BADQPOS as usize, "mjWARN_BADQPOS"),
+    (MjtWarning::mjWARN_BADQVEL as usize, "mjWARN_BADQVEL"),
+    (MjtWarning::mjWARN_BADQACC as usize, "mjWARN_BADQACC"),
 ];
 
 /// A MuJoCo model with one data instance.
@@ -509,6 +511,29 @@ mod tests {
             .err()
             .expect("must fail");
         assert!(matches!(err, SimError::Unreadable { .. }));
+    }
+
+    /// A NaN position is reported as MuJoCo's BADQPOS warning, by name (the warning indices
+    /// come from MuJoCo's enum).
+    #[test]
+    fn a_bad_position_is_an_unstable_error_naming_badqpos() {
+        let mut sim = Sim::from_xml_string(
+            "<mujoco><worldbody><body><joint type='hinge'/><geom size='.1'/></body></worldbody></mujoco>",
+        )
+        .unwrap();
+        sim.reset();
+        sim.data_mut().qpos_mut()[0] = f64::NAN;
+        let err = sim.step(&[], 1).expect_err("NaN qpos");
+        assert!(
+            matches!(
+                err,
+                SimError::Unstable {
+                    warning: "mjWARN_BADQPOS",
+                    ..
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]

@@ -16,7 +16,9 @@ use envs::motion::{clips_in, Motion};
 use envs::tasks::{Task, TrackingTask, TrackingWeights};
 use envs::Sim;
 use mujoco_rs::prelude::MjtObjBase;
-use rerun::blueprint::{Blueprint, Horizontal, Spatial3DView, TimeSeriesView, Vertical};
+use rerun::blueprint::{
+    Blueprint, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView, Vertical,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::cli::RunArgs;
@@ -120,6 +122,10 @@ impl Experiment for TrackConfig {
     /// The scene, and per-site errors, cost terms and planner timing.
     fn blueprint(&self) -> Blueprint {
         Blueprint::new(Horizontal::new([
+            Spatial2DView::new("following the pelvis")
+                .with_origin("world/follow_camera")
+                .with_contents(["/world/**"])
+                .into(),
             Spatial3DView::new("humanoid").with_origin("world").into(),
             Vertical::new([
                 TimeSeriesView::new("site errors (m)")
@@ -514,6 +520,12 @@ pub fn track_clip(
                 .map(|(a, &b)| ([a[0] as f32, a[1] as f32, a[2] as f32], b))
                 .collect();
             v.segments("world/site_error", &pairs, [230, 40, 40, 255])?;
+            let p = m[ep.root];
+            v.look_at_camera(
+                "world/follow_camera",
+                [p[0] as f32, p[1] as f32, p[2] as f32],
+                [1.2, -3.2, 0.6],
+            )?;
 
             for (name, e) in names.iter().zip(&errs) {
                 v.scalar(&format!("eval/site_error/{name}"), *e)?;
