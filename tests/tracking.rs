@@ -141,6 +141,28 @@ fn ilqg_tracks_the_first_second_of_run_and_jump() {
     }
 }
 
+/// The plan does not depend on how many workers share the rollouts and derivatives: every
+/// solve starts from a warm start fixed by the plan itself, not by what a worker ran last.
+#[test]
+fn tracking_is_identical_on_one_and_two_workers() {
+    let Some((walk, tmp)) = walk_and_scratch() else {
+        return;
+    };
+    let mpjpe = |w: &str| {
+        let out = tmp.path().join(format!("w{w}"));
+        track_walk(
+            &walk,
+            "0.3",
+            &out,
+            &["--set", &format!("planner.workers={w}")],
+        );
+        common::summary(&out)["clips"]["walk"]["mpjpe_g"]
+            .as_f64()
+            .unwrap()
+    };
+    assert_eq!(mpjpe("1"), mpjpe("2"));
+}
+
 #[test]
 fn bad_motion_inputs_are_clear_errors() {
     let tmp = tempfile::tempdir().unwrap();

@@ -327,6 +327,11 @@ impl Sim {
         self.data.qacc_warmstart_mut().copy_from_slice(qacc);
     }
 
+    /// Zeroes the constraint solver's warm start (a cold, reproducible first solve).
+    pub fn clear_warmstart(&mut self) {
+        self.data.qacc_warmstart_mut().fill(0.0);
+    }
+
     /// The transition's control Jacobian in closed form, where the model makes it known:
     /// every actuator a first-order filter (`dyntype` `filter` or `filterexact`, one
     /// unclamped activation, `actearly` off), so a control moves only its own next

@@ -56,6 +56,9 @@ pub fn rollout(
     policy: impl FnMut(usize, &[f64], &mut [f64]),
 ) -> Result<()> {
     sim.load_state(start);
+    // a fixed warm start for the first solve: what the worker last simulated would make the
+    // plan depend on how the rollouts were dealt to the workers (their number)
+    sim.clear_warmstart();
     continue_rollout(sim, task, ctrl_range, traj, 0, policy)
 }
 

@@ -151,6 +151,8 @@ impl Ilqg {
         // the old terminal knot (now H−2) keeps its repeated action; simulate from it
         let sim = &mut self.workers[0];
         sim.load_state(&n.states[horizon - 2]);
+        // the warm start a fresh rollout would bring to this knot: the previous knot's qacc
+        sim.set_warmstart(&n.qacc[horizon - 3]);
         continue_rollout(sim, task, &self.ctrl_range, n, horizon - 2, |_, _, _| {})?;
         Ok(!n.failed)
     }
