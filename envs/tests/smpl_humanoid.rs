@@ -164,7 +164,7 @@ fn smpl_humanoid_matches_table_c2() {
     // actuators: one per hinge, in qpos order, each a filtered position servo (C.3)
     assert_eq!(m.actuator_trnid().len(), 49, "one actuator per hinge");
     let mut last_adr = -1;
-    for a in 0..nu {
+    for (a, hinge) in hinges.iter().enumerate().take(nu) {
         let aname = m
             .id_to_name(MjtObjBase::mjOBJ_ACTUATOR, a)
             .unwrap_or("")
@@ -178,7 +178,7 @@ fn smpl_humanoid_matches_table_c2() {
         let jname = joint_name(&sim, j);
         assert_eq!(jname, aname, "actuator {aname} drives its own joint");
         assert_eq!(
-            jname, hinges[a],
+            &jname, hinge,
             "actuator {a} drives hinge {a} (qpos order)"
         );
         let adr = m.jnt_qposadr()[j];
