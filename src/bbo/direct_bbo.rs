@@ -9,7 +9,7 @@
 //! This is the update model-free Bayesian methods take when they bootstrap their samples.
 //! Without the prior (`prior_weight = 0`) it is semi-gradient TD(0), which is how this file
 //! also provides the TD(0) baseline.
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, ModuleOptimizer};
 use serde::{Deserialize, Serialize};
 
 use super::triangle::{normalised_step, transitions_mean, Features};
@@ -86,10 +86,9 @@ impl DirectBbo {
         &self.omega
     }
 
-    /// One Adam step on `mean (sg[r + γV̂_ω(s')] − V̂_ω(s))² + prior` (the semi-gradient:
-    /// the target is held fixed). Returns the loss.
-    pub fn update(&mut self, sample: &mut dyn FnMut() -> Batch) -> f64 {
-        let b = sample();
+    /// The descent direction of one step on a batch: the gradient of `mean (sg[r + γV̂_ω(s')]
+    /// − V̂_ω(s))² + prior` (the semi-gradient: the target is held fixed), with the loss.
+    pub fn direction(&self, b: &Batch) -> (Theta, f64) {
         let y = b.td_target(&self.omega, self.gamma);
         let mut loss = (y - self.omega.forward(b.obs.clone())).square().mean();
         if self.s.prior_weight > 0.0 {
@@ -101,8 +100,16 @@ impl DirectBbo {
                     .mul_scalar(self.s.prior_weight);
         }
         let value = loss.clone().detach().into_scalar::<f32>() as f64;
-        let grads = GradientsParams::from_grads(loss.backward(), &self.omega);
-        self.omega = self.optim.step(self.s.lr, self.omega.clone(), grads);
+        (self.omega.grads(loss.backward()), value)
+    }
+
+    /// One Adam step along [`DirectBbo::direction`] on a sampled batch. Returns the loss.
+    pub fn update(&mut self, sample: &mut dyn FnMut() -> Batch) -> f64 {
+        let (dir, value) = self.direction(&sample());
+        self.omega = self
+            .omega
+            .clone()
+            .step_along(&mut self.optim, self.s.lr, dir);
         value
     }
 }
@@ -114,4 +121,56 @@ pub fn triangle_step(omega: &mut f64, phi0: f64, s: &DirectBboSettings, gamma: f
     let d = transitions_mean(|i, j| (gamma * f.v[j] - f.v[i]) * f.phi[i])
         - s.prior_weight * (*omega - phi0);
     *omega += normalised_step(s.lr, d);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bbo::reference::{batch, rel_err, rows, Reference};
+    use crate::bbo::value_net::ValueNetConfig;
+    use burn::nn::activation::ActivationConfig;
+    use burn::prelude::*;
+
+    /// TD(0)'s step against its closed form, computed without autodiff: the descent
+    /// direction is `−2 mean[(r + γ(1−d)V̂(s') − V̂(s)) ∇V̂(s)]` (finite-difference ∇ of an
+    /// f64 re-implementation), and the first Adam step moves every weight by
+    /// `−α g / (|g| + ε)`.
+    #[test]
+    fn td0_step_matches_its_closed_form() {
+        let device = Device::flex().autodiff();
+        device.seed(3);
+        let net = ValueNetConfig::new(2)
+            .with_hidden(5)
+            .with_activation(ActivationConfig::Tanh)
+            .init(&device);
+        let gamma = 0.9;
+        let b = batch(6, 7, &device);
+        let refn = Reference::of(&net);
+        let n = rows(&b).len() as f64;
+        let mut want = vec![0.0; refn.p.len()];
+        for (s, r, nd, s2) in rows(&b) {
+            let delta = r + gamma * nd * refn.value(&s2) - refn.value(&s);
+            for (w, g) in want.iter_mut().zip(refn.grad(&s)) {
+                *w += -2.0 * delta * g / n;
+            }
+        }
+        let mut td0 = DirectBbo::new(net, (&Td0Settings { lr: 1e-3 }).into(), gamma);
+        let (dir, _) = td0.direction(&b);
+        let got: Vec<f64> = dir.to_vec().into_iter().map(f64::from).collect();
+        let e = rel_err(&got, &want);
+        assert!(e < 1e-4, "direction off by {e}: {got:?} vs {want:?}");
+        let before = refn.p.clone();
+        td0.update(&mut || b.clone());
+        let after: Vec<f64> = td0
+            .value()
+            .theta()
+            .to_vec()
+            .into_iter()
+            .map(f64::from)
+            .collect();
+        for ((a, p), g) in after.iter().zip(&before).zip(&want) {
+            let step = -1e-3 * g / (g.abs() + 1e-8);
+            assert!((a - p - step).abs() < 2e-6, "Adam step {} vs {step}", a - p);
+        }
+    }
 }

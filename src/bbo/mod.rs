@@ -14,6 +14,8 @@
 pub mod direct_bbo;
 pub mod gradient_bbo;
 pub mod gtd2;
+#[cfg(test)]
+pub(crate) mod reference;
 pub mod tagged;
 pub mod tdc;
 pub mod train;

@@ -20,7 +20,7 @@ use burn::optim::{AdamConfig, ModuleOptimizer};
 use serde::{Deserialize, Serialize};
 
 use super::triangle::{normalised_step, transitions_mean, Features};
-use super::value_net::{jvp, ValueNet};
+use super::value_net::{jvp, Theta, ValueNet};
 use super::Batch;
 use crate::config::{Checks, Validate};
 
@@ -84,9 +84,9 @@ impl Tdc {
         &self.theta
     }
 
-    /// One step on a minibatch (means over it). Returns `mean δ²`.
-    pub fn update(&mut self, sample: &mut dyn FnMut() -> Batch) -> f64 {
-        let b = sample();
+    /// The descent directions of θ and w on a batch (the negated ascent directions of the
+    /// module doc, means over the batch) and `mean δ²`.
+    pub fn directions(&self, b: &Batch) -> (Theta, Theta, f64) {
         let tanh = self.theta.is_tanh();
         let th = self.theta.theta();
         let w = self.w.theta().detach();
@@ -109,16 +109,29 @@ impl Tdc {
             .theta
             .grads((corr * self.theta.forward(b.obs.clone())).mean().backward());
         let msd = delta.square().mean().into_scalar::<f32>() as f64;
-        self.theta = self.theta.clone().step_along(
-            &mut self.theta_optim,
-            self.s.slow_lr,
-            dir_theta.scale(-1.0),
-        );
+        (dir_theta.scale(-1.0), dir_w.scale(-1.0), msd)
+    }
+
+    /// One Adam step of θ and of w along [`Tdc::directions`] on a sampled minibatch.
+    /// Returns `mean δ²`.
+    pub fn update(&mut self, sample: &mut dyn FnMut() -> Batch) -> f64 {
+        let (dir_theta, dir_w, msd) = self.directions(&sample());
+        self.theta =
+            self.theta
+                .clone()
+                .step_along(&mut self.theta_optim, self.s.slow_lr, dir_theta);
         self.w = self
             .w
             .clone()
-            .step_along(&mut self.w_optim, self.s.fast_lr, dir_w.scale(-1.0));
+            .step_along(&mut self.w_optim, self.s.fast_lr, dir_w);
         msd
+    }
+
+    /// Sets the auxiliary weights w (tests start it away from 0).
+    #[cfg(test)]
+    pub(crate) fn set_w(&mut self, w: &Theta) {
+        let zero = self.w.theta().detach().scale(0.0);
+        self.w = self.w.clone().lerp_towards(&zero.axpy(1.0, w), 1.0);
     }
 }
 
@@ -147,4 +160,78 @@ pub fn triangle_step(theta: &mut f64, w: &mut f64, kind: GradientTd, s: &TdcSett
     let dw = transitions_mean(|i, j| (g * f.v[j] - f.v[i] - phi_n[i] * *w) * phi_n[i]);
     *theta += normalised_step(s.slow_lr, dtheta);
     *w += s.fast_lr * dw;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bbo::reference::{batch, rel_err, rows, Reference};
+    use crate::bbo::value_net::ValueNetConfig;
+    use burn::nn::activation::ActivationConfig;
+    use burn::prelude::*;
+
+    /// TDC's and GTD2's θ and w directions against the module doc's formulas computed without
+    /// autodiff (an f64 re-implementation of V̂, its gradient φ and the Hessian-vector
+    /// product ∇²V̂ w by finite differences), at a non-zero w; and the first Adam step of
+    /// each moves every weight by `−lr g / (|g| + ε)`.
+    #[test]
+    fn tdc_and_gtd2_steps_match_their_closed_forms() {
+        for kind in [GradientTd::Tdc, GradientTd::Gtd2] {
+            let device = Device::flex().autodiff();
+            device.seed(5);
+            let net = ValueNetConfig::new(2)
+                .with_hidden(4)
+                .with_activation(ActivationConfig::Tanh)
+                .init(&device);
+            let w_net = ValueNetConfig::new(2)
+                .with_hidden(4)
+                .with_activation(ActivationConfig::Tanh)
+                .init(&device);
+            let gamma = 0.8;
+            let b = batch(5, 9, &device);
+            let refn = Reference::of(&net);
+            let w: Vec<f64> = Reference::of(&w_net).p.iter().map(|x| 0.5 * x).collect();
+            let s = TdcSettings {
+                fast_lr: 2e-3,
+                slow_lr: 1e-3,
+            };
+            let mut tdc = Tdc::new(net, kind, s, gamma);
+            tdc.set_w(&w_net.theta().scale(0.5));
+            let n = rows(&b).len() as f64;
+            let dim = refn.p.len();
+            let (mut want_t, mut want_w) = (vec![0.0; dim], vec![0.0; dim]);
+            for (st, r, nd, s2) in rows(&b) {
+                let (phi, phi2) = (refn.grad(&st), refn.grad(&s2));
+                let delta = r + gamma * nd * refn.value(&s2) - refn.value(&st);
+                let u: f64 = phi.iter().zip(&w).map(|(a, b)| a * b).sum();
+                let hw = refn.hvp(&st, &w);
+                for k in 0..dim {
+                    let h = (delta - u) * hw[k];
+                    let ascent = match kind {
+                        GradientTd::Tdc => delta * phi[k] - gamma * nd * phi2[k] * u - h,
+                        GradientTd::Gtd2 => (phi[k] - gamma * nd * phi2[k]) * u - h,
+                    };
+                    want_t[k] -= ascent / n;
+                    want_w[k] -= (delta - u) * phi[k] / n;
+                }
+            }
+            let (dt, dw, _) = tdc.directions(&b);
+            let f = |t: Theta| -> Vec<f64> { t.to_vec().into_iter().map(f64::from).collect() };
+            let (got_t, got_w) = (f(dt), f(dw));
+            let (et, ew) = (rel_err(&got_t, &want_t), rel_err(&got_w, &want_w));
+            assert!(et < 1e-3, "{kind:?} θ direction off by {et}");
+            assert!(ew < 1e-3, "{kind:?} w direction off by {ew}");
+            let (t0, w0) = (f(tdc.value().theta()), f(tdc.w.theta()));
+            tdc.update(&mut || b.clone());
+            let (t1, w1) = (f(tdc.value().theta()), f(tdc.w.theta()));
+            for (k, g) in want_t.iter().enumerate() {
+                let step = -1e-3 * g / (g.abs() + 1e-8);
+                assert!((t1[k] - t0[k] - step).abs() < 2e-6, "{kind:?} θ Adam step");
+            }
+            for (k, g) in want_w.iter().enumerate() {
+                let step = -2e-3 * g / (g.abs() + 1e-8);
+                assert!((w1[k] - w0[k] - step).abs() < 4e-6, "{kind:?} w Adam step");
+            }
+        }
+    }
 }
