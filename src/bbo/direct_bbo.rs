@@ -126,9 +126,7 @@ pub fn triangle_step(omega: &mut f64, phi0: f64, s: &DirectBboSettings, gamma: f
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bbo::reference::{batch, rel_err, rows, Reference};
-    use crate::bbo::value_net::ValueNetConfig;
-    use burn::nn::activation::ActivationConfig;
+    use crate::bbo::reference::{batch, rel_err, rows, tanh_net, Reference};
     use burn::prelude::*;
 
     /// TD(0)'s step against its closed form, computed without autodiff: the descent
@@ -138,11 +136,7 @@ mod tests {
     #[test]
     fn td0_step_matches_its_closed_form() {
         let device = Device::flex().autodiff();
-        device.seed(3);
-        let net = ValueNetConfig::new(2)
-            .with_hidden(5)
-            .with_activation(ActivationConfig::Tanh)
-            .init(&device);
+        let net = tanh_net(2, 5, 3, &device);
         let gamma = 0.9;
         let b = batch(6, 7, &device);
         let refn = Reference::of(&net);

@@ -4,8 +4,28 @@
 //! computed without burn, autodiff or the R-operator the learners use.
 use burn::prelude::*;
 
+use burn::module::Param;
+use burn::nn::activation::ActivationConfig;
+
 use super::value_net::ValueNet;
 use super::Batch;
+
+/// A `d → h → 1` tanh value net with weights uniform in [−1, 1) from `seed`, built without
+/// the device's random generator (which tests running in parallel share and re-seed).
+pub fn tanh_net(d: usize, h: usize, seed: u64, device: &Device) -> ValueNet {
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut u = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let m = |v: Vec<f32>, r: usize, c: usize| crate::tensors::matrix(v, r, c, device);
+    let v1 = |v: Vec<f32>| Tensor::<1>::from_floats(v.as_slice(), device);
+    ValueNet {
+        w1: Param::from_tensor(m(u(d * h), d, h)),
+        b1: Param::from_tensor(v1(u(h))),
+        w2: Param::from_tensor(m(u(h), h, 1)),
+        b2: Param::from_tensor(v1(u(1))),
+        activation: ActivationConfig::Tanh.init(device),
+    }
+}
 
 /// V̂ as plain numbers: `w2ᵀ act(W1ᵀ s + b1) + b2`, parameters flat in `Theta::to_vec`'s
 /// order (`w1` row-major `[d_in, hidden]`, `b1`, `w2`, `b2`).

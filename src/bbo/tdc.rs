@@ -165,9 +165,7 @@ pub fn triangle_step(theta: &mut f64, w: &mut f64, kind: GradientTd, s: &TdcSett
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bbo::reference::{batch, rel_err, rows, Reference};
-    use crate::bbo::value_net::ValueNetConfig;
-    use burn::nn::activation::ActivationConfig;
+    use crate::bbo::reference::{batch, rel_err, rows, tanh_net, Reference};
     use burn::prelude::*;
 
     /// TDC's and GTD2's θ and w directions against the module doc's formulas computed without
@@ -178,15 +176,8 @@ mod tests {
     fn tdc_and_gtd2_steps_match_their_closed_forms() {
         for kind in [GradientTd::Tdc, GradientTd::Gtd2] {
             let device = Device::flex().autodiff();
-            device.seed(5);
-            let net = ValueNetConfig::new(2)
-                .with_hidden(4)
-                .with_activation(ActivationConfig::Tanh)
-                .init(&device);
-            let w_net = ValueNetConfig::new(2)
-                .with_hidden(4)
-                .with_activation(ActivationConfig::Tanh)
-                .init(&device);
+            let net = tanh_net(2, 4, 5, &device);
+            let w_net = tanh_net(2, 4, 6, &device);
             let gamma = 0.8;
             let b = batch(5, 9, &device);
             let refn = Reference::of(&net);
