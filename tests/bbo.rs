@@ -149,10 +149,11 @@ fn bbo_eval_smoke_run_is_complete_and_deterministic() {
 }
 
 /// The triangle through the binary (with a tighter divergence bound, so TD(0) crosses it in
-/// 40k steps): TD(0) and local-step BBO are reported as diverged with their steps, the other
-/// methods still run to the end, and the exit status is 0.
+/// 40k steps): TD(0) and gradient BBO in the thesis' configuration (table A.1's local steps)
+/// are reported as diverged with their steps (a finding: figure 3.3's convergent BBO does not
+/// follow from the text), the other methods still run to the end, and the exit status is 0.
 #[test]
-fn bbo_eval_reports_td0_divergence_without_stopping() {
+fn bbo_eval_reports_td0_and_thesis_gradient_bbo_diverging_without_stopping() {
     let dir = tempfile::tempdir().unwrap();
     let o = bbo_eval(
         &common::root().join("runs/bbo/tsitsiklis.toml"),
@@ -165,11 +166,8 @@ fn bbo_eval_reports_td0_divergence_without_stopping() {
     let td = &summary["methods"]["TD(0)"];
     assert_eq!(td["diverged"], true, "{td}");
     assert!(td["diverged_at_step"].as_u64().unwrap() > 0);
-    assert_eq!(
-        summary["methods"]["gradient BBO (local steps)"]["diverged"],
-        true
-    );
-    for name in ["TDC", "GTD2", "gradient BBO"] {
+    assert_eq!(summary["methods"]["gradient BBO"]["diverged"], true);
+    for name in ["TDC", "GTD2", "gradient BBO, exact MAP (oracle)"] {
         let m = &summary["methods"][name];
         assert_eq!(m["diverged"], false, "{name}: {m}");
         assert!(m["final_rmse_mean"].as_f64().unwrap() < 1e-1, "{name}: {m}");
@@ -203,7 +201,7 @@ fn bbo_eval_config_errors_name_the_key() {
             vec![],
             vec![
                 "bad.toml",
-                "key `methods[2]`",
+                "key `methods[1]`",
                 "algorithm `td0`",
                 "unknown field `fast_lr`, expected `lr`",
             ],
@@ -213,7 +211,7 @@ fn bbo_eval_config_errors_name_the_key() {
             triangle.replacen("slow_lr = 0.1", "slow_lr = 0.1\nslow_rate = 0.1", 1),
             vec![],
             vec![
-                "key `methods[3]`",
+                "key `methods[2]`",
                 "algorithm `tdc`",
                 "unknown field `slow_rate`",
             ],
@@ -222,14 +220,14 @@ fn bbo_eval_config_errors_name_the_key() {
         (
             triangle.replacen("lr = 2e-3", "", 1),
             vec![],
-            vec!["key `methods[2]`", "missing field `lr`"],
+            vec!["key `methods[1]`", "missing field `lr`"],
         ),
         // a wrong type names the key inside the method
         (
             triangle.replacen("lr = 2e-3", "lr = \"fast\"", 1),
             vec![],
             vec![
-                "key `methods[2]`: algorithm `td0`: key `lr`",
+                "key `methods[1]`: algorithm `td0`: key `lr`",
                 "expected f64",
             ],
         ),
@@ -238,7 +236,7 @@ fn bbo_eval_config_errors_name_the_key() {
             triangle.replacen("algorithm = \"td0\"", "algorithm = \"sarsa\"", 1),
             vec![],
             vec![
-                "key `methods[2]`",
+                "key `methods[1]`",
                 "unknown variant `sarsa`",
                 "`gradient_bbo`, `direct_bbo`, `td0`, `tdc`, `gtd2`",
             ],
