@@ -325,9 +325,12 @@ mod tests {
     /// equals central finite differences along random directions, with the prior active.
     #[test]
     fn bbo_critic_loss_gradient_matches_finite_differences() {
+        use crate::bbo::reference;
+        use burn::nn::activation::ActivationConfig;
+        // nets from a local generator: the device's is shared with tests running in parallel
         let device = Device::flex().autodiff();
-        device.seed(11);
-        let net = ValueNetConfig::new(2).with_hidden(8).init(&device);
+        let relu_net = |seed| reference::net(2, 8, ActivationConfig::Relu, seed, &device);
+        let net = relu_net(11);
         let s = GradientBboSettings {
             upper_lr: 0.5,
             prior_weight: 0.3,
@@ -351,12 +354,7 @@ mod tests {
             .to_vec();
         let psi = psi.detach();
         for k in 0..3 {
-            device.seed(100 + k);
-            let dir = ValueNetConfig::new(2)
-                .with_hidden(8)
-                .init(&device)
-                .theta()
-                .detach();
+            let dir = relu_net(100 + k).theta().detach();
             let dv = dir.to_vec();
             let analytic: f64 = grad
                 .iter()

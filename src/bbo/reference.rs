@@ -13,6 +13,11 @@ use super::Batch;
 /// A `d → h → 1` tanh value net with weights uniform in [−1, 1) from `seed`, built without
 /// the device's random generator (which tests running in parallel share and re-seed).
 pub fn tanh_net(d: usize, h: usize, seed: u64, device: &Device) -> ValueNet {
+    net(d, h, ActivationConfig::Tanh, seed, device)
+}
+
+/// [`tanh_net`] with any activation the value net allows.
+pub fn net(d: usize, h: usize, act: ActivationConfig, seed: u64, device: &Device) -> ValueNet {
     use rand::{rngs::StdRng, Rng, SeedableRng};
     let mut rng = StdRng::seed_from_u64(seed);
     let mut u = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
@@ -23,7 +28,7 @@ pub fn tanh_net(d: usize, h: usize, seed: u64, device: &Device) -> ValueNet {
         b1: Param::from_tensor(v1(u(h))),
         w2: Param::from_tensor(m(u(h), h, 1)),
         b2: Param::from_tensor(v1(u(1))),
-        activation: ActivationConfig::Tanh.init(device),
+        activation: act.init(device),
     }
 }
 
