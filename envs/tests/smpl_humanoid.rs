@@ -177,10 +177,7 @@ fn smpl_humanoid_matches_table_c2() {
         let j = m.actuator_trnid()[a][0] as usize;
         let jname = joint_name(&sim, j);
         assert_eq!(jname, aname, "actuator {aname} drives its own joint");
-        assert_eq!(
-            &jname, hinge,
-            "actuator {a} drives hinge {a} (qpos order)"
-        );
+        assert_eq!(&jname, hinge, "actuator {a} drives hinge {a} (qpos order)");
         let adr = m.jnt_qposadr()[j];
         assert!(adr > last_adr, "{aname}: actuators in qpos order");
         last_adr = adr;
