@@ -183,10 +183,20 @@ impl Viz {
         Ok(self.rec.log(path, &p)?)
     }
 
-    /// Straight segments `a → b`, one per pair, in one colour.
-    pub fn segments(&self, path: &str, pairs: &[(Point, Point)], rgba: Rgba) -> Result<()> {
-        let l = rerun::LineStrips3D::new(pairs.iter().map(|&(a, b)| vec![a, b]))
-            .with_colors([color(rgba)]);
+    /// Straight segments `a → b`, one per pair, in one colour for all or one per segment,
+    /// with radii per segment when given (else the viewer's default width).
+    pub fn segments(
+        &self,
+        path: &str,
+        pairs: &[(Point, Point)],
+        rgba: &[Rgba],
+        radii: Option<&[f32]>,
+    ) -> Result<()> {
+        let mut l = rerun::LineStrips3D::new(pairs.iter().map(|&(a, b)| vec![a, b]))
+            .with_colors(rgba.iter().map(|c| color(*c)));
+        if let Some(r) = radii {
+            l = l.with_radii(r.iter().copied());
+        }
         Ok(self.rec.log(path, &l)?)
     }
 
@@ -363,10 +373,9 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: Option<[u8; 4]>) 
     if !cf.is_empty() {
         viz.capsules(&format!("{path}/capsules"), &cf, &ct, &cr, &cc)?;
         // their axes as lines too: 2D views through a pinhole project lines, not capsules
-        let bones = rerun::LineStrips3D::new(cf.iter().zip(&ct).map(|(a, b)| vec![*a, *b]))
-            .with_radii(cr.iter().map(|r| 0.5 * r))
-            .with_colors(cc.iter().copied().map(color));
-        viz.rec().log(format!("{path}/bones"), &bones)?;
+        let axes: Vec<(Point, Point)> = cf.iter().copied().zip(ct.iter().copied()).collect();
+        let half: Vec<f32> = cr.iter().map(|r| 0.5 * r).collect();
+        viz.segments(&format!("{path}/bones"), &axes, &cc, Some(&half))?;
     }
     if !sc.is_empty() {
         let pts = rerun::Points3D::new(sc)

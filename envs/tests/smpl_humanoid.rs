@@ -8,6 +8,7 @@
 //! - timestep 1/120 s (section 5.5.1);
 //! - the 16 tracking sites of the CMU clips, on the right bodies and sides;
 //! - 2 s (240 steps) under zero control from the default pose without MuJoCo warnings.
+mod common;
 use std::f64::consts::PI;
 use std::path::PathBuf;
 
@@ -90,7 +91,7 @@ fn load() -> Sim {
 }
 
 fn close(a: f64, b: f64) -> bool {
-    (a - b).abs() <= 1e-8 * b.abs().max(1.0)
+    common::close(a, b, 1e-8)
 }
 
 fn joint_name(sim: &Sim, j: usize) -> String {
@@ -208,34 +209,7 @@ fn smpl_humanoid_matches_table_c2() {
             close(umin, -1.0) && close(umax, 1.0),
             "{aname} ctrlrange [-1, 1]"
         );
-        let slope = (g.qmax - g.qmin) / (umax - umin);
-        let (gain, bias) = (m.actuator_gainprm()[a], m.actuator_biasprm()[a]);
-        assert!(
-            close(gain[0], g.kp * slope),
-            "{aname} gain {} vs kp·slope {}",
-            gain[0],
-            g.kp * slope
-        );
-        assert!(
-            gain[1..].iter().all(|&x| x == 0.0),
-            "{aname} gainprm[1..] zero"
-        );
-        assert!(
-            close(bias[0], g.kp * (g.qmin - slope * umin)),
-            "{aname} bias[0] {} vs kp·(qmin − slope·umin)",
-            bias[0]
-        );
-        assert!(close(bias[1], -g.kp), "{aname} bias[1] {} vs −kp", bias[1]);
-        assert!(
-            bias[2..].iter().all(|&x| x == 0.0),
-            "{aname} biasprm[2..] zero"
-        );
-        assert!(m.actuator_forcelimited()[a], "{aname} forcelimited");
-        let [fl, fh] = m.actuator_forcerange()[a];
-        assert!(
-            close(fl, g.fmin) && close(fh, g.fmax),
-            "{aname} force range [{fl}, {fh}]"
-        );
+        common::assert_servo(m, &aname, a, [g.qmin, g.qmax], g.kp, [g.fmin, g.fmax], 1e-8);
     }
 
     // section 5.5.1: 1/120 s, so the 0.45 s horizon is H = 54 knots

@@ -3,6 +3,7 @@
 //! actuator's position servo (section C.3: target `qmin + slope·(u − umin)` over the control
 //! range, so gain `kp·slope`, bias `[kp·(qmin − slope·umin), −kp]`) and force range. Skips with a
 //! message when the table is absent.
+mod common;
 use std::path::PathBuf;
 
 use envs::{assets, Sim};
@@ -83,7 +84,7 @@ fn simple_humanoid_matches_table_c1() {
                 .id(MjtObjBase::mjOBJ_JOINT, &name)
                 .unwrap_or_else(|e| panic!("joint {name}: {e}"));
             let dof = m.jnt_dofadr()[j] as usize;
-            let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+            let close = |a: f64, b: f64| common::close(a, b, 1e-6);
             assert!(close(m.jnt_stiffness()[j], r.stiffness), "{name} stiffness");
             assert!(close(m.dof_damping()[dof], r.damping), "{name} damping");
             // the degrees column is rounded to whole degrees
@@ -100,14 +101,7 @@ fn simple_humanoid_matches_table_c1() {
                 j,
                 "{name} drives its joint"
             );
-            let [umin, umax] = m.actuator_ctrlrange()[a];
-            let slope = (hi - lo) / (umax - umin);
-            let (gain, bias) = (m.actuator_gainprm()[a][0], m.actuator_biasprm()[a]);
-            assert!(close(gain, r.kp * slope), "{name} gain {gain} vs kp·slope");
-            assert!(close(bias[1], -r.kp), "{name} bias[1] {} vs −kp", bias[1]);
-            assert!(close(bias[0], r.kp * (lo - slope * umin)), "{name} bias[0]");
-            let [fl, fh] = m.actuator_forcerange()[a];
-            assert!(close(fl, r.fmin) && close(fh, r.fmax), "{name} force range");
+            common::assert_servo(m, &name, a, [lo, hi], r.kp, [r.fmin, r.fmax], 1e-6);
             hinges += 1;
         }
     }

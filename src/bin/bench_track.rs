@@ -117,29 +117,19 @@ fn main() {
         };
         let ep = track::episode(&cfg, &cfg.motion)?;
         let horizon = ((cfg.horizon_s / ep.sim.timestep()).round() as usize).max(2);
-        let (_, _, nu, na) = ep.sim.dims();
-        let nx = 2 * ep.sim.dims().1 + na;
-
         // the older raw floor: H−1 cold calls with B at the initial state
-        let ctrl = track::hold_controls(&ep.sim);
-        let state = ep.sim.state();
-        let raw = |threads: usize| -> f64 {
-            let t = Instant::now();
-            for _ in 0..args.reps {
-                std::thread::scope(|s| {
-                    for w in 0..threads {
-                        let (mut sim, ctrl, state) = (ep.sim.fork(), &ctrl, &state);
-                        s.spawn(move || {
-                            let (mut a, mut b) = (vec![0.0; nx * nx], vec![0.0; nx * nu]);
-                            for _ in (w..horizon - 1).step_by(threads) {
-                                sim.load_state(state);
-                                sim.transition_fd(ctrl, 1e-6, false, &mut a, Some(&mut b));
-                            }
-                        });
-                    }
-                });
-            }
-            t.elapsed().as_secs_f64() / args.reps as f64
+        let zero = vec![0.0; ep.sim.dims().1];
+        let first = vec![(ep.sim.state(), track::hold_controls(&ep.sim), zero); horizon - 1];
+        let raw = |threads| {
+            floor(
+                &ep.sim,
+                &first,
+                horizon - 1,
+                threads,
+                false,
+                true,
+                args.reps,
+            )
         };
         line("transition_fd_horizon_1t_s", raw(1), "s");
         line("transition_fd_horizon_2t_s", raw(2), "s");

@@ -519,7 +519,7 @@ pub fn track_clip(
                 .zip(&refs)
                 .map(|(a, &b)| ([a[0] as f32, a[1] as f32, a[2] as f32], b))
                 .collect();
-            v.segments("world/site_error", &pairs, [230, 40, 40, 255])?;
+            v.segments("world/site_error", &pairs, &[[230, 40, 40, 255]], None)?;
             let p = m[ep.root];
             v.look_at_camera(
                 "world/follow_camera",

@@ -105,7 +105,6 @@ impl Policy for SplinePolicy {
         } else {
             1.0
         };
-        interpolate(&self.values, self.times[0], dt, time, action);
         let n = self.values.len();
         if self.interpolation == Interpolation::Cubic && n > 1 && dt > 0.0 {
             // Hermite basis on the segment [i, i+1], in the same clamped local coordinate
@@ -125,6 +124,8 @@ impl Policy for SplinePolicy {
                     + h01 * self.values[i + 1][d]
                     + h11 * dt * self.slope(i + 1, d);
             }
+        } else {
+            interpolate(&self.values, self.times[0], dt, time, action);
         }
         for (a, r) in action.iter_mut().zip(&self.ctrl_range) {
             *a = a.clamp(r[0], r[1]);

@@ -42,24 +42,18 @@ pub fn box_qp(
     let mut v = value(&x);
     let mut clamped = vec![false; n];
     let mut chol: Option<Cholesky<f64, Dyn>> = None;
-    let mut free: Vec<usize> = Vec::new();
-    for iter in 0..MAX_ITER {
+    for _ in 0..MAX_ITER {
         let grad = g + h * &x;
-        let old = std::mem::replace(
-            &mut clamped,
-            (0..n)
-                .map(|i| (x[i] <= lower[i] && grad[i] > 0.0) || (x[i] >= upper[i] && grad[i] < 0.0))
-                .collect(),
-        );
-        free = (0..n).filter(|&i| !clamped[i]).collect();
-        if free.is_empty() {
-            chol = None;
-            break;
+        let now = clamped_at(&x, &grad, lower, upper);
+        // factor again only when the clamped set changes
+        if now != clamped || chol.is_none() {
+            chol = free_factor(h, &now)?;
         }
-        if iter == 0 || old != clamped || chol.is_none() {
-            let hf = DMatrix::from_fn(free.len(), free.len(), |i, j| h[(free[i], free[j])]);
-            chol = Some(hf.cholesky()?);
-        }
+        clamped = now;
+        let free: Vec<usize> = (0..n).filter(|&i| !clamped[i]).collect();
+        let Some(factor) = &chol else {
+            break; // every dimension clamped
+        };
         let gf = DVector::from_fn(free.len(), |i, _| grad[free[i]]);
         if gf.norm() < MIN_GRAD {
             break;
@@ -68,7 +62,7 @@ pub fn box_qp(
         let xc = DVector::from_fn(n, |i, _| if clamped[i] { x[i] } else { 0.0 });
         let grad_clamped = g + h * &xc;
         let rhs = DVector::from_fn(free.len(), |i, _| grad_clamped[free[i]]);
-        let step_free = chol.as_ref().expect("factored above").solve(&rhs);
+        let step_free = factor.solve(&rhs);
         let mut search = DVector::zeros(n);
         for (k, &i) in free.iter().enumerate() {
             search[i] = -step_free[k] - x[i];
@@ -97,25 +91,39 @@ pub fn box_qp(
     }
     // the factor must be of the final free set
     let grad = g + h * &x;
-    let final_clamped: Vec<bool> = (0..n)
-        .map(|i| (x[i] <= lower[i] && grad[i] > 0.0) || (x[i] >= upper[i] && grad[i] < 0.0))
-        .collect();
-    if final_clamped != clamped {
-        clamped = final_clamped;
-        free = (0..n).filter(|&i| !clamped[i]).collect();
-        chol = if free.is_empty() {
-            None
-        } else {
-            let hf = DMatrix::from_fn(free.len(), free.len(), |i, j| h[(free[i], free[j])]);
-            Some(hf.cholesky()?)
-        };
+    let last = clamped_at(&x, &grad, lower, upper);
+    if last != clamped {
+        chol = free_factor(h, &last)?;
+        clamped = last;
     }
-    let _ = free;
     Some(BoxQp {
         x,
         clamped,
         free_chol: chol,
     })
+}
+
+/// The dimensions held at a bound by a gradient that pushes outward.
+fn clamped_at(
+    x: &DVector<f64>,
+    grad: &DVector<f64>,
+    lower: &DVector<f64>,
+    upper: &DVector<f64>,
+) -> Vec<bool> {
+    (0..x.len())
+        .map(|i| (x[i] <= lower[i] && grad[i] > 0.0) || (x[i] >= upper[i] && grad[i] < 0.0))
+        .collect()
+}
+
+/// The Cholesky factor of `H` on the dimensions not `clamped`: `Some(None)` when none is
+/// free, `None` when that block is not positive definite.
+fn free_factor(h: &DMatrix<f64>, clamped: &[bool]) -> Option<Option<Cholesky<f64, Dyn>>> {
+    let free: Vec<usize> = (0..clamped.len()).filter(|&i| !clamped[i]).collect();
+    if free.is_empty() {
+        return Some(None);
+    }
+    let hf = DMatrix::from_fn(free.len(), free.len(), |i, j| h[(free[i], free[j])]);
+    Some(Some(hf.cholesky()?))
 }
 
 #[cfg(test)]

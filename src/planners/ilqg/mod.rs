@@ -1,11 +1,16 @@
 //! iLQG (iLQR) planner (thesis eq. 5.2; Tassa et al. 2012; MJPC's `ilqg` planner):
 //! 1. nominal rollout from the current state with the previous policy (warm start: the plan
-//!    shifted to the new time);
-//! 2. dynamics derivatives `A_t, B_t` by MuJoCo's `mjd_transitionFD`, all knots in parallel
-//!    (one `MjData` per worker), and the cost model by burn autodiff ([`crate::planners::cost`]);
-//! 3. backward pass with Levenberg-Marquardt regularisation ([`backward_pass`]);
-//! 4. forward pass: line search over α in parallel, `u = ū + αk + K(x ⊖ x̄)`, best kept if it
-//!    lowers the cost; the regularisation schedule of Tassa 2012 (II.F) either way.
+//!    shifted to the new time; in sync mode the last nominal itself, shifted one knot, when
+//!    the state is where it predicted);
+//! 2. dynamics derivatives `A_t, B_t` by MuJoCo's `mjd_transitionFD`, the scheduled knots in
+//!    parallel (one `MjData` per worker; the others reused from the last iteration), each
+//!    solve warm-started from its knot's `qacc` and B in closed form for filter actuators;
+//!    the cost model by burn autodiff ([`crate::planners::cost`]);
+//! 3. backward pass with state-control or control regularisation and, within control
+//!    limits, the box QP of Tassa 2014 ([`backward_pass`]);
+//! 4. forward pass: line search over log-spaced α and 0 in parallel, `u = ū + αk + K(x ⊖ x̄)`,
+//!    the best kept if it lowers the cost; μ follows the surprise, actual over expected
+//!    improvement (Tassa 2012 II.F as MJPC).
 pub mod backward_pass;
 pub mod boxqp;
 pub mod policy;
@@ -278,8 +283,9 @@ impl Ilqg {
         Ok(jac)
     }
 
-    /// Rolls out every line-search step in parallel; returns the index of the best candidate.
-    fn line_search(&mut self, task: &dyn Task, horizon: usize) -> Result<usize> {
+    /// Rolls out every line-search step in parallel; returns the index of the best candidate
+    /// and its step size.
+    fn line_search(&mut self, task: &dyn Task, horizon: usize) -> Result<(usize, f64)> {
         let n = self.settings.linesearch_steps;
         let alphas = self.alphas();
         let (nominal, gains, state, range) =
@@ -311,7 +317,7 @@ impl Ilqg {
                     .total_cmp(&self.candidates[j].total)
             })
             .expect("n >= 1");
-        Ok(best)
+        Ok((best, alphas[best]))
     }
 
     fn snapshot(&self, horizon: usize) -> IlqgPolicy {
@@ -498,9 +504,8 @@ impl Planner for Ilqg {
         // 4. line search; the best candidate is kept if it improves on the nominal, and
         // its surprise (actual over expected improvement, ΔV(α)) steers μ
         let t4 = Instant::now();
-        let best = self.line_search(task, horizon)?;
+        let (best, alpha) = self.line_search(task, horizon)?;
         stats.rollouts_s += t4.elapsed().as_secs_f64();
-        let alpha = self.alphas()[best];
         let dv = self.gains.dv;
         let expected = -alpha * (dv[0] + alpha * dv[1]) + 1e-16;
         let improvement = self.nominal.total - self.candidates[best].total;
@@ -757,24 +762,26 @@ mod tests {
             iterate(&mut p, 0.0).iter().all(|&e| e),
             "first iteration: all exact"
         );
-        let exact = iterate(&mut p, 0.1);
-        let want: Vec<bool> = (0..9).map(|t| t < 2 || t == 8).collect();
-        assert_eq!(exact, want);
-        for t in 0..9 {
-            // every A is the one of its own time, computed now or reused from before
-            let time = 0.1 + t as f64 * 0.1;
-            assert!(
-                (p.a[t][(0, 0)] - time).abs() < 1e-12,
-                "knot {t}: {}",
-                p.a[t]
-            );
-        }
-        // a contact appears at knot 5 (and moves along with time): recomputed there only
+        // exact: the first 2 knots, the new last one and those of `ts`
         let at = |ts: &[usize]| {
             (0..9)
                 .map(|t| t < 2 || t == 8 || ts.contains(&t))
                 .collect::<Vec<_>>()
         };
+        // every A is the one of its own time, computed now or reused from before
+        let own_times = |p: &Ilqg, t0: f64| {
+            for t in 0..9 {
+                let time = t0 + t as f64 * 0.1;
+                assert!(
+                    (p.a[t][(0, 0)] - time).abs() < 1e-12,
+                    "knot {t}: {}",
+                    p.a[t]
+                );
+            }
+        };
+        assert_eq!(iterate(&mut p, 0.1), at(&[]));
+        own_times(&p, 0.1);
+        // a contact appears at knot 5 (and moves along with time): recomputed there only
         p.nominal.contacts[5] = 7;
         assert_eq!(iterate(&mut p, 0.2), at(&[5]));
         p.nominal.contacts.fill(0);
@@ -785,13 +792,8 @@ mod tests {
         p.nominal.contacts.fill(0);
         p.nominal.contacts[3] = 7;
         assert_eq!(iterate(&mut p, 0.4), at(&[2, 4]));
+        own_times(&p, 0.4);
         for t in 0..9 {
-            let time = 0.4 + t as f64 * 0.1;
-            assert!(
-                (p.a[t][(0, 0)] - time).abs() < 1e-12,
-                "knot {t}: {}",
-                p.a[t]
-            );
             assert!(p.reuse.age[t] <= 3, "knot {t} is {} old", p.reuse.age[t]);
         }
         p.reset(10, None);
