@@ -130,7 +130,8 @@ pub fn triangle_step(omega: &mut f64, phi0: f64, s: &DirectBboSettings, gamma: f
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bbo::reference::{batch, rel_err, rows, tanh_net, Reference};
+    use crate::bbo::reference::{batch, dot, rel_err, rows, tanh_net, Reference};
+    use burn::nn::activation::ActivationConfig;
     use burn::prelude::*;
 
     /// TD(0)'s step against its closed form, computed without autodiff: the descent
@@ -170,5 +171,37 @@ mod tests {
             let step = -1e-3 * g / (g.abs() + 1e-8);
             assert!((a - p - step).abs() < 2e-6, "Adam step {} vs {step}", a - p);
         }
+    }
+
+    /// The output layer of the net is a linear value function `θᵀφ` over the features
+    /// `φ = [act(W1ᵀs + b1), 1]`, so its part of TD(0)'s direction must be the linear TD(0)
+    /// update `−2 mean[δφ]` (Sutton 1988), computed here from the features alone.
+    #[test]
+    fn output_layer_follows_the_linear_td0_update() {
+        let device = Device::flex().autodiff();
+        let net = crate::bbo::reference::net(2, 6, ActivationConfig::Relu, 13, &device);
+        let gamma = 0.9;
+        let b = batch(8, 14, &device);
+        let refn = Reference::of(&net);
+        let theta = refn.output_layer().to_vec();
+        let n = rows(&b).len() as f64;
+        let mut want = vec![0.0; theta.len()];
+        for (s, r, nd, s2) in rows(&b) {
+            let (phi, phi2) = (refn.features(&s), refn.features(&s2));
+            let delta = r + gamma * nd * dot(&theta, &phi2) - dot(&theta, &phi);
+            for (w, f) in want.iter_mut().zip(&phi) {
+                *w -= 2.0 * delta * f / n;
+            }
+        }
+        let td0 = DirectBbo::new(net, (&Td0Settings { lr: 1e-3 }).into(), gamma);
+        let got: Vec<f64> = td0.direction(&b).0.to_vec()[2 * 6 + 6..]
+            .iter()
+            .map(|&x| f64::from(x))
+            .collect();
+        let e = rel_err(&got, &want);
+        assert!(
+            e < 1e-4,
+            "linear TD(0) update off by {e}: {got:?} vs {want:?}"
+        );
     }
 }

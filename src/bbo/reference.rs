@@ -80,6 +80,30 @@ impl Reference {
         v
     }
 
+    /// The output layer's features `[act(W1ᵀs + b1), 1]`: with the first layer held, V̂ is
+    /// linear in `(w2, b2)` over them, the setting of the linear TD closed forms.
+    pub fn features(&self, s: &[f64]) -> Vec<f64> {
+        let (d, h) = (self.d, self.h);
+        let (w1, b1) = (&self.p[..d * h], &self.p[d * h..d * h + h]);
+        let mut f: Vec<f64> = (0..h)
+            .map(|j| {
+                let z = b1[j] + (0..d).map(|i| s[i] * w1[i * h + j]).sum::<f64>();
+                if self.tanh {
+                    z.tanh()
+                } else {
+                    z.max(0.0)
+                }
+            })
+            .collect();
+        f.push(1.0);
+        f
+    }
+
+    /// The output layer's parameters `(w2, b2)`, the weights on [`Self::features`].
+    pub fn output_layer(&self) -> &[f64] {
+        &self.p[self.d * self.h + self.h..]
+    }
+
     /// V̂(s).
     pub fn value(&self, s: &[f64]) -> f64 {
         self.value_at(&self.p, s)
@@ -160,6 +184,11 @@ pub fn batch(n: usize, seed: u64, device: &Device) -> Batch {
         not_done: m(nd, 1),
         next_obs: m(u(2 * n), 2),
     }
+}
+
+/// `a · b`.
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// `max |a − b| / max |b|`.

@@ -165,7 +165,9 @@ pub fn triangle_step(theta: &mut f64, w: &mut f64, kind: GradientTd, s: &TdcSett
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bbo::reference::{batch, rel_err, rows, tanh_net, Reference};
+    use crate::bbo::reference::{batch, dot, rel_err, rows, tanh_net, Reference};
+    use crate::bbo::value_net::Theta;
+    use burn::nn::activation::ActivationConfig;
     use burn::prelude::*;
 
     /// TDC's and GTD2's θ and w directions against the module doc's formulas computed without
@@ -223,6 +225,71 @@ mod tests {
                 let step = -2e-3 * g / (g.abs() + 1e-8);
                 assert!((w1[k] - w0[k] - step).abs() < 4e-6, "{kind:?} w Adam step");
             }
+        }
+    }
+
+    /// With w zero on the first layer, the output layer of the net is a linear value function
+    /// `θᵀφ` over the features `φ = [act(W1ᵀs + b1), 1]` and its Hessian term vanishes there,
+    /// so its part of each direction must be the linear update of Sutton et al. (2009), which
+    /// Bhatnagar et al. (2009) extend: TDC `δφ − γφ'(φᵀw)`, GTD2 `(φ − γφ')(φᵀw)`, and w
+    /// `(δ − φᵀw)φ`. The expected values use only the features and these formulas, not V̂'s
+    /// gradient.
+    #[test]
+    fn output_layer_follows_the_linear_tdc_and_gtd2_updates() {
+        for kind in [GradientTd::Tdc, GradientTd::Gtd2] {
+            let device = Device::flex().autodiff();
+            let net = crate::bbo::reference::net(2, 6, ActivationConfig::Relu, 11, &device);
+            let gamma = 0.9;
+            let b = batch(8, 12, &device);
+            let refn = Reference::of(&net);
+            let theta = refn.output_layer().to_vec();
+            let w_out: Vec<f64> = (0..theta.len()).map(|k| 0.3 - 0.1 * k as f64).collect();
+            let w = Theta {
+                w1: Tensor::zeros([2, 6], &device),
+                b1: Tensor::zeros([6], &device),
+                w2: crate::tensors::matrix(
+                    w_out[..6].iter().map(|&x| x as f32).collect(),
+                    6,
+                    1,
+                    &device,
+                ),
+                b2: Tensor::from_floats([w_out[6] as f32], &device),
+            };
+            let mut tdc = Tdc::new(
+                net,
+                kind,
+                TdcSettings {
+                    fast_lr: 1e-3,
+                    slow_lr: 1e-3,
+                },
+                gamma,
+            );
+            tdc.set_w(&w);
+            let n = rows(&b).len() as f64;
+            let (mut want_t, mut want_w) = (vec![0.0; 7], vec![0.0; 7]);
+            for (s, r, nd, s2) in rows(&b) {
+                let (phi, phi2) = (refn.features(&s), refn.features(&s2));
+                let delta = r + gamma * nd * dot(&theta, &phi2) - dot(&theta, &phi);
+                let u = dot(&phi, &w_out);
+                for k in 0..7 {
+                    let ascent = match kind {
+                        GradientTd::Tdc => delta * phi[k] - gamma * nd * phi2[k] * u,
+                        GradientTd::Gtd2 => (phi[k] - gamma * nd * phi2[k]) * u,
+                    };
+                    want_t[k] -= ascent / n;
+                    want_w[k] -= (delta - u) * phi[k] / n;
+                }
+            }
+            let (dt, dw, _) = tdc.directions(&b);
+            let out = |t: Theta| -> Vec<f64> {
+                t.to_vec()[2 * 6 + 6..]
+                    .iter()
+                    .map(|&x| f64::from(x))
+                    .collect()
+            };
+            let (et, ew) = (rel_err(&out(dt), &want_t), rel_err(&out(dw), &want_w));
+            assert!(et < 1e-4, "{kind:?} linear θ update off by {et}");
+            assert!(ew < 1e-4, "{kind:?} linear w update off by {ew}");
         }
     }
 }
