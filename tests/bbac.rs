@@ -53,6 +53,8 @@ fn bbac_binary_summary_pictures_and_exact_resume() {
     let s = common::summary(&full);
     for k in [
         "solved_seeds",
+        "solved_rule",
+        "final_success_rate_mean",
         "n_seeds",
         "final_return_mean",
         "final_return_std",

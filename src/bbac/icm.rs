@@ -87,3 +87,79 @@ impl Icm {
         (loss, err.inner().mul_scalar(self.eta))
     }
 }
+
+#[cfg(test)]
+impl Icm {
+    /// The intrinsic reward `(s, a, s') ↦ η·½‖f(φ(s), a) − φ(s')‖²` in f64 from this module's
+    /// parameters ([`crate::bbac::reference`]), for the learners' tests.
+    pub(crate) fn reference(&self) -> impl Fn(&[f64], &[f64], &[f64]) -> f64 {
+        use crate::bbac::reference::{cat, Net64};
+        let (enc, fwd, eta) = (
+            Net64::member(&self.encoder, 1, 0),
+            Net64::member(&self.forward_model, 1, 0),
+            self.eta,
+        );
+        move |s, a, s2| {
+            let (phi, phi2) = (enc.forward(s), enc.forward(s2));
+            let pred = fwd.forward(&cat(&phi, a));
+            eta * 0.5
+                * pred
+                    .iter()
+                    .zip(&phi2)
+                    .map(|(p, q)| (p - q).powi(2))
+                    .sum::<f64>()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bbac::reference::{assert_close, cat, rows, Net64};
+    use crate::bbac::tests::hand_batch;
+
+    /// ICM's intrinsic reward and training loss against Pathak et al.'s definitions computed
+    /// in f64 from the three networks: `r_int = η·½‖f(φ(s), a) − φ(s')‖²` and
+    /// `(1 − β) mean ‖tanh(g(φ(s), φ(s'))) − a‖² + β mean ½‖f(φ(s), a) − φ(s')‖²`.
+    #[test]
+    fn intrinsic_reward_and_loss_match_the_forward_and_inverse_models_by_hand() {
+        let d = Device::flex().autodiff();
+        d.seed(3);
+        let cfg = IcmConfig {
+            feature_dim: 3,
+            hidden: vec![5],
+            eta: 0.7,
+            beta: 0.2,
+        };
+        let icm = Icm::new(&cfg, 2, 1, &d);
+        let b = hand_batch(&d);
+        let (loss, r_int) = icm.loss(b.obs.clone(), b.act.clone(), b.next_obs.clone());
+        let (r_int, loss) = (
+            crate::tensors::to_vec(r_int),
+            crate::tensors::scalar(loss.inner()),
+        );
+        let reward = icm.reference();
+        let (enc, inv) = (
+            Net64::member(&icm.encoder, 1, 0),
+            Net64::member(&icm.inverse_model, 1, 0),
+        );
+        let mut want_loss = 0.0;
+        for (i, t) in rows(&b).iter().enumerate() {
+            let r = reward(&t.s, &t.a, &t.s2);
+            assert_close(
+                f64::from(r_int[i]),
+                r,
+                1e-5,
+                &format!("r_int of transition {i}"),
+            );
+            let pred_a = inv.forward(&cat(&enc.forward(&t.s), &enc.forward(&t.s2)));
+            let inverse: f64 = pred_a
+                .iter()
+                .zip(&t.a)
+                .map(|(p, a)| (p.tanh() - a).powi(2))
+                .sum();
+            want_loss += ((1.0 - cfg.beta) * inverse + cfg.beta * r / cfg.eta) / 3.0;
+        }
+        assert_close(loss, want_loss, 1e-5, "ICM loss");
+    }
+}

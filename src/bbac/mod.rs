@@ -16,6 +16,8 @@ pub mod icm;
 pub mod losses;
 pub mod params;
 pub mod policy_step;
+#[cfg(test)]
+pub(crate) mod reference;
 pub mod replay;
 pub mod rpbbac;
 pub mod sac;
@@ -87,6 +89,17 @@ pub struct AgentConfig {
     pub prior_scale: f64,
     /// RP-BBAC regularisation weight λ = 1/σ0² (3e-5).
     pub reg_weight: f64,
+    /// RP-BBAC's prior anchors φ0 + ε_l: `init` (the thesis: each critic's random
+    /// initialisation, σ entering only the prior weight σ²/σ0² of eq. 3.23) or `sigma_scaled`
+    /// (the output layer of that initialisation multiplied by σ as well, a σ-times larger
+    /// prior function; this project's earlier form).
+    #[serde(default)]
+    pub anchor: Anchor,
+    /// The states each RP-BBAC exploration actor's step (eq. 3.25) reads: `per_member` (the
+    /// thesis' algorithm 2 line 10: member l draws its own batch B_l from D) or `shared` (the
+    /// critic's minibatch for every member; this project's earlier form).
+    #[serde(default)]
+    pub actor_states: ActorStates,
     /// Intrinsic curiosity (used by `sac_icm`).
     pub icm: icm::IcmConfig,
 }
@@ -111,9 +124,33 @@ impl AgentConfig {
             ensemble: 8,
             prior_scale: 100.0,
             reg_weight: 3e-5,
+            anchor: Anchor::Init,
+            actor_states: ActorStates::PerMember,
             icm: icm::IcmConfig::default(),
         }
     }
+}
+
+/// RP-BBAC's prior anchors ([`AgentConfig::anchor`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Anchor {
+    /// The critic's random initialisation (thesis eq. 3.23).
+    #[default]
+    Init,
+    /// The initialisation with its output layer multiplied by the prior scale σ.
+    SigmaScaled,
+}
+
+/// RP-BBAC's exploration-actor states ([`AgentConfig::actor_states`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActorStates {
+    /// Each member its own batch of states from the replay buffer (algorithm 2 line 10).
+    #[default]
+    PerMember,
+    /// Every member on the critic's minibatch.
+    Shared,
 }
 
 /// JSON has no NaN (serde_json writes `null`): read `null` back as NaN.
@@ -166,8 +203,9 @@ pub trait Learner {
     fn explore(&self, obs: &[f32], rng: &mut StdRng) -> Vec<f32>;
     /// The deterministic action of the policy evaluated at test time (θ† for RP-BBAC).
     fn act_greedy(&self, obs: &[f32]) -> Vec<f32>;
-    /// One gradient update on a minibatch.
-    fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats;
+    /// One gradient update on a minibatch `batch` drawn from `replay` (RP-BBAC's exploration
+    /// actors draw their own states from it, algorithm 2 line 10).
+    fn update(&mut self, batch: &Batch, replay: &ReplayBuffer, rng: &mut StdRng) -> UpdateStats;
     /// Each critic's `E_a[Q(s, a)]` at `states` (`[n, obs_dim]` row-major), with `samples`
     /// actions per state from the policy that acts on that critic: `[members][n]`.
     fn value_maps(&self, states: &[f32], n: usize, samples: usize, rng: &mut StdRng) -> PerMember;
@@ -336,14 +374,36 @@ pub(crate) mod tests {
         }
     }
 
+    const HAND_OBS: [f32; 6] = [0.1, -0.3, 0.5, 0.2, -0.4, 0.0];
+    const HAND_ACT: [f32; 3] = [0.5, -0.2, 0.9];
+    const HAND_REWARD: [f32; 3] = [1.0, 0.0, -0.5];
+    const HAND_NOT_DONE: [f32; 3] = [1.0, 1.0, 0.0];
+    const HAND_NEXT: [f32; 6] = [0.2, -0.2, 0.4, 0.3, -0.4, 0.1];
+
+    /// Three transitions in 2-D with a 1-D action, the last one terminal.
     pub(crate) fn hand_batch(d: &Device) -> Batch {
         Batch {
-            obs: matrix(vec![0.1, -0.3, 0.5, 0.2, -0.4, 0.0], 3, 2, d),
-            act: matrix(vec![0.5, -0.2, 0.9], 3, 1, d),
-            reward: matrix(vec![1.0, 0.0, -0.5], 3, 1, d),
-            not_done: matrix(vec![1.0, 1.0, 0.0], 3, 1, d),
-            next_obs: matrix(vec![0.2, -0.2, 0.4, 0.3, -0.4, 0.1], 3, 2, d),
+            obs: matrix(HAND_OBS.to_vec(), 3, 2, d),
+            act: matrix(HAND_ACT.to_vec(), 3, 1, d),
+            reward: matrix(HAND_REWARD.to_vec(), 3, 1, d),
+            not_done: matrix(HAND_NOT_DONE.to_vec(), 3, 1, d),
+            next_obs: matrix(HAND_NEXT.to_vec(), 3, 2, d),
         }
+    }
+
+    /// A replay buffer holding [`hand_batch`]'s transitions.
+    pub(crate) fn hand_replay() -> ReplayBuffer {
+        let mut r = ReplayBuffer::new(3, 2, 1);
+        for i in 0..3 {
+            r.push(
+                &HAND_OBS[2 * i..2 * i + 2],
+                &HAND_ACT[i..i + 1],
+                HAND_REWARD[i] as f64,
+                &HAND_NEXT[2 * i..2 * i + 2],
+                HAND_NOT_DONE[i] == 0.0,
+            );
+        }
+        r
     }
 
     /// Every learner learns a one-step bandit with reward −(a − 0.5)²: the greedy action of the
@@ -377,7 +437,7 @@ pub(crate) mod tests {
             }
             for _ in 0..400 {
                 let b = replay.sample(64, &mut rng, &d);
-                let s = agent.update(&b, &mut rng);
+                let s = agent.update(&b, &replay, &mut rng);
                 assert!(s.critic_loss.is_finite(), "{algo:?}: loss {s:?}");
             }
             let a = agent.act_greedy(&[0.0])[0];

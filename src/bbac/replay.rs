@@ -108,6 +108,19 @@ impl ReplayBuffer {
         }
     }
 
+    /// The states `s` of `n` transitions drawn uniformly with replacement: `[n, obs_dim]`
+    /// (a batch of states from d(·), algorithm 2 line 10).
+    pub fn sample_states(&self, n: usize, rng: &mut StdRng, device: &Device) -> Tensor<2> {
+        assert!(self.len > 0, "sampling an empty replay buffer");
+        let (o, w) = (self.obs_dim, self.width());
+        let mut obs = Vec::with_capacity(n * o);
+        for _ in 0..n {
+            let i = rng.random_range(0..self.len);
+            obs.extend_from_slice(&self.rows[i * w..i * w + o]);
+        }
+        matrix(obs, n, o, device)
+    }
+
     /// Writes the buffer to `path` (little-endian header + rows).
     pub fn save(&self, path: &Path) -> Result<()> {
         let mut f = std::io::BufWriter::new(

@@ -44,7 +44,8 @@ use super::params::{flat_params, force_init, polyak, sq_distance};
 use super::policy_step::{regularised_policy_step, Entropy, Temperature};
 use super::{
     adam, by_member, critic_input, ensemble_q_values, greedy_action, normal, per_member,
-    repeat_rows, single, two_thread_update, AgentConfig, Batch, Learner, PerMember, UpdateStats,
+    repeat_rows, single, two_thread_update, ActorStates, AgentConfig, Anchor, Batch, Learner,
+    PerMember, ReplayBuffer, UpdateStats,
 };
 use crate::run::{load_parts, Part};
 use crate::tensors::{scalar, to_vec};
@@ -85,8 +86,10 @@ impl Rpbbac {
         let critic = MlpConfig::new(obs_dim + act_dim, 1)
             .with_hidden(cfg.hidden.clone())
             .ensemble(l)
-            .init(device)
-            .scale_output(cfg.prior_scale);
+            .init(device);
+        // drawn in one order whichever anchor follows, so both start from the same weights
+        force_init(&critic);
+        let critic = prior_critic(critic, cfg);
         let anchor_module = critic.valid();
         let actor_cfg = GaussianActorConfig::new(obs_dim, act_dim).with_hidden(cfg.hidden.clone());
         let (actors, behaviour) = (actor_cfg.init_ensemble(l, device), actor_cfg.init(device));
@@ -178,6 +181,29 @@ impl Rpbbac {
         bootstrap_target(reward, not_done, q2, gamma)
     }
 
+    /// Each member's `B̂ψ_l(s, a)`, a ~ π_θl(·|s) reparameterised from `eps` (`[L·B, act]`),
+    /// at its own states `states` (`[L, B, obs]`) or, without them, at the minibatch's:
+    /// `[L, B, 1]`, differentiable in the actors only when `critic` carries no gradient.
+    fn exploration_values(
+        actors: &EnsembleGaussianActor,
+        critic: &EnsembleMlp,
+        batch: &Batch,
+        states: Option<Tensor<3>>,
+        eps: Tensor<2>,
+    ) -> Tensor<3> {
+        let l = actors.members();
+        match states {
+            Some(s) => {
+                let (a, _) = actors.forward(s.clone()).rsample(eps);
+                critic.forward(Tensor::cat(vec![s, by_member(a, l)], 2))
+            }
+            None => {
+                let (a, _) = actors.forward_shared(batch.obs.clone()).rsample(eps);
+                critic.forward(Self::member_input(batch.obs.clone(), a, l))
+            }
+        }
+    }
+
     /// The prior anchors φ0 + ε_l, flattened in the critic's parameter order (for tests).
     pub fn anchor(&self) -> &[Tensor<1>] {
         &self.anchor
@@ -186,6 +212,16 @@ impl Rpbbac {
     /// The critic (for tests).
     pub fn critic(&self) -> &EnsembleMlp {
         &self.critic
+    }
+}
+
+/// The critics' initialisation ψ_l = φ0 + ε_l, which is also their prior anchor: the random
+/// draw itself (the thesis' σ enters eq. 3.23 only through σ²/σ0²) or, with `sigma_scaled`,
+/// its output layer multiplied by σ.
+fn prior_critic(critic: EnsembleMlp, cfg: &AgentConfig) -> EnsembleMlp {
+    match cfg.anchor {
+        Anchor::Init => critic,
+        Anchor::SigmaScaled => critic.scale_output(cfg.prior_scale),
     }
 }
 
@@ -210,13 +246,22 @@ impl Learner for Rpbbac {
         greedy_action(&self.behaviour, obs, &self.plain)
     }
 
-    fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats {
+    fn update(&mut self, batch: &Batch, replay: &ReplayBuffer, rng: &mut StdRng) -> UpdateStats {
         let l = self.cfg.ensemble;
-        let b = batch.obs.dims()[0];
+        let [b, obs_dim] = batch.obs.dims();
         // all noise first, in a fixed order: the numbers do not depend on thread scheduling
         let eps_next = normal(rng, l * b, self.act_dim, &self.plain);
         let eps_actors = normal(rng, l * b, self.act_dim, &self.device);
         let eps_behaviour = normal(rng, b, self.act_dim, &self.device);
+        // algorithm 2 line 10: member l's batch B_l of states, `[L, B, obs]`
+        let actor_states = match self.cfg.actor_states {
+            ActorStates::PerMember => Some(
+                replay
+                    .sample_states(l * b, rng, &self.device)
+                    .reshape([l, b, obs_dim]),
+            ),
+            ActorStates::Shared => None,
+        };
         // the critic side reads the actors, and the actor side the critic, from before this step
         let actors_now = self.actors.valid();
         let q_net = if self.with_target {
@@ -288,8 +333,13 @@ impl Learner for Rpbbac {
             |targets| {
                 targets.send(Self::target_actions(&actors_now, batch, eps_next));
                 // exploration actors, eq. 3.25: each on its own critic
-                let (a, _) = actors.forward_shared(batch.obs.clone()).rsample(eps_actors);
-                let q = frozen_actors.forward(Self::member_input(batch.obs.clone(), a, l));
+                let q = Self::exploration_values(
+                    actors,
+                    &frozen_actors,
+                    batch,
+                    actor_states,
+                    eps_actors,
+                );
                 let mut grads = exploration_actors_loss(q).backward();
                 let g = GradientsParams::from_module(&mut grads, &*actors);
                 *actors = opt_actors.step(cfg.lr, actors.clone(), g);
@@ -351,7 +401,7 @@ impl Learner for Rpbbac {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bbac::tests::{hand_batch, tiny};
+    use crate::bbac::tests::{hand_batch, hand_replay, tiny};
     use rand::SeedableRng;
 
     /// One critic step on a hand-made batch moves every member's ψ as eq. 3.23 says: the loss
@@ -367,11 +417,11 @@ mod tests {
             ..tiny(vec![5], 3)
         };
         let mut agent = Rpbbac::new(&cfg, 2, 1, true, &d);
-        let batch = hand_batch(&d);
+        let (batch, replay) = (hand_batch(&d), hand_replay());
         // move ψ off its anchor so the prior term is not zero
         let mut warm = StdRng::seed_from_u64(1);
         for _ in 0..5 {
-            agent.update(&batch, &mut warm);
+            agent.update(&batch, &replay, &mut warm);
         }
         let y = agent.bootstrap_targets(&batch, &mut StdRng::seed_from_u64(2));
         let y_vals = to_vec(y.clone());
@@ -415,5 +465,205 @@ mod tests {
         );
         assert!(sq_distance(agent.critic(), agent.anchor()).into_scalar::<f32>() > 0.0);
         assert_eq!(flat_params(agent.critic()).len(), agent.anchor().len());
+    }
+
+    /// One update's critic loss against eq. 3.23 computed in f64 from the networks before the
+    /// step, on the hand batch (two non-terminal transitions, one terminal) after warm-up
+    /// updates with τ = 0.5 (so targets, critics and anchors all differ): member l bootstraps
+    /// `y_l = r + γ(1 − d)Q̂_l(s', a'_l)`, a'_l ~ π_θl(·|s'), from its own Polyak target ω_l
+    /// (RP-BBAC) or its own critic ψ_l (BAC), and the loss per member is
+    /// `½ mean (B̂ψ_l(s, a) − y_l)² + ½σ²λ‖ψ_l − (φ0 + ε_l)‖²`. Bootstrapping from the other
+    /// network is shown to miss the expected value, so the check sees a swap.
+    #[test]
+    fn critic_targets_bootstrap_each_member_from_its_polyak_critic_by_hand() {
+        use crate::bbac::reference::{assert_close, cat, normals, rows, tanh_gaussian, Net64};
+        for with_target in [true, false] {
+            let d = Device::flex().autodiff();
+            d.seed(6);
+            let cfg = AgentConfig {
+                tau: 0.5,
+                lr: 1e-2,
+                prior_scale: 3.0,
+                reg_weight: 0.01,
+                ..tiny(vec![6], 3)
+            };
+            let l = cfg.ensemble;
+            let mut agent = Rpbbac::new(&cfg, 2, 1, with_target, &d);
+            let (batch, replay) = (hand_batch(&d), hand_replay());
+            let mut rng = StdRng::seed_from_u64(2);
+            for _ in 0..3 {
+                agent.update(&batch, &replay, &mut rng);
+            }
+            let nets = |m: &EnsembleMlp| (0..l).map(|k| Net64::member(m, l, k)).collect::<Vec<_>>();
+            let (critic, target, actors) = (
+                nets(&agent.critic),
+                nets(&agent.target),
+                (0..l)
+                    .map(|k| Net64::member(&agent.actors, l, k))
+                    .collect::<Vec<_>>(),
+            );
+            let flat = |m: &EnsembleMlp| -> Vec<f64> {
+                flat_params(m)
+                    .into_iter()
+                    .flat_map(to_vec)
+                    .map(f64::from)
+                    .collect()
+            };
+            let distance: f64 = flat(&agent.critic)
+                .iter()
+                .zip(flat(&agent.anchor_module))
+                .map(|(p, a)| (p - a).powi(2))
+                .sum();
+            let eps_next = normals(&mut rng.clone(), l * 3);
+            let stats = agent.update(&batch, &replay, &mut rng);
+            let loss = |boot: &[Net64]| {
+                let mut fit = 0.0;
+                for m in 0..l {
+                    for (i, t) in rows(&batch).iter().enumerate() {
+                        let eps = &eps_next[m * 3 + i..m * 3 + i + 1];
+                        let (a2, _) = tanh_gaussian(&actors[m].forward(&t.s2), eps);
+                        let y = t.r + cfg.gamma * t.not_done * boot[m].forward(&cat(&t.s2, &a2))[0];
+                        fit += (critic[m].forward(&cat(&t.s, &t.a))[0] - y).powi(2) / (2.0 * 3.0);
+                    }
+                }
+                let prior = 0.5 * cfg.prior_scale.powi(2) * cfg.reg_weight * distance;
+                (fit + prior) / l as f64
+            };
+            let (want, swapped) = if with_target {
+                (loss(&target), loss(&critic))
+            } else {
+                (loss(&critic), loss(&target))
+            };
+            let what = if with_target { "RP-BBAC" } else { "BAC" };
+            assert_close(
+                stats.critic_loss,
+                want,
+                1e-4,
+                &format!("{what} critic loss"),
+            );
+            assert!(
+                (swapped - want).abs() > 1e-3 * (1.0 + want.abs()),
+                "{what}: target and critic give the same loss here ({swapped} vs {want})"
+            );
+        }
+    }
+
+    /// The exploration actors' first Adam step against eq. 3.25 computed in f64: member l
+    /// descends `J_l(θ_l) = −mean_{s ∈ B_l} B̂ψ_l(s, tanh(μ_θl(s) + σ_θl(s)ε))` on its own
+    /// batch B_l of replay states (algorithm 2 line 10), each on its own critic ψ_l;
+    /// ∇J_l by central differences of the reference, and Adam's first step moves every
+    /// weight by `−lr·g/(|g| + ε)`. The same check with the shared minibatch as every
+    /// member's states is shown to fail, so a learner that ignored B_l would be caught.
+    #[test]
+    fn exploration_actors_step_is_eq_3_25_on_their_own_states_by_hand() {
+        use crate::bbac::reference::{cat, normals, rows, tanh_gaussian, Net64};
+        let d = Device::flex().autodiff();
+        d.seed(7);
+        let cfg = tiny(vec![5], 3);
+        let l = cfg.ensemble;
+        let mut agent = Rpbbac::new(&cfg, 2, 1, true, &d);
+        let (batch, mut replay) = (hand_batch(&d), hand_replay());
+        // more distinct states than the minibatch holds
+        for k in 0..8 {
+            let x = k as f32 / 8.0;
+            replay.push(&[x, -x], &[0.1], 0.0, &[x, x], false);
+        }
+        let critic: Vec<Net64> = (0..l).map(|k| Net64::member(&agent.critic, l, k)).collect();
+        let actors: Vec<Net64> = (0..l).map(|k| Net64::member(&agent.actors, l, k)).collect();
+        let mut rng = StdRng::seed_from_u64(11);
+        let mut draws = rng.clone();
+        let (_next, eps, _behaviour) = (
+            normals(&mut draws, l * 3),
+            normals(&mut draws, l * 3),
+            normals(&mut draws, 3),
+        );
+        let own: Vec<f64> = to_vec(replay.sample_states(l * 3, &mut draws, &agent.plain))
+            .into_iter()
+            .map(f64::from)
+            .collect();
+        let shared: Vec<f64> = rows(&batch).iter().flat_map(|t| t.s.clone()).collect();
+        agent.update(&batch, &replay, &mut rng);
+        let after: Vec<Net64> = (0..l).map(|k| Net64::member(&agent.actors, l, k)).collect();
+        let check = |states: &dyn Fn(usize, usize) -> Vec<f64>| -> (usize, usize) {
+            let (mut checked, mut wrong) = (0, 0);
+            for m in 0..l {
+                let j = |net: &Net64| {
+                    -(0..3)
+                        .map(|i| {
+                            let s = states(m, i);
+                            let (a, _) =
+                                tanh_gaussian(&net.forward(&s), &eps[m * 3 + i..m * 3 + i + 1]);
+                            critic[m].forward(&cat(&s, &a))[0]
+                        })
+                        .sum::<f64>()
+                        / 3.0
+                };
+                let g = actors[m].grad(j);
+                let moved: Vec<f64> = after[m]
+                    .params()
+                    .iter()
+                    .zip(actors[m].params())
+                    .map(|(a, b)| a - b)
+                    .collect();
+                for (gk, dk) in g.iter().zip(&moved) {
+                    if gk.abs() > 1e-4 {
+                        checked += 1;
+                        let want = -cfg.lr * gk / (gk.abs() + cfg.adam_eps as f64);
+                        wrong += ((dk - want).abs() > 2e-6) as usize;
+                    }
+                }
+            }
+            (checked, wrong)
+        };
+        let (checked, wrong) = check(&|m, i| own[(m * 3 + i) * 2..(m * 3 + i) * 2 + 2].to_vec());
+        assert!(checked > 20, "only {checked} weights with a clear gradient");
+        assert_eq!(
+            wrong, 0,
+            "{wrong} of {checked} weights off eq. 3.25's Adam step"
+        );
+        let (_, wrong_shared) = check(&|_, i| shared[i * 2..i * 2 + 2].to_vec());
+        assert!(
+            wrong_shared > 0,
+            "the shared minibatch passes the same check"
+        );
+    }
+
+    /// σ enters once (eq. 3.23, `anchor = "init"`): the critics and their anchors are the
+    /// plain random initialisation; `sigma_scaled` multiplies that initialisation's output
+    /// layer by σ, and nothing else; either way the critic starts at its anchor.
+    #[test]
+    fn prior_scale_enters_the_anchor_only_when_asked() {
+        let d = Device::flex().autodiff();
+        let drawn = MlpConfig::new(3, 1)
+            .with_hidden(vec![4])
+            .ensemble(2)
+            .init(&d);
+        let plain: Vec<Vec<f32>> = flat_params(&drawn).into_iter().map(to_vec).collect();
+        let n = plain.len();
+        for (anchor, sigma) in [(Anchor::Init, 1.0), (Anchor::SigmaScaled, 7.0)] {
+            let cfg = AgentConfig {
+                prior_scale: 7.0,
+                anchor,
+                ..tiny(vec![4], 2)
+            };
+            let got = flat_params(&prior_critic(drawn.clone(), &cfg));
+            for (k, (a, b)) in plain.iter().zip(got.into_iter().map(to_vec)).enumerate() {
+                let factor = if k >= n - 2 { sigma } else { 1.0 };
+                for (x, y) in a.iter().zip(&b) {
+                    assert!(
+                        (x * factor - y).abs() < 1e-5,
+                        "{anchor:?} tensor {k}: {x} × {factor} vs {y}"
+                    );
+                }
+            }
+            d.seed(12);
+            let agent = Rpbbac::new(&cfg, 2, 1, true, &d);
+            let flat: Vec<Vec<f32>> = agent.anchor().iter().cloned().map(to_vec).collect();
+            let critic: Vec<Vec<f32>> = flat_params(agent.critic())
+                .into_iter()
+                .map(to_vec)
+                .collect();
+            assert_eq!(flat, critic, "{anchor:?}: the critic starts at its anchor");
+        }
     }
 }

@@ -21,7 +21,8 @@ use super::params::{force_init, polyak};
 use super::policy_step::{regularised_policy_step, Entropy, Temperature};
 use super::{
     adam, critic_input, ensemble_q_values, greedy_action, normal, per_member, repeat_rows, single,
-    two_thread_update, AgentConfig, Algo, Batch, Learner, PerMember, TakeTargets, UpdateStats,
+    two_thread_update, AgentConfig, Algo, Batch, Learner, PerMember, ReplayBuffer, TakeTargets,
+    UpdateStats,
 };
 use crate::run::Part;
 use crate::tensors::{scalar, to_vec};
@@ -163,7 +164,7 @@ impl Learner for Sac {
         greedy_action(&self.actor, obs, &self.plain)
     }
 
-    fn update(&mut self, batch: &Batch, rng: &mut StdRng) -> UpdateStats {
+    fn update(&mut self, batch: &Batch, _replay: &ReplayBuffer, rng: &mut StdRng) -> UpdateStats {
         let b = batch.obs.dims()[0];
         let alpha = self.temperature.alpha();
         // all noise first, in a fixed order: the numbers do not depend on thread scheduling
@@ -248,5 +249,140 @@ impl Learner for Sac {
             parts.push(Part::optimizer("opt_icm", &mut self.opt_icm));
         }
         parts
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bbac::reference::{assert_close, cat, normals, rows, tanh_gaussian, Net64};
+    use crate::bbac::tests::{hand_batch, hand_replay, tiny};
+    use rand::SeedableRng;
+
+    /// The losses one update reports, against the soft Bellman target and actor loss computed
+    /// in f64 from the networks before the step, on the hand batch (two non-terminal
+    /// transitions and a terminal one), after warm-up updates with τ = 0.5 so the Polyak
+    /// targets differ from the critics:
+    /// `y = r (+ r_int) + γ(1 − d)(min_k Q̂ω_k(s', a') − α log π(a'|s'))`, a' ~ π(·|s');
+    /// critic loss `½ Σ_k mean (Q_k(s, a) − y)²` per Q; actor loss
+    /// `mean[α log π(a|s) − min_k Q_k(s, a)]`. SAC takes the min of two Q's, SAC* has one,
+    /// SAC+ICM adds `η·½‖f(φ(s), a) − φ(s')‖²` to r. For SAC the check also shows that
+    /// bootstrapping from the mean of the two target Q's instead of their min would be caught.
+    #[test]
+    fn sac_family_losses_match_the_double_min_soft_target_by_hand() {
+        for algo in [Algo::Sac, Algo::SacStar, Algo::SacIcm] {
+            let d = Device::flex().autodiff();
+            d.seed(5);
+            let mut cfg = AgentConfig {
+                tau: 0.5,
+                init_alpha: 0.3,
+                ..tiny(vec![6], 2)
+            };
+            cfg.icm.hidden = vec![5];
+            cfg.icm.feature_dim = 3;
+            let mut agent = Sac::new(&cfg, 2, 1, algo, &d);
+            let (batch, replay) = (hand_batch(&d), hand_replay());
+            let mut rng = StdRng::seed_from_u64(9);
+            for _ in 0..3 {
+                agent.update(&batch, &replay, &mut rng);
+            }
+            let n_q = agent.critic.members();
+            let nets = |m: &EnsembleMlp| (0..n_q).map(|k| Net64::member(m, n_q, k)).collect();
+            let (critic, target): (Vec<Net64>, Vec<Net64>) =
+                (nets(&agent.critic), nets(&agent.target));
+            let pi = Net64::member(&agent.actor, 1, 0);
+            let intrinsic = agent.icm.as_ref().map(|icm| icm.reference());
+            let alpha = agent.temperature.alpha();
+            let mut draws = rng.clone();
+            let (eps_next, eps_pi) = (normals(&mut draws, 3), normals(&mut draws, 3));
+            let stats = agent.update(&batch, &replay, &mut rng);
+
+            let min = |nets: &[Net64], x: &[f64]| {
+                nets.iter()
+                    .map(|q| q.forward(x)[0])
+                    .fold(f64::INFINITY, f64::min)
+            };
+            let critic_loss = |boot: &dyn Fn(&[f64]) -> f64| {
+                let mut total = 0.0;
+                for (i, t) in rows(&batch).iter().enumerate() {
+                    let (a2, logp2) = tanh_gaussian(&pi.forward(&t.s2), &eps_next[i..i + 1]);
+                    let r_int = intrinsic.as_ref().map_or(0.0, |f| f(&t.s, &t.a, &t.s2));
+                    let y = t.r
+                        + r_int
+                        + cfg.gamma * t.not_done * (boot(&cat(&t.s2, &a2)) - alpha * logp2);
+                    let x = cat(&t.s, &t.a);
+                    total += critic
+                        .iter()
+                        .map(|q| (q.forward(&x)[0] - y).powi(2))
+                        .sum::<f64>();
+                }
+                total / (2.0 * 3.0 * n_q as f64)
+            };
+            let want = critic_loss(&|x| min(&target, x));
+            assert_close(
+                stats.critic_loss,
+                want,
+                1e-4,
+                &format!("{algo:?} critic loss"),
+            );
+            if algo == Algo::Sac {
+                let one_q =
+                    critic_loss(&|x| target.iter().map(|q| q.forward(x)[0]).sum::<f64>() / 2.0);
+                assert!(
+                    (one_q - want).abs() > 1e-3 * (1.0 + want.abs()),
+                    "the min and the mean agree here ({one_q} vs {want}): the check would not see it"
+                );
+            }
+            let actor_loss = rows(&batch)
+                .iter()
+                .enumerate()
+                .map(|(i, t)| {
+                    let (a, logp) = tanh_gaussian(&pi.forward(&t.s), &eps_pi[i..i + 1]);
+                    alpha * logp - min(&critic, &cat(&t.s, &a))
+                })
+                .sum::<f64>()
+                / 3.0;
+            assert_close(
+                stats.actor_loss,
+                actor_loss,
+                1e-4,
+                &format!("{algo:?} actor loss"),
+            );
+        }
+    }
+
+    /// The first temperature step, by hand: the loss `−log α · mean(log π(a|s) + H̄)` has
+    /// gradient `g = −mean(log π + H̄)` in log α (H̄ = −|A| = −1), and Adam's first step moves
+    /// log α by `−lr·g/(|g| + ε)`: α falls while the policy's entropy is above the target.
+    #[test]
+    fn temperature_takes_its_first_adam_step_by_hand() {
+        let d = Device::flex().autodiff();
+        d.seed(8);
+        let cfg = AgentConfig {
+            init_alpha: 0.3,
+            ..tiny(vec![6], 2)
+        };
+        let mut agent = Sac::new(&cfg, 2, 1, Algo::Sac, &d);
+        let (batch, replay) = (hand_batch(&d), hand_replay());
+        let pi = Net64::member(&agent.actor, 1, 0);
+        let mut rng = StdRng::seed_from_u64(4);
+        let mut draws = rng.clone();
+        let _eps_next = normals(&mut draws, 3);
+        let eps_pi = normals(&mut draws, 3);
+        agent.update(&batch, &replay, &mut rng);
+        let mean_logp = rows(&batch)
+            .iter()
+            .enumerate()
+            .map(|(i, t)| tanh_gaussian(&pi.forward(&t.s), &eps_pi[i..i + 1]).1)
+            .sum::<f64>()
+            / 3.0;
+        let g = -(mean_logp - 1.0);
+        let want = 0.3f64.ln() - cfg.lr * g / (g.abs() + cfg.adam_eps as f64);
+        assert_close(
+            agent.temperature.alpha().ln(),
+            want,
+            1e-6,
+            "log α after one step",
+        );
     }
 }

@@ -77,7 +77,7 @@ fn main() {
         let mut learner = bbac::build(algo, &cfg, obs, act, &device);
         let (u, n) = rate(args.secs, || {
             let b = replay.sample(batch, &mut rng, &device);
-            let s = learner.update(&b, &mut rng);
+            let s = learner.update(&b, &replay, &mut rng);
             assert!(s.critic_loss.is_finite());
         });
         let ensemble = if algo == Algo::Rpbbac {

@@ -296,6 +296,14 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         algo: cfg.algo,
         env: cfg.env,
         solved_seeds: reports.iter().filter(|r| r.solved).count(),
+        solved_rule: report::SOLVED_RULE.to_string(),
+        final_success_rate_mean: crate::plot::mean_std(
+            &reports
+                .iter()
+                .map(|r| r.final_success_rate)
+                .collect::<Vec<_>>(),
+        )
+        .0,
         n_seeds: reports.len(),
         final_return_mean: mean,
         final_return_std: std,

@@ -18,10 +18,17 @@ pub struct SeedReport {
     pub seed: u64,
     /// Environment steps done.
     pub env_steps: u64,
-    /// An evaluation episode of the test-time policy reached the sparse reward.
+    /// [`SOLVED_RULE`] holds at the last evaluation: the deterministic test-time policy reached
+    /// the sparse reward in more than half of its episodes.
     pub solved: bool,
-    /// First step at which that happened.
+    /// First evaluation step at which [`SOLVED_RULE`] held.
     pub first_solved_step: Option<u64>,
+    /// Fraction of the last evaluation's episodes that reached the sparse reward.
+    #[serde(default = "nan", deserialize_with = "nan_from_null")]
+    pub final_success_rate: f64,
+    /// First evaluation step at which any episode reached the sparse reward.
+    #[serde(default)]
+    pub first_reached_step: Option<u64>,
     /// Mean return of the last evaluation.
     #[serde(deserialize_with = "nan_from_null")]
     pub final_return: f64,
@@ -34,6 +41,14 @@ pub struct SeedReport {
     pub interrupted: bool,
 }
 
+/// When a seed counts as solved (`summary.json["solved_rule"]`).
+pub const SOLVED_RULE: &str = "the deterministic test-time policy reaches the sparse reward \
+     in more than half of the last evaluation's eval_episodes episodes";
+
+fn nan() -> f64 {
+    f64::NAN
+}
+
 /// `summary.json` of a run; its keys are an interface (README "bbac").
 #[derive(Debug, Serialize, Deserialize)]
 pub struct Summary {
@@ -41,8 +56,14 @@ pub struct Summary {
     pub algo: Algo,
     /// Environment.
     pub env: EnvName,
-    /// Seeds whose test-time policy reached the sparse reward in an evaluation episode.
+    /// Seeds solved by [`SOLVED_RULE`].
     pub solved_seeds: usize,
+    /// [`SOLVED_RULE`], spelled out.
+    #[serde(default)]
+    pub solved_rule: String,
+    /// Mean over seeds of the last evaluation's success rate.
+    #[serde(default = "nan", deserialize_with = "nan_from_null")]
+    pub final_success_rate_mean: f64,
     /// Seeds trained.
     pub n_seeds: usize,
     /// Mean over seeds of the last evaluation's return.
@@ -92,10 +113,11 @@ pub fn learning_curves(
 /// The run's row of the final table.
 pub fn summary_row(s: &Summary) -> String {
     format!(
-        "| {} | {}/{} | {:.1} ± {:.1} | {} |",
+        "| {} | {}/{} | {:.2} | {:.1} ± {:.1} | {} |",
         s.algo.name(),
         s.solved_seeds,
         s.n_seeds,
+        s.final_success_rate_mean,
         s.final_return_mean,
         s.final_return_std,
         s.env_steps
@@ -105,7 +127,9 @@ pub fn summary_row(s: &Summary) -> String {
 /// The final table (markdown) of some rows.
 pub fn table(rows: &[String]) -> String {
     let mut t =
-        String::from("| algo | solved seeds | final return | env steps |\n|---|---|---|---|\n");
+        String::from(
+        "| algo | solved seeds | final success rate | final return | env steps |\n|---|---|---|---|---|\n",
+    );
     for r in rows {
         t.push_str(r);
         t.push('\n');

@@ -142,7 +142,7 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
         if step > t.learning_starts {
             for _ in 0..t.updates_per_step {
                 let batch = replay.sample(cfg.agent.batch_size, &mut rng, &device);
-                state.last = learner.update(&batch, &mut rng);
+                state.last = learner.update(&batch, &replay, &mut rng);
                 if !(state.last.critic_loss.is_finite() && state.last.actor_loss.is_finite()) {
                     state.report.diverged_at_step = Some(step);
                     break;
@@ -159,7 +159,7 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
         // evaluate the deterministic test-time policy
         if step % t.eval_every == 0 || step == t.total_steps {
             let episodes = t.eval_episodes;
-            let (ret, reached) = evaluate(
+            let (ret, success) = evaluate(
                 eval_env.as_mut(),
                 learner.as_ref(),
                 &scale,
@@ -168,9 +168,14 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
             )?;
             let report = &mut state.report;
             report.final_return = ret;
-            if reached {
-                report.solved = true;
+            report.final_success_rate = success;
+            // the solved rule (report::SOLVED_RULE): most episodes reach the goal
+            report.solved = success > 0.5;
+            if report.solved {
                 report.first_solved_step.get_or_insert(step);
+            }
+            if success > 0.0 {
+                report.first_reached_step.get_or_insert(step);
             }
             let last = &state.last;
             metrics.row(
@@ -178,7 +183,8 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
                 started.elapsed().as_secs_f64(),
                 &[
                     ("eval/return", ret),
-                    ("eval/solved", reached as u8 as f64),
+                    ("eval/solved", report.solved as u8 as f64),
+                    ("eval/success_rate", success),
                     ("charts/episodic_return", state.last_episode_return),
                     ("charts/disagreement", state.last_disagreement),
                     ("losses/critic", last.critic_loss),
@@ -282,18 +288,19 @@ fn reached_sparse(step: &envs::Step) -> bool {
     step.reward - ctrl > 0.5
 }
 
-/// Mean return of `episodes` deterministic episodes of the test-time policy, and whether any
-/// reached the sparse reward.
+/// Mean return of `episodes` deterministic episodes of the test-time policy, and the
+/// fraction of them that reached the sparse reward.
 fn evaluate(
     env: &mut dyn Env,
     learner: &dyn Learner,
     scale: &ObsScale,
     seed: u64,
     episodes: usize,
-) -> Result<(f64, bool)> {
-    let (mut total, mut reached) = (0.0, false);
+) -> Result<(f64, f64)> {
+    let (mut total, mut successes) = (0.0, 0usize);
     for e in 0..episodes {
         let mut obs = env.reset(Some(seed ^ 0xE7A1 ^ ((e as u64) << 32)))?;
+        let mut reached = false;
         loop {
             let a = learner.act_greedy(&scale.apply(&obs));
             let s = env.step(&a)?;
@@ -304,8 +311,10 @@ fn evaluate(
                 break;
             }
         }
+        successes += reached as usize;
     }
-    Ok((total / episodes as f64, reached))
+    let n = episodes as f64;
+    Ok((total / n, successes as f64 / n))
 }
 
 /// Seeds checkpoint into `seed<k>/checkpoints/`; the run folder's `checkpoints/latest` names
