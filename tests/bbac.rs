@@ -154,3 +154,47 @@ fn bbac_resume_after_sigkill_is_exact() {
         );
     }
 }
+
+/// Both humanoid configs load and train a few steps: the learner's [-1, 1] actions reach
+/// the motors mapped onto their ±0.4 (unmapped, the env refuses them and the run fails),
+/// and the dense run's episodes end by termination when the humanoid falls.
+#[test]
+fn humanoid_configs_train_with_actions_mapped_onto_the_motors() {
+    let dir = tempfile::tempdir().unwrap();
+    for variant in ["dense", "sparse"] {
+        let out = dir.path().join(variant);
+        let config = format!("runs/bbac/humanoid_{variant}.toml");
+        let mut args: Vec<String> = vec![config, "--out".into(), out.display().to_string()];
+        for s in [
+            "seeds=[0]",
+            "train.total_steps=300",
+            "train.learning_starts=150",
+            "train.eval_every=300",
+            "train.eval_episodes=1",
+            "train.checkpoint_every=300",
+            "agent.hidden=[16]",
+            "agent.ensemble=2",
+            "agent.batch_size=16",
+            "humanoid.max_episode_steps=100",
+        ] {
+            args.push("--set".into());
+            args.push(s.into());
+        }
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = common::run(env!("CARGO_BIN_EXE_bbac"), &args);
+        assert!(o.status.success(), "{variant}: {}", text(&o));
+        let s = common::summary(&out);
+        assert_eq!(s["env"], "humanoid", "{s}");
+        assert_eq!(s["env_steps"], 300);
+        let episodes = s["seeds"][0]["episodes"].as_u64().unwrap();
+        // sparse: 100-step episodes, no termination; dense: uniform random torques fell it sooner
+        if variant == "sparse" {
+            assert_eq!(episodes, 3, "{s}");
+        } else {
+            assert!(
+                episodes > 3,
+                "dense episodes end when the humanoid falls: {s}"
+            );
+        }
+    }
+}

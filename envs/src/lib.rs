@@ -12,6 +12,7 @@
 //! - [`policy_eval`]: policy-evaluation benchmarks with ground-truth values (thesis A.2).
 //! - [`cartpole`]: the MuJoCo cart-pole (dm_control dimensions), swing-up with an optional
 //!   sparse reward (thesis eq. A.30).
+//! - [`humanoid`]: Gym's Humanoid-v3 on MuJoCo (dense) and the thesis' sparse variant (A.3.3).
 //! - [`motion`]: reference motions (MJPC keyframe XML, CSV) for tracking.
 //! - [`tasks`]: tasks as weighted residuals (MPC), e.g. motion tracking (thesis eq. 5.3).
 //! - [`assets`]: paths of the bundled MJCF files in `envs/assets/`.
@@ -31,6 +32,7 @@ pub mod cartpole;
 pub mod checker;
 pub mod corridor_maze;
 pub mod cubestack;
+pub mod humanoid;
 pub mod motion;
 pub mod mountain_car;
 pub mod policy_eval;
@@ -42,6 +44,7 @@ pub use cartpole::{Cartpole, CartpoleConfig, CartpoleReward};
 pub use checker::check_env;
 pub use corridor_maze::{CorridorMaze, CorridorMazeConfig, CorridorReward};
 pub use cubestack::{CubeStack, CubeStackConfig};
+pub use humanoid::{Humanoid, HumanoidConfig, HumanoidReward};
 pub use motion::{Motion, MotionError};
 pub use mountain_car::MountainCarContinuous;
 pub use sim::{Sim, SimError};

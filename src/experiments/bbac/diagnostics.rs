@@ -30,6 +30,18 @@ pub fn state_slice(env: EnvName) -> StateSlice {
             obs: |th, w| vec![0.0, th.cos(), th.sin(), 0.0, w],
             coords: |o| (o[2].atan2(o[1]), o[4]),
         },
+        // torso height (qpos[2], observation 0) and forward velocity (qvel[0], observation
+        // 22), every other dimension zero: a coarse slice of a 376-D state
+        EnvName::Humanoid => StateSlice {
+            axes: ["torso height", "forward velocity"],
+            range: [(0.0, 2.0), (-3.0, 3.0)],
+            obs: |z, v| {
+                let mut o = vec![0.0; envs::humanoid::OBS_DIM];
+                (o[0], o[1], o[22]) = (z, 1.0, v);
+                o
+            },
+            coords: |o| (o[0], o[22]),
+        },
     }
 }
 

@@ -20,7 +20,7 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 
 use anyhow::Result;
-use envs::{Cartpole, CartpoleConfig, Env, MountainCarContinuous};
+use envs::{Cartpole, CartpoleConfig, Env, Humanoid, HumanoidConfig, MountainCarContinuous};
 use indicatif::MultiProgress;
 use rerun::blueprint::{Horizontal, Spatial2DView, TimeSeriesView, Vertical};
 use serde::{Deserialize, Serialize};
@@ -43,6 +43,19 @@ pub enum EnvName {
     MountainCar,
     /// MuJoCo cart-pole swing-up with the eq. A.30 sparse reward.
     Cartpole,
+    /// Gym's Humanoid-v3 on MuJoCo, dense or the thesis' sparse variant (`[humanoid]`).
+    Humanoid,
+}
+
+impl EnvName {
+    /// The short name in run folders and plot titles.
+    pub fn short(self) -> &'static str {
+        match self {
+            EnvName::MountainCar => "mountaincar",
+            EnvName::Cartpole => "cartpole",
+            EnvName::Humanoid => "humanoid",
+        }
+    }
 }
 
 /// Every setting of a run (`runs/bbac/*.toml`).
@@ -63,6 +76,9 @@ pub struct BbacConfig {
     /// Cart-pole settings (`env = "cartpole"`).
     #[serde(default)]
     pub cartpole: CartpoleConfig,
+    /// Humanoid settings (`env = "humanoid"`; Gym's Humanoid-v3 defaults).
+    #[serde(default)]
+    pub humanoid: HumanoidConfig,
     /// Training loop.
     pub train: TrainConfig,
     /// Value-map and visitation diagnostics.
@@ -170,6 +186,32 @@ impl Validate for BbacConfig {
                 c.range("frame_skip", self.cartpole.frame_skip, 1, 1000);
             });
         }
+        if self.env == EnvName::Humanoid {
+            let h = &self.humanoid;
+            c.section("humanoid", |c| {
+                c.range("max_episode_steps", h.max_episode_steps, 1, 1_000_000);
+                c.range("frame_skip", h.frame_skip, 1, 1000);
+                for (key, v) in [
+                    ("forward_reward_weight", h.forward_reward_weight),
+                    ("healthy_reward", h.healthy_reward),
+                    ("ctrl_cost_weight", h.ctrl_cost_weight),
+                    ("contact_cost_weight", h.contact_cost_weight),
+                    ("contact_cost_max", h.contact_cost_max),
+                    ("goal_distance", h.goal_distance),
+                    ("sparse_bonus", h.sparse_bonus),
+                ] {
+                    c.range(key, v, 0.0, 1e9);
+                }
+                c.range("reset_noise_scale", h.reset_noise_scale, 0.0, 1.0);
+                let [lo, hi] = h.healthy_z_range;
+                c.require(
+                    lo.is_finite() && hi.is_finite() && lo < hi,
+                    "healthy_z_range",
+                    format!("{:?}", h.healthy_z_range),
+                    "[low, high] with low < high",
+                );
+            });
+        }
     }
 }
 
@@ -220,6 +262,7 @@ fn make_env(cfg: &BbacConfig) -> Result<Box<dyn Env + Send>> {
     Ok(match cfg.env {
         EnvName::MountainCar => Box::new(MountainCarContinuous::new()),
         EnvName::Cartpole => Box::new(Cartpole::new(cfg.cartpole.clone())?),
+        EnvName::Humanoid => Box::new(Humanoid::new(cfg.humanoid.clone())?),
     })
 }
 
@@ -227,11 +270,10 @@ fn make_env(cfg: &BbacConfig) -> Result<Box<dyn Env + Send>> {
 pub fn run(args: &RunArgs) -> Result<i32> {
     let crate::run::Started { cfg, run, viz, .. } =
         crate::run::start(args, &[], |cfg: &mut BbacConfig| {
-            let env = match cfg.env {
-                EnvName::MountainCar => "mountaincar",
-                EnvName::Cartpole => "cartpole",
-            };
-            Ok((format!("{env}-{}", cfg.algo.name()), cfg.seeds[0]))
+            Ok((
+                format!("{}-{}", cfg.env.short(), cfg.algo.name()),
+                cfg.seeds[0],
+            ))
         })?;
     let per_seed = run.dir.join("checkpoints").join("per_seed");
     std::fs::create_dir_all(&per_seed)?;

@@ -99,6 +99,7 @@ pub fn learning_curves(
     let env = match cfg.env {
         EnvName::MountainCar => "MountainCarContinuous-v0",
         EnvName::Cartpole => "cart-pole swing-up (eq. A.30)",
+        EnvName::Humanoid => "Humanoid-v3",
     };
     crate::plot::draw(
         out,

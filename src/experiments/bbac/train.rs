@@ -104,6 +104,8 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
     }
     let mut metrics = Metrics::open(&ctx.dir, ctx.resume.then_some(start))?;
     let scale = ObsScale::new(env.observation_space(), cfg.normalize_obs);
+    // learners act in [-1, 1]^n; the env's box may be narrower (the humanoid's ±0.4)
+    let act_box = ObsScale::new(env.action_space(), true);
     let slice = state_slice(cfg.env);
     let grid_states = slice.grid_observations(cfg.diagnostics.grid, &scale);
     let tag = format!("seed_{seed}");
@@ -127,7 +129,7 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
         };
 
         // step the environment
-        let s = env.step(&action)?;
+        let s = env.step(&act_box.invert(&action))?;
         ep_return += s.reward;
         ep_states.extend_from_slice(&obs);
         ep_actions.extend_from_slice(&action);
@@ -162,7 +164,7 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
             let (ret, success) = evaluate(
                 eval_env.as_mut(),
                 learner.as_ref(),
-                &scale,
+                (&scale, &act_box),
                 seed ^ step,
                 episodes,
             )?;
@@ -277,15 +279,19 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
     Ok((state.report, state.maps))
 }
 
-/// The sparse reward was paid on this step (reward net of its control cost).
+/// The sparse reward was paid on this step: the env's `goal` flag where it reports one (the
+/// humanoid), else the reward net of its costs (MountainCar's flag, eq. A.30's bonus).
 fn reached_sparse(step: &envs::Step) -> bool {
-    let ctrl: f64 = step
+    if let Some((_, goal)) = step.info.iter().find(|(k, _)| *k == "goal") {
+        return *goal > 0.5;
+    }
+    let costs: f64 = step
         .info
         .iter()
-        .filter(|(k, _)| *k == "ctrl_cost")
+        .filter(|(k, _)| k.ends_with("_cost"))
         .map(|(_, v)| v)
         .sum();
-    step.reward - ctrl > 0.5
+    step.reward - costs > 0.5
 }
 
 /// Mean return of `episodes` deterministic episodes of the test-time policy, and the
@@ -293,7 +299,7 @@ fn reached_sparse(step: &envs::Step) -> bool {
 fn evaluate(
     env: &mut dyn Env,
     learner: &dyn Learner,
-    scale: &ObsScale,
+    (scale, act_box): (&ObsScale, &ObsScale),
     seed: u64,
     episodes: usize,
 ) -> Result<(f64, f64)> {
@@ -303,7 +309,7 @@ fn evaluate(
         let mut reached = false;
         loop {
             let a = learner.act_greedy(&scale.apply(&obs));
-            let s = env.step(&a)?;
+            let s = env.step(&act_box.invert(&a))?;
             total += s.reward;
             reached |= reached_sparse(&s);
             obs = s.obs;
