@@ -22,13 +22,14 @@ bench: setup
 bench-updates: setup
 	cargo run --release --bin bench_updates
 
-# The JAX reference of bench-updates, to run side by side on the same machine (issue 4):
+# The JAX reference of bench-updates, to run side by side on the same machine (issue 4);
+# JAX_ARGS="--hidden 64" for other sizes.
 # JAX 0.10 + optax from PyPI into .deps/jax-venv.
 JAX_VENV := .deps/jax-venv
 bench-jax:
 	test -x $(JAX_VENV)/bin/python || python3 -m venv $(JAX_VENV)
 	$(JAX_VENV)/bin/pip install --quiet "jax[cpu]==0.10.2" "optax==0.2.9"
-	$(JAX_VENV)/bin/python scripts/bench_jax_reference.py
+	$(JAX_VENV)/bin/python scripts/bench_jax_reference.py $(JAX_ARGS)
 
 bench-track: setup
 	cargo run --release --bin bench_track

@@ -171,8 +171,11 @@ def rpbbac(members=8, reg=100.0**2 * 3e-5):
     return state, opts, update
 
 
+MLP_STEP = [10, 256, 256, 1]  # fixed, as bench_updates' mlp_step: --hidden does not change it
+
+
 def mlp_step():
-    params = mlp_init(jax.random.PRNGKey(0), [10, HID, HID, 1])
+    params = mlp_init(jax.random.PRNGKey(0), MLP_STEP)
     opt = optax.adam(LR)
     st = opt.init(params)
 
@@ -327,7 +330,7 @@ def gflop_per_update(name):
     elif name == "rpbbac_l8_update":
         flop = 8 * (pa + pc + critic_step + actor_step(1)) + actor_step(8)
     else:
-        flop = train_flop([10, HID, HID, 1])
+        flop = train_flop(MLP_STEP)
     return flop / 1e9
 
 
@@ -350,7 +353,8 @@ def measure(name, make, secs):
     rate = n / (time.perf_counter() - start)
     g = gflop_per_update(name)
     out = {"name": name, "value": round(rate, 2), "unit": "updates/s", "impl": "jax", "jax": jax.__version__,
-           "gflop_per_update": g, "gflops": rate * g}
+           "gflop_per_update": g, "gflops": rate * g,
+           "hidden": MLP_STEP[1] if name == "mlp_step" else HID}
     print(json.dumps(out), flush=True)
 
 
@@ -359,9 +363,15 @@ def main():
     p.add_argument("--secs", type=float, default=5.0, help="seconds per benchmark (after warm-up)")
     names = (("sac_update", sac), ("rpbbac_l8_update", rpbbac), ("apes_transfer_update", apes), ("mlp_step", mlp_step))
     p.add_argument("--only", choices=[n for n, _ in names], help="run one benchmark")
+    p.add_argument("--hidden", type=int, default=256,
+                   help="hidden units per layer of the SAC and RP-BBAC networks (table A.6: 256)")
     args = p.parse_args()
     if args.secs <= 0:
         p.error("--secs must be > 0")
+    if args.hidden <= 0:
+        p.error("--hidden must be > 0")
+    global HID
+    HID = args.hidden
     for name, make in names:
         if args.only in (None, name):
             measure(name, make, args.secs)

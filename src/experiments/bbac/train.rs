@@ -342,3 +342,35 @@ fn disagreement(qs: &[Vec<f32>]) -> f64 {
         .sum();
     total / n as f64
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step(reward: f64, info: Vec<(&'static str, f64)>) -> envs::Step {
+        envs::Step {
+            obs: vec![],
+            reward,
+            terminated: false,
+            truncated: false,
+            info,
+        }
+    }
+
+    /// The sparse reward is read net of every `*_cost` term, and the env's `goal` flag wins
+    /// where there is one: a dense humanoid step pays 5 for being healthy without being at
+    /// the goal, and a sparse one at the goal can be net negative.
+    #[test]
+    fn sparse_reward_is_the_goal_flag_or_the_reward_net_of_costs() {
+        // MountainCar: +100 at the flag less 0.1·a²; an ordinary step only costs
+        assert!(reached_sparse(&step(99.9, vec![("ctrl_cost", -0.1)])));
+        assert!(!reached_sparse(&step(-0.1, vec![("ctrl_cost", -0.1)])));
+        // eq. A.30: the bonus of 1 less 0.1|a|
+        assert!(reached_sparse(&step(0.9, vec![("ctrl_cost", -0.1)])));
+        // the humanoid: two costs, and the goal flag decides
+        let costs = |goal| vec![("ctrl_cost", -0.3), ("contact_cost", -0.2), ("goal", goal)];
+        assert!(!reached_sparse(&step(4.5, costs(0.0))), "healthy is not the goal");
+        assert!(reached_sparse(&step(-0.5 + 1.0, costs(1.0))));
+        assert!(reached_sparse(&step(-0.1, costs(1.0))));
+    }
+}
