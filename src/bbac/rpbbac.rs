@@ -6,21 +6,24 @@
 //!   as the minibatch loss `½ mean (B̂ψ_l − y_l)² + ½σ²λ‖ψ_l − (φ0 + ε_l)‖²` with λ = 1/σ0²;
 //! - target critic ω_l, eq. 3.24: `ω_l ← ω_l − β(ω_l − ψ_l)` (Polyak, β = τ); BAC bootstraps
 //!   from the critic itself (Q̂ω = B̂ψ);
-//! - exploration actor θ_l, eq. 3.25, on its own critic (reparameterised: `−mean B̂ψ_l(s, a)`,
-//!   a ~ π_θl(·|s));
+//! - exploration actor θ_l, eq. 3.25, on its own critic and its own batch B_l of replay
+//!   states (algorithm 2 line 10; `actor_states = "shared"` gives every member the critic's
+//!   minibatch), reparameterised: `−mean_{s ∈ B_l} B̂ψ_l(s, a)`, a ~ π_θl(·|s), where the
+//!   thesis writes the score-function form `∇ log π · B̂` of the same gradient;
 //! - behavioural policy θ†, eq. 3.26: `mean[α log π†(a|s) − (1/L)Σ_l B̂ψ_l(s, a)]` with SAC's
 //!   automatic temperature; the policy evaluated at test time.
 //!
 //! The prior: the thesis draws its prior functions "as randomly initialized neural networks"
-//! (A.3.1). Here member l's anchor φ0 + ε_l is its own independent initialisation (φ0 the
-//! zero-mean centre of the initialiser's distribution, ε_l ~ P_E that distribution) with the
-//! output layer multiplied by the prior scale σ, so the prior function a member starts from
-//! and is pulled back to has an amplitude that grows with σ (A.3: σ = 100 on MountainCar,
-//! whose goal pays 100; 32 on the cart-pole). The pull is eq. 3.23's σ²/σ0² = σ²λ (σ = 100,
-//! λ = 3e-5 gives 0.3). With the unscaled initialisation as anchor (σ only in σ²λ), every
-//! member's optimism about unvisited states is a few tenths, far below the action cost of
-//! pumping, and all members settle on doing nothing (measured: MountainCar seed 0, no goal
-//! in 15k steps, episode returns → −0.7).
+//! (A.3.1). Member l's anchor φ0 + ε_l is its own independent initialisation (φ0 the zero-mean
+//! centre of the initialiser's distribution, ε_l ~ P_E that distribution), and σ enters only
+//! eq. 3.23's pull σ²/σ0² = σ²λ (σ = 100, λ = 3e-5 gives 0.3): `anchor = "init"`, the
+//! default. The option `anchor = "sigma_scaled"` also multiplies the anchor's output layer by
+//! σ, so the prior function a member starts from and is pulled back to has an amplitude that
+//! grows with σ (A.3: σ = 100 on MountainCar, whose goal pays 100). It is kept because an
+//! earlier measurement here found the thesis form too timid: with the unscaled anchor (2×64
+//! networks, shared actor states) every member's optimism about unvisited states was a few
+//! tenths, far below the action cost of pumping, and all members settled on doing nothing
+//! (MountainCar seed 0, no goal in 15k steps, episode returns → −0.7).
 //!
 //! The losses are [`super::losses`]; the behavioural step is [`regularised_policy_step`] with
 //! the [`Entropy`] regulariser. The update runs on two threads ([`two_thread_update`]) with one
