@@ -198,3 +198,32 @@ fn humanoid_configs_train_with_actions_mapped_onto_the_motors() {
         }
     }
 }
+
+/// A humanoid model of the wrong shape and an unknown anchor or actor-state form are clear
+/// errors naming what is wrong, not panics.
+#[test]
+fn bad_humanoid_model_and_agent_forms_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |set: &str| {
+        let out = dir.path().join("x");
+        let args = [
+            "runs/bbac/humanoid_sparse.toml",
+            "--out",
+            out.to_str().unwrap(),
+            "--set",
+            "seeds=[0]",
+            "--set",
+            set,
+        ];
+        common::run(env!("CARGO_BIN_EXE_bbac"), &args)
+    };
+    let o = run("humanoid.model=\"envs/assets/cartpole.xml\"");
+    assert!(!o.status.success(), "{}", text(&o));
+    common::says(&text(&o), &["cartpole.xml", "nq=24"]);
+    for set in ["agent.anchor=\"big\"", "agent.actor_states=\"all\""] {
+        let o = run(set);
+        assert_eq!(o.status.code(), Some(2), "{set}: {}", text(&o));
+        let key = set.split('=').next().unwrap().trim_start_matches("agent.");
+        assert!(text(&o).contains(key), "{set}: {}", text(&o));
+    }
+}

@@ -138,7 +138,7 @@ impl Humanoid {
         let (nq, nv, nu, _) = sim.dims();
         let body_mass = sim.model().body_mass().to_vec();
         let nbody = body_mass.len();
-        let obs_dim = (nq - 2) + nv + 10 * nbody + 6 * nbody + nv + 6 * nbody;
+        let obs_dim = nq.saturating_sub(2) + nv + 10 * nbody + 6 * nbody + nv + 6 * nbody;
         if (nq, nv, nu, obs_dim) != (24, 23, 17, OBS_DIM) {
             return Err(EnvError::Sim(crate::SimError::Load {
                 path,

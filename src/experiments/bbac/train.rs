@@ -369,7 +369,10 @@ mod tests {
         assert!(reached_sparse(&step(0.9, vec![("ctrl_cost", -0.1)])));
         // the humanoid: two costs, and the goal flag decides
         let costs = |goal| vec![("ctrl_cost", -0.3), ("contact_cost", -0.2), ("goal", goal)];
-        assert!(!reached_sparse(&step(4.5, costs(0.0))), "healthy is not the goal");
+        assert!(
+            !reached_sparse(&step(4.5, costs(0.0))),
+            "healthy is not the goal"
+        );
         assert!(reached_sparse(&step(-0.5 + 1.0, costs(1.0))));
         assert!(reached_sparse(&step(-0.1, costs(1.0))));
     }
