@@ -12,9 +12,12 @@ run: setup
 demo: setup
 	cargo run --release --bin demo
 
-# Every test of the workspace.
+# Every test of the workspace. A one-node Slurm (scripts/slurm_local.sh: Debian's slurm-wlm and
+# munge) runs for the sweep tests and is stopped afterwards, whether the tests pass or not; where
+# it cannot be installed, those tests print SKIPPED and pass.
 test: setup
-	cargo test --workspace
+	bash scripts/slurm_local.sh start || test $$? -eq 77
+	status=0; cargo test --workspace || status=$$?; bash scripts/slurm_local.sh stop; exit $$status
 
 bench: setup
 	cargo run --release --bin bench_backends

@@ -31,6 +31,10 @@ pub struct RunArgs {
     /// For testing resume.
     #[arg(long, hide = true)]
     pub stop_after: Option<u64>,
+    /// Load and check the config (file, `--set`, range checks), then exit 0 without running:
+    /// what `embodied sweep` asks of every run before it starts or submits any.
+    #[arg(long)]
+    pub check_config: bool,
 }
 
 impl RunArgs {
@@ -79,6 +83,10 @@ pub fn exit_on_error(main: impl FnOnce() -> anyhow::Result<i32>) -> ! {
     crate::keep_freed_memory();
     match main() {
         Ok(code) => std::process::exit(code),
+        Err(e) if e.is::<crate::run::ConfigChecked>() => {
+            println!("{e}");
+            std::process::exit(0)
+        }
         Err(e) => {
             eprintln!("error: {e}");
             for cause in e.chain().skip(1) {

@@ -8,6 +8,7 @@
 //! - [`config`]: TOML run configs with `--set` overrides and range checks.
 //! - [`device`]: the burn backend as a run-time choice.
 //! - [`run`]: run folders, `metrics.csv`, atomic checkpoints, `summary.json`.
+//! - [`sweep`]: grids of runs, locally or as a Slurm job array, and their tables.
 //! - [`viz`]: rerun recordings (file + live), primitives, heatmaps, blueprints.
 //! - [`plot`]: PNG learning curves.
 //! - [`progress`]: progress bars and the SIGINT stop flag.
@@ -50,6 +51,7 @@ pub mod planners;
 pub mod plot;
 pub mod progress;
 pub mod run;
+pub mod sweep;
 pub mod tensors;
 pub mod tracking;
 pub mod viz;

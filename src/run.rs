@@ -161,6 +161,9 @@ pub fn start<C: Experiment>(
         *slot = d;
     }
     let (env, seed) = prepare(&mut cfg)?;
+    if args.check_config {
+        return Err(ConfigChecked.into());
+    }
     crate::progress::install_stop_handler();
     let (run, resume_from, rrd) = match resumed {
         Some((run, checkpoint)) => {
@@ -184,6 +187,12 @@ pub fn start<C: Experiment>(
         resume_from,
     })
 }
+
+/// What [`start`] returns under `--check-config` once the config has loaded and passed its
+/// checks: not a failure; [`crate::cli::exit_on_error`] prints it and exits 0.
+#[derive(Debug, thiserror::Error)]
+#[error("config ok")]
+pub struct ConfigChecked;
 
 /// Seconds since the Unix epoch (0 on a clock set before it): run names and resume files.
 fn unix_time() -> u64 {

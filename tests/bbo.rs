@@ -360,3 +360,36 @@ fn bbo_eval_config_errors_name_the_key() {
         }
     }
 }
+
+/// `only` runs the named methods alone (what a sweep over methods sets), with the numbers they
+/// have inside the full comparison; a name that is no method is refused, naming the key.
+#[test]
+fn bbo_eval_only_runs_the_named_methods_with_the_same_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = short_mountaincar(dir.path());
+    let (all, only) = (dir.path().join("all"), dir.path().join("only"));
+    let o = bbo_eval(&cfg, &all, TINY_MOUNTAINCAR);
+    assert_eq!(o.status.code(), Some(0), "{}", common::text(&o));
+    let mut sets = TINY_MOUNTAINCAR.to_vec();
+    sets.push("only=[\"TD(0)\", \"TDC\"]");
+    let o = bbo_eval(&cfg, &only, &sets);
+    assert_eq!(o.status.code(), Some(0), "{}", common::text(&o));
+    let (a, b) = (common::summary(&all), common::summary(&only));
+    let names: Vec<&String> = b["methods"].as_object().unwrap().keys().collect();
+    assert_eq!(names, ["TD(0)", "TDC"]);
+    assert!(a["methods"].as_object().unwrap().len() > 2);
+    for n in names {
+        assert_eq!(
+            a["methods"][n]["final_rmse_per_seed"], b["methods"][n]["final_rmse_per_seed"],
+            "{n}"
+        );
+    }
+    sets.pop();
+    sets.push("only=[\"TD(1)\"]");
+    let o = bbo_eval(&cfg, &dir.path().join("bad"), &sets);
+    assert_eq!(o.status.code(), Some(2), "{}", common::text(&o));
+    common::says(
+        &common::text(&o),
+        &["only[0]", "TD(1)", "[[methods]] entry"],
+    );
+}

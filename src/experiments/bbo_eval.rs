@@ -174,6 +174,10 @@ pub struct BboEvalConfig {
     pub task: TaskConfig,
     /// The methods to compare.
     pub methods: Vec<MethodConfig>,
+    /// Run only these `[[methods]]` entries, by name (default: all): one method per run, as a
+    /// sweep over methods wants (`runs/sweeps/bbo_puddle.toml`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub only: Vec<String>,
 }
 
 /// `engine = "..."`: which trainer runs the network tasks.
@@ -229,6 +233,14 @@ impl Validate for BboEvalConfig {
                     "a name no other method has",
                 );
             }
+        }
+        for (i, name) in self.only.iter().enumerate() {
+            c.require(
+                self.methods.iter().any(|m| &m.name == name),
+                &format!("only[{i}]"),
+                name,
+                "the name of a [[methods]] entry",
+            );
         }
         // the triangle's scalar model takes eq. 3.28's step (A.2.1); networks have no exact MAP
         let triangle = matches!(self.task, TaskConfig::Tsitsiklis(_));
@@ -720,6 +732,10 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         viz,
         resume_from,
     } = crate::run::start(args, &[], |cfg: &mut BboEvalConfig| {
+        if !cfg.only.is_empty() {
+            let only = cfg.only.clone();
+            cfg.methods.retain(|m| only.contains(&m.name));
+        }
         Ok((cfg.task.name().to_string(), cfg.seed))
     })?;
     let task = cfg.task.name();

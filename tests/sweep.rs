@@ -1,0 +1,290 @@
+//! `embodied sweep` and `embodied table`: the local backend, a real one-node Slurm
+//! (scripts/slurm_local.sh), a SIGKILLed sweep resumed, and bad specs refused before anything
+//! runs. The experiment is the demo at a size of seconds; its runs are deterministic per seed,
+//! so every route to the same sweep must give the same numbers.
+mod common;
+use std::path::{Path, PathBuf};
+
+use common::{root, run, says, text};
+
+const EMBODIED: &str = env!("CARGO_BIN_EXE_embodied");
+
+/// A 2-cell × 2-seed spec of the demo into `dir`, `steps` fit steps per run.
+fn spec(dir: &Path, steps: u64, extra: &str) -> PathBuf {
+    let p = dir.join("demo_sweep.toml");
+    let sets: Vec<String> = common::TINY_DEMO
+        .iter()
+        .filter(|s| !s.starts_with("model.steps="))
+        .map(|s| format!("{s:?}"))
+        .chain([format!("\"model.steps={steps}\"")])
+        .collect();
+    std::fs::write(
+        &p,
+        format!(
+            "binary = {:?}\nconfig = \"runs/demo/default.toml\"\nseeds = [0, 1]\nset = [{}]\n{extra}\n[grid]\nmodel.lr = [1e-3, 3e-3]\n",
+            env!("CARGO_BIN_EXE_demo"),
+            sets.join(", ")
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn sweep(spec: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "sweep",
+        spec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    run(EMBODIED, &args)
+}
+
+/// `table.csv` of a sweep without the wall-time rows (they differ between routes).
+fn table(out: &Path) -> Vec<String> {
+    let o = run(EMBODIED, &["table", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let csv = std::fs::read_to_string(out.join("table.csv")).unwrap();
+    let rows: Vec<String> = csv
+        .lines()
+        .filter(|l| !l.contains("wall_time"))
+        .map(String::from)
+        .collect();
+    assert!(
+        rows.len() > 4,
+        "a header and rows per cell and metric: {rows:?}"
+    );
+    rows
+}
+
+#[test]
+fn local_sweep_runs_every_cell_and_seed_and_tables_them() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("local");
+    let s = spec(d.path(), 300, "");
+    let o = sweep(&s, &out, &["--jobs", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    for cell in ["model.lr-0.001", "model.lr-0.003"] {
+        for seed in [0, 1] {
+            let run_dir = out.join(cell).join(format!("seed_{seed}"));
+            common::has_files(&run_dir, &["summary.json", "exit_code", "stdout.log"]);
+            // the cell's override and the seed reached the run
+            let cfg = std::fs::read_to_string(run_dir.join("config.toml")).unwrap();
+            says(
+                &cfg,
+                &[&format!("seed = {seed}"), &format!("lr = {}", &cell[9..])],
+            );
+        }
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let runs = manifest["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 4);
+    assert!(runs.iter().all(|r| r["state"] == "finished"), "{manifest}");
+    let rows = table(&out);
+    // the table's mean is the mean of the two seeds' own summaries
+    let loss = |seed: u64| {
+        common::summary(&out.join("model.lr-0.003").join(format!("seed_{seed}")))["dynamics_model"]
+            ["final_eval_loss"]
+            .as_f64()
+            .unwrap()
+    };
+    let row = rows
+        .iter()
+        .find(|r| r.starts_with("0.003,dynamics_model.final_eval_loss,"))
+        .unwrap();
+    let mean: f64 = row.split(',').nth(3).unwrap().parse().unwrap();
+    assert!((mean - (loss(0) + loss(1)) / 2.0).abs() < 1e-12, "{row}");
+    assert!(out.join("plots/curves.png").is_file());
+    // a second invocation finds everything done and starts nothing
+    let o = sweep(&s, &out, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    says(&text(&o), &["4 runs (finished 4), 0 to do"]);
+}
+
+/// Starts a one-at-a-time sweep and returns once its first run is done and its second (whose
+/// folder comes back too) has checkpointed but not finished.
+fn start_until_second_run_checkpoints(spec: &Path, out: &Path) -> (std::process::Child, PathBuf) {
+    let args: Vec<String> = [
+        "sweep",
+        spec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        "1",
+    ]
+    .map(String::from)
+    .to_vec();
+    let child = common::spawn(EMBODIED, &args);
+    let second = out.join("model.lr-0.001/seed_1");
+    common::wait_for(
+        &[
+            out.join("model.lr-0.001/seed_0/exit_code"),
+            second.join("checkpoints/latest"),
+        ],
+        120,
+    );
+    (child, second)
+}
+
+#[test]
+fn sigkill_midway_then_again_gives_the_uninterrupted_table() {
+    let d = tempfile::tempdir().unwrap();
+    let s = spec(d.path(), 1500, "");
+    let full = d.path().join("full");
+    let o = sweep(&s, &full, &["--jobs", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+
+    let part = d.path().join("part");
+    let (mut child, second) = start_until_second_run_checkpoints(&s, &part);
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert!(
+        !second.join("exit_code").exists(),
+        "the second run was still going when the sweep died"
+    );
+    let steps_at_kill = std::fs::read_to_string(second.join("checkpoints/latest")).unwrap();
+    assert_ne!(steps_at_kill, "step_000001500", "killed mid-run");
+    // the run died with the sweep: its checkpoint no longer moves
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    assert_eq!(
+        std::fs::read_to_string(second.join("checkpoints/latest")).unwrap(),
+        steps_at_kill
+    );
+
+    let o = sweep(&s, &part, &["--jobs", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    says(&text(&o), &["interrupted 1", "3 to do"]);
+    let log = std::fs::read_to_string(second.join("stdout.log")).unwrap();
+    says(&log, &["resuming from"]);
+    assert_eq!(table(&full), table(&part));
+
+    // Ctrl-C: the sweep passes SIGINT on, its run checkpoints and exits 130, and so does the sweep
+    let int = d.path().join("int");
+    let (child, second_int) = start_until_second_run_checkpoints(&s, &int);
+    let k = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(k.success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
+    assert_eq!(
+        std::fs::read_to_string(second_int.join("exit_code")).unwrap(),
+        "130"
+    );
+    assert!(
+        !int.join("model.lr-0.003").exists(),
+        "no run starts after the interrupt"
+    );
+    let o = sweep(&s, &int, &["--jobs", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(table(&full), table(&int));
+    for cell in ["model.lr-0.001", "model.lr-0.003"] {
+        for seed in [0, 1] {
+            let r = format!("{cell}/seed_{seed}");
+            assert_eq!(
+                common::metrics_without_wall_time(&full.join(&r)),
+                common::metrics_without_wall_time(&part.join(&r)),
+                "{r}"
+            );
+        }
+    }
+}
+
+#[test]
+fn slurm_backend_gives_the_local_table() {
+    let o = std::process::Command::new("bash")
+        .arg("scripts/slurm_local.sh")
+        .current_dir(root())
+        .output()
+        .unwrap();
+    if o.status.code() == Some(77) {
+        println!("SKIPPED: no local Slurm: {}", text(&o).trim());
+        return;
+    }
+    assert!(o.status.success(), "scripts/slurm_local.sh: {}", text(&o));
+    let d = tempfile::tempdir().unwrap();
+    let s = spec(
+        d.path(),
+        300,
+        "[slurm]\ncpus_per_task = 1\nmem = \"500M\"\ntime = \"00:10:00\"\n",
+    );
+    let local = d.path().join("local");
+    let o = sweep(&s, &local, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let slurm = d.path().join("slurm");
+    let o = sweep(&s, &slurm, &["--backend", "slurm", "--wait", "600"]);
+    assert!(o.status.success(), "{}", text(&o));
+    says(&text(&o), &["submitted job", "4 array tasks", "finished 4"]);
+    let script = std::fs::read_to_string(slurm.join("slurm/array_0.sh")).unwrap();
+    says(
+        &script,
+        &[
+            "#SBATCH --array=0-3",
+            "#SBATCH --cpus-per-task=1",
+            "#SBATCH --mem=500M",
+            "#SBATCH --time=00:10:00",
+        ],
+    );
+    assert_eq!(table(&local), table(&slurm));
+    // status reads the folders; a resubmission finds nothing to do
+    let o = run(
+        EMBODIED,
+        &[
+            "sweep",
+            "status",
+            s.to_str().unwrap(),
+            "--out",
+            slurm.to_str().unwrap(),
+        ],
+    );
+    says(&text(&o), &["finished 4"]);
+    let o = sweep(&s, &slurm, &["--backend", "slurm"]);
+    assert!(o.status.success(), "{}", text(&o));
+    says(&text(&o), &["nothing to submit"]);
+}
+
+#[test]
+fn bad_specs_are_refused_before_anything_runs() {
+    let d = tempfile::tempdir().unwrap();
+    let s = spec(d.path(), 300, "");
+    let base = std::fs::read_to_string(&s).unwrap();
+    let out = d.path().join("out");
+    let cases: [(&str, &[&str]); 4] = [
+        // a value the binary's config rejects: the binary's own message, with the key
+        (
+            &base.replace("[1e-3, 3e-3]", "[1e-3, -1.0]"),
+            &[
+                "model.lr",
+                "= -1",
+                "expected a value in",
+                "cell model.lr--1.0, seed 0",
+            ],
+        ),
+        (
+            &base.replace("[grid]", "bogus = 1\n[grid]"),
+            &["unknown field `bogus`"],
+        ),
+        (
+            &base.replace("[1e-3, 3e-3]", "[]"),
+            &["grid.model.lr", "empty list"],
+        ),
+        (
+            &base.replace("runs/demo/default.toml", "runs/demo/missing.toml"),
+            &["key `config`", "runs/demo/missing.toml"],
+        ),
+    ];
+    for (text_, says_) in cases {
+        std::fs::write(&s, text_).unwrap();
+        for backend in ["local", "slurm"] {
+            let o = sweep(&s, &out, &["--backend", backend]);
+            assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+            says(&text(&o), says_);
+            says(&text(&o), &["demo_sweep.toml"]);
+            assert!(!out.exists(), "nothing was started or submitted");
+        }
+    }
+}
