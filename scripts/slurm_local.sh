@@ -68,9 +68,11 @@ install_pkgs() {
   log "installing ${pkgs[*]} (apt)"
   export DEBIAN_FRONTEND=noninteractive
   # The package lists are usually fresh enough; only refresh them when the install fails.
-  apt-get install -y --no-install-recommends "${pkgs[@]}" >/tmp/slurm_local_apt.log 2>&1 && return 0
-  apt-get update >>/tmp/slurm_local_apt.log 2>&1 &&
-    apt-get install -y --no-install-recommends "${pkgs[@]}" >>/tmp/slurm_local_apt.log 2>&1
+  # Bounded in time: a test run must not hang on a busy dpkg lock or an unreachable mirror.
+  local apt=(timeout 600 apt-get -o DPkg::Lock::Timeout=120)
+  "${apt[@]}" install -y --no-install-recommends "${pkgs[@]}" >/tmp/slurm_local_apt.log 2>&1 && return 0
+  "${apt[@]}" update >>/tmp/slurm_local_apt.log 2>&1 &&
+    "${apt[@]}" install -y --no-install-recommends "${pkgs[@]}" >>/tmp/slurm_local_apt.log 2>&1
 }
 
 start_munge() {

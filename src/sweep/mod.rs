@@ -31,6 +31,9 @@ pub struct Spec {
     /// The experiment binary (`bbac`, `bbo_eval`, `track`, ...), found beside `embodied`, or a
     /// path to one.
     pub binary: String,
+    /// The binary's subcommand, before the config (`"transfer"` for `apes transfer`).
+    #[serde(default)]
+    pub subcommand: Option<String>,
     /// Its base config, relative to the directory the sweep is started from.
     pub config: PathBuf,
     /// Seeds; each cell runs once per seed.
@@ -306,7 +309,8 @@ pub fn load(path: &Path, out: Option<&Path>, extra_set: &[String]) -> Result<Swe
     for cell in &cells {
         for &seed in &spec.seeds {
             let run_dir = dir.join(&cell.name).join(format!("seed_{seed}"));
-            let mut args = vec![spec.config.display().to_string()];
+            let mut args: Vec<String> = spec.subcommand.iter().cloned().collect();
+            args.push(spec.config.display().to_string());
             let sets = spec
                 .set
                 .iter()
@@ -707,6 +711,20 @@ mod tests {
         );
         assert!(r.dir.ends_with("algo-sac__model.lr-0.003/seed_1"));
         assert_eq!(s.runs.len(), 10);
+    }
+
+    #[test]
+    fn a_subcommand_goes_before_the_config_and_seeds_alone_make_one_cell() {
+        let s = spec(
+            "binary = \"BIN\"\nsubcommand = \"transfer\"\nconfig = \"runs/demo/default.toml\"\nseeds = [3]\n",
+        )
+        .unwrap();
+        assert_eq!(s.runs.len(), 1);
+        assert_eq!(s.runs[0].cell, "base");
+        assert_eq!(
+            &s.runs[0].args[..4],
+            ["transfer", "runs/demo/default.toml", "--set", "seed=3"]
+        );
     }
 
     #[test]

@@ -2,8 +2,9 @@
 //! grouped by chosen grid keys, as markdown and CSV, and the learning curves per group as PNG.
 //!
 //! A summary is read as its numeric leaves under dotted paths (`dynamics_model.final_eval_loss`,
-//! `methods.TD(0).final_rmse_mean`); booleans count 0/1; lists, strings and the `config`
-//! snapshot are left out. A `--metric` pattern may hold `*`: when each run matches it once
+//! `methods.TD(0).final_rmse_mean`, records in lists by index: `seeds.0.first_solved_step`);
+//! booleans count 0/1; strings, nulls, lists of plain values and the `config` snapshot are
+//! left out. A `--metric` pattern may hold `*`: when each run matches it once
 //! (`methods.*.final_rmse_mean` with one method per run) the matches share one column.
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -180,6 +181,13 @@ fn flatten(v: &serde_json::Value, prefix: &str, out: &mut BTreeMap<String, f64>)
                     format!("{prefix}.{k}")
                 };
                 flatten(v, &key, out);
+            }
+        }
+        // lists of records (bbac's per-seed reports) by index; lists of plain numbers are
+        // per-seed copies of numbers the summary also aggregates, and are left out
+        serde_json::Value::Array(items) => {
+            for (i, v) in items.iter().enumerate().filter(|(_, v)| v.is_object()) {
+                flatten(v, &format!("{prefix}.{i}"), out);
             }
         }
         serde_json::Value::Number(n) => {
@@ -466,7 +474,7 @@ mod tests {
                 std::fs::write(
                     dir.join("summary.json"),
                     format!(
-                        "{{\"score\": {x}, \"solved\": {solved}, \"methods\": {{\"m{cell}\": {{\"rmse\": {}}}}}, \"config\": {{\"lr\": 1}}, \"name\": \"x\", \"seeds\": [1, 2]}}",
+                        "{{\"score\": {x}, \"solved\": {solved}, \"methods\": {{\"m{cell}\": {{\"rmse\": {}}}}}, \"config\": {{\"lr\": 1}}, \"name\": \"x\", \"seeds\": [1, 2], \"per\": [{{\"r\": {x}}}]}}",
                         2.0 * x
                     ),
                 )
@@ -529,11 +537,12 @@ mod tests {
         assert!(md.contains("| b | 1 | 10 ± 0 |"), "{md}");
         let csv = t.csv().unwrap();
         assert!(csv.contains("a,score,2,2,1,1,3\n"), "{csv}");
-        // every leaf by default, without the config snapshot, strings or lists
+        // every leaf by default, records in lists by index, without the config snapshot,
+        // strings or lists of numbers
         let all = build(d.path(), &[], &[]).unwrap();
         assert_eq!(
             all.metrics,
-            ["methods.ma.rmse", "score", "solved", "methods.mb.rmse"]
+            ["methods.ma.rmse", "per.0.r", "score", "solved", "methods.mb.rmse"]
         );
         // by seed instead
         let by_seed = build(d.path(), &["seed".into()], &["score".into()]).unwrap();
