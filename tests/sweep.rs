@@ -101,6 +101,17 @@ fn local_sweep_runs_every_cell_and_seed_and_tables_them() {
     let o = sweep(&s, &out, &[]);
     assert!(o.status.success(), "{}", text(&o));
     says(&text(&o), &["4 runs (finished 4), 0 to do"]);
+    // the same folder with other arguments is refused, not mixed in
+    let o = sweep(&s, &out, &["--set", "model.hidden=[16]"]);
+    assert!(!o.status.success(), "{}", text(&o));
+    says(
+        &text(&o),
+        &[
+            "made with other arguments",
+            "model.hidden=[16]",
+            "another --out",
+        ],
+    );
 }
 
 /// Starts a one-at-a-time sweep and returns once its first run is done and its second (whose

@@ -123,6 +123,7 @@ fn sweep(a: SweepArgs) -> anyhow::Result<i32> {
     }
     let spec = a.spec.expect("clap requires the spec");
     let s = sweep::load(&spec, a.out.as_deref(), &a.set)?;
+    s.check_same_runs()?;
     s.check_configs()?;
     if a.dry_run && matches!(a.backend, Backend::Local) {
         for r in &s.runs {

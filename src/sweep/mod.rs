@@ -573,6 +573,28 @@ impl Sweep {
         Ok(())
     }
 
+    /// Refuses a sweep folder whose `sweep.json` ran the same runs with other arguments (another
+    /// `--set`, an edited spec): its finished runs would be taken for this sweep's.
+    pub fn check_same_runs(&self) -> Result<()> {
+        let Ok(old) = Manifest::read(&self.dir) else {
+            return Ok(());
+        };
+        for r in &self.runs {
+            if let Some(o) = old.runs.iter().find(|o| o.dir == r.dir) {
+                if o.args != r.args {
+                    bail!(
+                        "sweep folder {} holds run {} made with other arguments:\n  then: {}\n  now:  {}\nchoose another --out for this sweep",
+                        self.dir.display(),
+                        r.dir.display(),
+                        o.args.join(" "),
+                        r.args.join(" ")
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Writes `sweep.json` (atomically) with every run's state: the folder's, unless `live`
     /// (the backend's view: running, queued) says otherwise.
     pub fn write_manifest(

@@ -542,7 +542,13 @@ mod tests {
         let all = build(d.path(), &[], &[]).unwrap();
         assert_eq!(
             all.metrics,
-            ["methods.ma.rmse", "per.0.r", "score", "solved", "methods.mb.rmse"]
+            [
+                "methods.ma.rmse",
+                "per.0.r",
+                "score",
+                "solved",
+                "methods.mb.rmse"
+            ]
         );
         // by seed instead
         let by_seed = build(d.path(), &["seed".into()], &["score".into()]).unwrap();
