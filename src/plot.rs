@@ -116,11 +116,17 @@ pub fn draw(
         }
     }
     if log_y {
-        let lo = curves
-            .iter()
-            .flat_map(|c| c.mean.iter().copied())
-            .filter(|v| *v > 0.0)
-            .fold(f64::INFINITY, f64::min);
+        // the lowest positive band edge, else the lowest positive mean: one curve's band
+        // reaching below 0 must not lift the floor above another curve's band
+        let positive_min =
+            |v: &mut dyn Iterator<Item = f64>| v.filter(|v| *v > 0.0).fold(f64::INFINITY, f64::min);
+        let lo_mean = positive_min(&mut curves.iter().flat_map(|c| c.mean.iter().copied()));
+        let lo_band = positive_min(
+            &mut curves
+                .iter()
+                .flat_map(|c| c.mean.iter().zip(&c.std).map(|(m, s)| m - s)),
+        );
+        let lo = lo_band.min(lo_mean);
         // at most 12 decades: plotters labels no ticks on a wider log axis, and values that
         // underflow towards 0 would stretch it without end; lower values sit on the floor
         y0 = (if y0 > 0.0 { y0 } else { lo }).max(y1 * 1e-12);
