@@ -142,13 +142,17 @@ fn start_until_second_run_checkpoints(spec: &Path, out: &Path) -> (std::process:
 #[test]
 fn sigkill_midway_then_again_gives_the_uninterrupted_table() {
     let d = tempfile::tempdir().unwrap();
-    let s = spec(d.path(), 1500, "");
+    let s = spec(d.path(), 3000, "");
     let full = d.path().join("full");
     let o = sweep(&s, &full, &["--jobs", "1"]);
     assert!(o.status.success(), "{}", text(&o));
 
     let part = d.path().join("part");
     let (mut child, second) = start_until_second_run_checkpoints(&s, &part);
+    // a second sweep on the same folder while the first runs is refused
+    let o = sweep(&s, &part, &["--jobs", "1"]);
+    assert!(!o.status.success(), "{}", text(&o));
+    says(&text(&o), &["another `embodied sweep` is running"]);
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     std::thread::sleep(std::time::Duration::from_millis(300));
@@ -157,7 +161,7 @@ fn sigkill_midway_then_again_gives_the_uninterrupted_table() {
         "the second run was still going when the sweep died"
     );
     let steps_at_kill = std::fs::read_to_string(second.join("checkpoints/latest")).unwrap();
-    assert_ne!(steps_at_kill, "step_000001500", "killed mid-run");
+    assert_ne!(steps_at_kill, "step_000003000", "killed mid-run");
     // the run died with the sweep: its checkpoint no longer moves
     std::thread::sleep(std::time::Duration::from_millis(500));
     assert_eq!(

@@ -18,6 +18,7 @@ use super::{folder_state, launch_args, state_counts, State, Sweep, EXIT_FILE};
 /// Runs every run of `sweep` that is not done, `jobs` at a time (default: cores / threads).
 /// Returns the exit code: 0 when every run is done, 130 when stopped by SIGINT, 1 otherwise.
 pub fn run(sweep: &Sweep, jobs: Option<usize>) -> Result<i32> {
+    let _lock = lock(&sweep.dir)?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = jobs.unwrap_or((cores / sweep.spec.threads).max(1)).max(1);
     let todo: Vec<usize> = (0..sweep.runs.len())
@@ -104,6 +105,30 @@ pub fn run(sweep: &Sweep, jobs: Option<usize>) -> Result<i32> {
     } else {
         0
     })
+}
+
+/// Holds `<sweep>/sweep.lock` (flock) while this sweep runs: a second invocation on the same
+/// folder would start the same runs twice. The lock dies with the process, also on SIGKILL.
+fn lock(dir: &std::path::Path) -> Result<std::fs::File> {
+    use std::os::fd::AsRawFd;
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create sweep folder {}", dir.display()))?;
+    let p = dir.join("sweep.lock");
+    let f = OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&p)
+        .with_context(|| format!("cannot open {}", p.display()))?;
+    // SAFETY: flock on a file descriptor we own
+    if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        anyhow::bail!(
+            "another `embodied sweep` is running in {} (it holds {}); wait for it or stop it",
+            dir.display(),
+            p.display()
+        );
+    }
+    Ok(f)
 }
 
 fn short(dir: &std::path::Path) -> String {
