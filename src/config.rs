@@ -179,20 +179,27 @@ pub fn from_str<T: DeserializeOwned + Validate>(
             message: e.into_inner().to_string(),
         }
     })?;
-    let mut checks = Checks::default();
-    config.validate(&mut checks);
-    if let Some((key, value, expected)) = checks.errors.into_iter().next() {
-        return Err(ConfigError::Range {
-            path: path.into(),
-            key,
-            value,
-            expected,
-        });
-    }
+    check(&config, path)?;
     Ok(Loaded {
         config,
         path: path.into(),
     })
+}
+
+/// Runs `config`'s range checks; the first violation as an error naming `path` (what
+/// [`load`] does after reading, for a config changed since).
+pub fn check<T: Validate>(config: &T, path: &Path) -> Result<(), ConfigError> {
+    let mut checks = Checks::default();
+    config.validate(&mut checks);
+    match checks.errors.into_iter().next() {
+        Some((key, value, expected)) => Err(ConfigError::Range {
+            path: path.into(),
+            key,
+            value,
+            expected,
+        }),
+        None => Ok(()),
+    }
 }
 
 fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigError> {

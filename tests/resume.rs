@@ -93,12 +93,7 @@ fn sigint_writes_a_checkpoint_and_exits_cleanly() {
     args.extend(["--set".into(), "model.steps=100000000".into()]);
     let child = common::spawn(env!("CARGO_BIN_EXE_demo"), &args);
     common::wait_for(&[out.join("checkpoints/latest")], 120);
-    let ok = std::process::Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(ok.success());
-    let o = child.wait_with_output().unwrap();
+    let o = common::interrupt(child);
     assert_eq!(o.status.code(), Some(130), "{}", text(&o));
     let latest = std::fs::read_to_string(out.join("checkpoints/latest")).unwrap();
     let dir = out.join("checkpoints").join(latest.trim());

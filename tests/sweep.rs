@@ -179,12 +179,7 @@ fn sigkill_midway_then_again_gives_the_uninterrupted_table() {
     // Ctrl-C: the sweep passes SIGINT on, its run checkpoints and exits 130, and so does the sweep
     let int = d.path().join("int");
     let (child, second_int) = start_until_second_run_checkpoints(&s, &int);
-    let k = std::process::Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(k.success());
-    let o = child.wait_with_output().unwrap();
+    let o = common::interrupt(child);
     assert_eq!(o.status.code(), Some(130), "{}", text(&o));
     assert_eq!(
         std::fs::read_to_string(second_int.join("exit_code")).unwrap(),

@@ -127,14 +127,14 @@ fn sweep(a: SweepArgs) -> anyhow::Result<i32> {
     s.check_configs()?;
     if a.dry_run && matches!(a.backend, Backend::Local) {
         for r in &s.runs {
-            let state = sweep::folder_state(&r.dir);
+            let state = r.state;
             let args: Vec<String> = sweep::launch_args(r)
                 .iter()
                 .map(|a| sweep::shell_word(a))
                 .collect();
             println!(
                 "{:<12} {} {}",
-                format!("{state:?}").to_lowercase(),
+                state.name(),
                 s.binary.display(),
                 args.join(" ")
             );

@@ -21,15 +21,14 @@ pub fn run(sweep: &Sweep, jobs: Option<usize>) -> Result<i32> {
     let _lock = lock(&sweep.dir)?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = jobs.unwrap_or((cores / sweep.spec.threads).max(1)).max(1);
-    let todo: Vec<usize> = (0..sweep.runs.len())
-        .filter(|&i| !folder_state(&sweep.runs[i].dir).done())
-        .collect();
+    let before: Vec<State> = sweep.runs.iter().map(|r| folder_state(&r.dir)).collect();
+    let todo: Vec<usize> = (0..before.len()).filter(|&i| !before[i].done()).collect();
     let total = sweep.runs.len() as u64;
     println!(
         "sweep {}: {} runs ({}), {} to do, {jobs} at a time",
         sweep.dir.display(),
         total,
-        state_counts(sweep.runs.iter().map(|r| folder_state(&r.dir))),
+        state_counts(before),
         todo.len()
     );
     let running_state = |live: &HashMap<PathBuf, Child>| {
@@ -43,7 +42,6 @@ pub fn run(sweep: &Sweep, jobs: Option<usize>) -> Result<i32> {
     pb.set_position(total - todo.len() as u64);
     let mut queue = todo.into_iter();
     let mut forwarded = false;
-    let mut failed = 0usize;
     loop {
         let stop = crate::progress::stop_requested();
         if stop && !forwarded {
@@ -79,7 +77,6 @@ pub fn run(sweep: &Sweep, jobs: Option<usize>) -> Result<i32> {
             if state.done() {
                 pb.inc(1);
             } else if state != State::Interrupted {
-                failed += 1;
                 pb.println(format!(
                     "{}: {state:?} (see {})",
                     dir.display(),
@@ -100,7 +97,7 @@ pub fn run(sweep: &Sweep, jobs: Option<usize>) -> Result<i32> {
     );
     Ok(if crate::progress::stop_requested() {
         crate::cli::EXIT_INTERRUPTED
-    } else if failed > 0 || !states.iter().all(|s| s.done()) {
+    } else if !states.iter().all(|s| s.done()) {
         1
     } else {
         0

@@ -65,6 +65,27 @@ pub struct Spec {
     pub slurm: SlurmSpec,
 }
 
+impl crate::config::Validate for Spec {
+    fn validate(&self, c: &mut crate::config::Checks) {
+        c.require(
+            !self.seeds.is_empty(),
+            "seeds",
+            "[]",
+            "a non-empty list of seeds",
+        );
+        c.require(
+            self.seed_set.contains("{seed}") && self.seed_set.contains('='),
+            "seed_set",
+            &self.seed_set,
+            "KEY=VALUE with {seed} in it, e.g. \"seed={seed}\"",
+        );
+        c.at_least_one("threads", self.threads);
+        for (i, s) in self.set.iter().enumerate() {
+            c.require(s.contains('='), &format!("set[{i}]"), s, "KEY=VALUE");
+        }
+    }
+}
+
 /// One explicit cell.
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -160,6 +181,18 @@ pub enum State {
 }
 
 impl State {
+    /// Its name in `sweep.json` and in messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            State::Pending => "pending",
+            State::Queued => "queued",
+            State::Running => "running",
+            State::Interrupted => "interrupted",
+            State::Finished => "finished",
+            State::Diverged => "diverged",
+            State::Failed => "failed",
+        }
+    }
     /// Whether the run is over and a new invocation leaves it alone.
     pub fn done(self) -> bool {
         matches!(self, State::Finished | State::Diverged)
@@ -245,42 +278,10 @@ fn field(path: &Path, key: &str, message: impl Into<String>) -> anyhow::Error {
 /// Reads and expands a spec; checks everything that needs no binary. `extra_set`: overrides
 /// every run gets after the spec's own `set` (`embodied sweep --set`).
 pub fn load(path: &Path, out: Option<&Path>, extra_set: &[String]) -> Result<Sweep> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-        path: path.into(),
-        reason: e.to_string(),
-    })?;
-    let value: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Syntax {
-        path: path.into(),
-        message: e.to_string().trim().replace('\n', " "),
-    })?;
-    let mut spec: Spec = serde_path_to_error::deserialize(toml::Value::Table(value))
-        .map_err(|e| field(path, &e.path().to_string(), e.into_inner().to_string()))?;
+    let mut spec: Spec = crate::config::load(path, &[])?.config;
+    // the extra overrides are the spec's `set` too, and checked as such
     spec.set.extend(extra_set.iter().cloned());
-    if spec.seeds.is_empty() {
-        return Err(field(path, "seeds", "expected a non-empty list of seeds"));
-    }
-    if !spec.seed_set.contains("{seed}") || !spec.seed_set.contains('=') {
-        return Err(field(
-            path,
-            "seed_set",
-            format!(
-                "`{}`: expected KEY=VALUE with {{seed}} in it, e.g. \"seed={{seed}}\"",
-                spec.seed_set
-            ),
-        ));
-    }
-    if spec.threads == 0 {
-        return Err(field(path, "threads", "expected an integer >= 1"));
-    }
-    for (i, s) in spec.set.iter().enumerate() {
-        if !s.contains('=') {
-            return Err(field(
-                path,
-                &format!("set[{i}]"),
-                format!("`{s}`: expected KEY=VALUE"),
-            ));
-        }
-    }
+    crate::config::check(&spec, path)?;
     let (cells, keys) = expand(&spec, path)?;
     let stem = path
         .file_stem()
@@ -350,8 +351,7 @@ pub fn load(path: &Path, out: Option<&Path>, extra_set: &[String]) -> Result<Swe
 
 /// The crossed grid, then the explicit cells; and the keys they set, in order.
 fn expand(spec: &Spec, path: &Path) -> Result<(Vec<Cell>, Vec<String>)> {
-    let mut axes: Vec<(String, Vec<String>)> = Vec::new();
-    flatten_grid(&spec.grid, "", &mut axes, path)?;
+    let axes = grid_axes(&spec.grid, path)?;
     let mut cells: Vec<Vec<(String, String)>> = Vec::new();
     if !axes.is_empty() {
         cells.push(Vec::new());
@@ -377,8 +377,12 @@ fn expand(spec: &Spec, path: &Path) -> Result<(Vec<Cell>, Vec<String>)> {
         })
         .collect();
     for (i, c) in spec.cells.iter().enumerate() {
-        let mut o = Vec::new();
-        flatten_values(&c.set, "", &mut o);
+        let mut leaves = Vec::new();
+        dotted(&c.set, "", &mut leaves);
+        let o: Vec<(String, String)> = leaves
+            .into_iter()
+            .map(|(k, v)| (k, v.to_string()))
+            .collect();
         if o.is_empty() {
             return Err(field(
                 path,
@@ -405,13 +409,11 @@ fn expand(spec: &Spec, path: &Path) -> Result<(Vec<Cell>, Vec<String>)> {
         named.push(Cell { name, overrides: o });
     }
     if named.is_empty() {
-        // seeds alone: one cell without overrides
-        if spec.grid.is_empty() && spec.cells.is_empty() {
-            named.push(Cell {
-                name: "base".into(),
-                overrides: Vec::new(),
-            });
-        }
+        // seeds alone (no grid, no cells): one cell without overrides
+        named.push(Cell {
+            name: "base".into(),
+            overrides: Vec::new(),
+        });
     }
     let mut seen = std::collections::HashSet::new();
     for c in &named {
@@ -426,46 +428,39 @@ fn expand(spec: &Spec, path: &Path) -> Result<(Vec<Cell>, Vec<String>)> {
     Ok((named, keys))
 }
 
-fn flatten_grid(
-    t: &toml::Table,
-    prefix: &str,
-    out: &mut Vec<(String, Vec<String>)>,
-    path: &Path,
-) -> Result<()> {
+/// The leaves of `t` under dotted keys (nested tables are dotted keys), in key order.
+fn dotted<'a>(t: &'a toml::Table, prefix: &str, out: &mut Vec<(String, &'a toml::Value)>) {
     for (k, v) in t {
         let key = format!("{prefix}{k}");
         match v {
-            toml::Value::Table(inner) => flatten_grid(inner, &format!("{key}."), out, path)?,
-            toml::Value::Array(values) if !values.is_empty() => {
-                out.push((key, values.iter().map(|v| v.to_string()).collect()))
-            }
-            toml::Value::Array(_) => {
-                return Err(field(
-                    path,
-                    &format!("grid.{key}"),
-                    "empty list: expected at least one value",
-                ))
-            }
-            other => {
-                return Err(field(
-                    path,
-                    &format!("grid.{key}"),
-                    format!("{other}: expected a list of values, e.g. [{other}]"),
-                ))
-            }
+            toml::Value::Table(inner) => dotted(inner, &format!("{key}."), out),
+            v => out.push((key, v)),
         }
     }
-    Ok(())
 }
 
-fn flatten_values(t: &toml::Table, prefix: &str, out: &mut Vec<(String, String)>) {
-    for (k, v) in t {
-        let key = format!("{prefix}{k}");
-        match v {
-            toml::Value::Table(inner) => flatten_values(inner, &format!("{key}."), out),
-            v => out.push((key, v.to_string())),
-        }
-    }
+/// `[grid]`'s axes: each key's non-empty list of values, as TOML.
+fn grid_axes(grid: &toml::Table, path: &Path) -> Result<Vec<(String, Vec<String>)>> {
+    let mut leaves = Vec::new();
+    dotted(grid, "", &mut leaves);
+    leaves
+        .into_iter()
+        .map(|(key, v)| match v {
+            toml::Value::Array(values) if !values.is_empty() => {
+                Ok((key, values.iter().map(|v| v.to_string()).collect()))
+            }
+            toml::Value::Array(_) => Err(field(
+                path,
+                &format!("grid.{key}"),
+                "empty list: expected at least one value",
+            )),
+            other => Err(field(
+                path,
+                &format!("grid.{key}"),
+                format!("{other}: expected a list of values, e.g. [{other}]"),
+            )),
+        })
+        .collect()
 }
 
 /// A folder name from overrides: `key-value` joined by `__`, unsafe characters as `_`, with a
@@ -541,13 +536,9 @@ impl Sweep {
     /// Asks the binary to check every run's config (`--check-config`: load, overrides, range
     /// checks, then exit) so a bad value is refused before anything starts or is submitted.
     pub fn check_configs(&self) -> Result<()> {
-        let mut checked = std::collections::HashSet::new();
+        // every run, not one per cell: a cell's runs differ in their seed, which can be bad too
         for r in &self.runs {
-            // the seed is the only difference between a cell's runs, and checking it once per
-            // cell would miss a bad seed value: check each distinct argument list
-            if !checked.insert(r.args.clone()) {
-                continue;
-            }
+            // without `--out`: a check creates no run folder
             let mut args: Vec<String> = r
                 .args
                 .iter()
@@ -669,17 +660,9 @@ impl Manifest {
 
 /// Counts of each state, for messages: `finished 3, pending 1`.
 pub fn state_counts(states: impl IntoIterator<Item = State>) -> String {
-    let mut counts: BTreeMap<String, usize> = BTreeMap::new();
+    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
     for s in states {
-        *counts
-            .entry(
-                serde_json::to_value(s)
-                    .unwrap()
-                    .as_str()
-                    .unwrap()
-                    .to_string(),
-            )
-            .or_default() += 1;
+        *counts.entry(s.name()).or_default() += 1;
     }
     counts
         .iter()
@@ -803,6 +786,21 @@ mod tests {
             &err(&format!("{base}[slurm]\ncpus = 2\n")),
             &["slurm", "unknown field `cpus`"],
         );
+    }
+
+    #[test]
+    fn state_names_are_the_manifests() {
+        for s in [
+            State::Pending,
+            State::Queued,
+            State::Running,
+            State::Interrupted,
+            State::Finished,
+            State::Diverged,
+            State::Failed,
+        ] {
+            assert_eq!(serde_json::to_value(s).unwrap(), s.name());
+        }
     }
 
     #[test]

@@ -125,7 +125,7 @@ pub fn submit(sweep: &Sweep, dry_run: bool) -> Result<Option<String>> {
     let n = book.jobs.len();
     let script = slurm_dir.join(format!("array_{n}.sh"));
     let cwd = std::env::current_dir()?;
-    let text = script_text(sweep, &todo, &cwd)?;
+    let text = script_text(sweep, &todo, &cwd);
     crate::run::write_atomic(&script, text.as_bytes())?;
     if dry_run {
         println!("{text}");
@@ -183,7 +183,7 @@ pub fn submit(sweep: &Sweep, dry_run: bool) -> Result<Option<String>> {
     Ok(Some(id))
 }
 
-fn script_text(sweep: &Sweep, todo: &[&RunPlan], cwd: &Path) -> Result<String> {
+fn script_text(sweep: &Sweep, todo: &[&RunPlan], cwd: &Path) -> String {
     let s = &sweep.spec.slurm;
     let abs = |p: &Path| {
         if p.is_absolute() {
@@ -270,7 +270,7 @@ case "$SLURM_ARRAY_TASK_ID" in
         t.push_str(&format!("{i}) run {} ;;\n", parts.join(" ")));
     }
     t.push_str("*) echo \"no run for array index $SLURM_ARRAY_TASK_ID\" >&2; exit 2 ;;\nesac\n");
-    Ok(t)
+    t
 }
 
 fn summary(sweep: &Sweep, queued: &BTreeMap<PathBuf, State>) -> String {
@@ -305,11 +305,7 @@ pub fn status(sweep: &Sweep) -> Result<String> {
             .get(&r.dir)
             .copied()
             .unwrap_or_else(|| folder_state(&r.dir));
-        t.push_str(&format!(
-            "  {:<12} {}\n",
-            format!("{s:?}").to_lowercase(),
-            r.dir.display()
-        ));
+        t.push_str(&format!("  {:<12} {}\n", s.name(), r.dir.display()));
     }
     if !book.jobs.is_empty() {
         sweep.write_manifest("slurm", serde_json::to_value(&book)?, |r| {

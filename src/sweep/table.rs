@@ -97,8 +97,9 @@ pub fn build(dir: &Path, by: &[String], patterns: &[String]) -> Result<Table> {
         }
     }
     // columns: each pattern's matches, a shared column where every run matches it at most once
+    // a column is a leaf's name, or a pattern whose one match per run fills it (`shared`)
     let mut metrics: Vec<String> = Vec::new();
-    let mut column_of: Vec<Box<dyn Fn(&BTreeMap<String, f64>) -> Option<f64>>> = Vec::new();
+    let mut shared_column: Vec<bool> = Vec::new();
     let all_leaves: Vec<String> = {
         let mut seen = Vec::new();
         for (_, runs) in &groups {
@@ -132,19 +133,14 @@ pub fn build(dir: &Path, by: &[String], patterns: &[String]) -> Result<Table> {
                     .all(|(_, l)| l.keys().filter(|k| glob(p, k)).count() <= 1)
             });
         if shared {
-            let p2 = p.clone();
             metrics.push(p.clone());
-            column_of.push(Box::new(move |l| {
-                l.iter().find(|(k, _)| glob(&p2, k)).map(|(_, v)| *v)
-            }));
+            shared_column.push(true);
         } else {
             for k in matched {
-                if metrics.contains(k) {
-                    continue;
+                if !metrics.contains(k) {
+                    metrics.push(k.clone());
+                    shared_column.push(false);
                 }
-                let k2 = k.clone();
-                metrics.push(k.clone());
-                column_of.push(Box::new(move |l| l.get(&k2).copied()));
             }
         }
     }
@@ -152,9 +148,16 @@ pub fn build(dir: &Path, by: &[String], patterns: &[String]) -> Result<Table> {
         .into_iter()
         .map(|(key, runs)| Row {
             key,
-            values: column_of
+            values: metrics
                 .iter()
-                .map(|f| runs.iter().filter_map(|(_, l)| f(l)).collect())
+                .zip(&shared_column)
+                .map(|(m, &shared)| {
+                    let value = |l: &BTreeMap<String, f64>| match shared {
+                        true => l.iter().find(|(k, _)| glob(m, k)).map(|(_, v)| *v),
+                        false => l.get(m).copied(),
+                    };
+                    runs.iter().filter_map(|(_, l)| value(l)).collect()
+                })
                 .collect(),
             runs: runs.into_iter().map(|(d, _)| d).collect(),
         })
@@ -332,9 +335,15 @@ impl Table {
             let col = first_column
                 .get_or_insert_with(|| columns[0].clone())
                 .clone();
-            if let Some(c) = crate::plot::aggregate(&tables, &col, &label) {
-                all.push(c);
-            }
+            // this group's curve of that column, relabelled by the group for curves.png
+            let of_col = match curves.iter().find(|c| c.label == col) {
+                Some(c) => Some(crate::plot::Curve {
+                    label: label.clone(),
+                    ..c.clone()
+                }),
+                None => crate::plot::aggregate(&tables, &col, &label),
+            };
+            all.extend(of_col);
             let file = out.join(format!("{}.png", super::cell_name(&self.pairs(r))));
             let title = format!("{label} ({} seeds)", r.runs.len());
             let y = if columns.len() == 1 {

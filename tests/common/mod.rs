@@ -81,6 +81,16 @@ pub fn spawn(bin: &str, args: &[String]) -> std::process::Child {
         .expect("binary starts")
 }
 
+/// Sends `child` SIGINT (as Ctrl-C would) and waits for it to end.
+pub fn interrupt(child: std::process::Child) -> Output {
+    let ok = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill starts");
+    assert!(ok.success(), "kill -INT {}", child.id());
+    child.wait_with_output().expect("the child is waited for")
+}
+
 /// Waits until every one of `paths` exists (a running binary's checkpoints).
 pub fn wait_for(paths: &[PathBuf], secs: u64) {
     let t0 = std::time::Instant::now();
