@@ -12,7 +12,8 @@ const TINY_BC: &[&str] = &[
     "model.hidden=[32]",
     "bc.episodes=48",
     "bc.warmup_episodes=8",
-    "bc.batch_episodes=8",
+    "bc.batch=\"episodes\"",
+    "bc.batch_size=8",
     "bc.updates_per_episode=1.0",
     "schedule.eval_episodes=4",
     "schedule.log_every=4",
@@ -115,6 +116,34 @@ fn full_and_resumed(
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(metrics(&full), metrics(&cut));
     (full, cut)
+}
+
+/// Runs `cmd CONFIG` with `sets` in `<tmp>/killed`, kills it with SIGKILL at a random point
+/// after its first checkpoint (no checkpoint on the way out), resumes it to the end and
+/// checks it against the uninterrupted run in `full`: the same metrics row for row and the
+/// same `summary.json` apart from wall time and the run folder's own path.
+fn killed_and_resumed(tmp: &std::path::Path, cmd: &str, config: &str, sets: &[&str], full: &std::path::Path) {
+    let cut = tmp.join("killed");
+    let mut child = common::spawn(BIN, &args(cmd, config, &cut, sets, &[]));
+    common::wait_for(&[cut.join("seed_0/checkpoints/latest")], 300);
+    let delay = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .subsec_nanos() as u64
+        % 50;
+    std::thread::sleep(std::time::Duration::from_millis(delay));
+    assert!(child.try_wait().unwrap().is_none(), "{cmd} ended before the kill ({delay} ms after its first checkpoint): make the run longer");
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let o = call(&[cmd.to_string(), "--resume".into(), "--out".into(), cut.display().to_string()]);
+    assert!(o.status.success(), "killed {delay} ms after the first checkpoint: {}", text(&o));
+    assert_eq!(metrics(full), metrics(&cut), "killed {delay} ms after the first checkpoint");
+    let strip = |dir: &std::path::Path| {
+        let mut v = summary(dir);
+        v.as_object_mut().unwrap().retain(|k, _| !k.contains("wall") && !k.contains("second"));
+        v.to_string().replace(dir.to_str().unwrap(), "")
+    };
+    assert_eq!(strip(full), strip(&cut), "killed {delay} ms after the first checkpoint");
 }
 
 #[test]
@@ -259,28 +288,29 @@ fn transfer_resume_is_exact() {
         &sets,
     );
     assert_eq!(summary(&full)["returns"], summary(&cut)["returns"]);
+    killed_and_resumed(tmp.path(), "transfer", "runs/apes/corridor_sparse2.toml", &sets, &full);
 }
 
-/// BC with DAgger learns the expert: after 300 episodes (an update each, 32-wide nets) π
+/// BC with DAgger learns the expert in the shipped schedule (batches of 128 time steps, one
+/// epoch: 0.1875 updates per episode, ~180 updates over 1000 episodes, 64-wide nets): π
 /// earns the source task's maximum return, its NLL of held-out expert labels is well below
-/// the uniform policy's (0), and a prior that sees more history is closer to π (table 4.3's
-/// ordering H1 > H10, H20).
+/// the uniform policy's (0), a prior that sees more history is closer to π (table 4.3's
+/// ordering H1 > H10, H20), and APES' learned mask keeps some but few inputs (0 < ρ < 0.5)
+/// and brings its prior closer to π than H1's (table 4.3: .20 against .22).
 #[test]
 fn bc_learns_the_expert_and_longer_histories_distil_better() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("bc");
     let sets = [
         "seeds=[0]",
-        "model.hidden=[32, 32]",
-        "priors=[\"s\", \"h1\", \"h10\", \"h20\"]",
-        "bc.episodes=300",
+        "model.hidden=[64, 64]",
+        "priors=[\"s\", \"h1\", \"h10\", \"h20\", \"apes\"]",
+        "bc.episodes=1000",
         "bc.warmup_episodes=16",
-        "bc.batch_episodes=16",
-        "bc.updates_per_episode=1.0",
         "bc.lr=1e-3",
         "schedule.eval_episodes=20",
-        "schedule.log_every=50",
-        "schedule.checkpoint_every=300",
+        "schedule.log_every=100",
+        "schedule.checkpoint_every=1000",
     ];
     let o = call(&args("bc", "runs/apes/corridor_bc.toml", &out, &sets, &[]));
     assert!(o.status.success(), "{}", text(&o));
@@ -289,6 +319,9 @@ fn bc_learns_the_expert_and_longer_histories_distil_better() {
     assert!(s["seeds"][0]["bc_loss"].as_f64().unwrap() < -1.0, "{s}");
     let kl = |n: &str| s["priors"][n]["kl_h_h0"].as_f64().unwrap();
     assert!(kl("h10") < kl("h1") && kl("h20") < kl("h1"), "{s}");
+    let rho = s["priors"]["apes"]["rho_m"].as_f64().unwrap();
+    assert!(rho > 0.0 && rho < 0.5, "APES mask density {rho}: {s}");
+    assert!(kl("apes") < kl("h1"), "{s}");
 }
 
 /// A BC run stopped halfway and resumed writes the same metrics and exports priors that
@@ -303,6 +336,7 @@ fn bc_resume_is_exact() {
         a["priors"].to_string().replace(full.to_str().unwrap(), ""),
         b["priors"].to_string().replace(cut.to_str().unwrap(), "")
     );
+    killed_and_resumed(tmp.path(), "bc", "runs/apes/corridor_bc.toml", TINY_BC, &full);
 }
 
 /// Bad config values stop before any work with exit 2 and a message naming the file, the

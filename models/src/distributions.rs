@@ -110,10 +110,22 @@ impl ActionBox {
         y * h + c
     }
 
+    /// Box actions in the unit box, `(a − c)/h` // [batch, dim]
+    pub fn to_unit(&self, a: Tensor<2>) -> Tensor<2> {
+        let (c, h) = self.centre_half(&a.device());
+        (a - c) / h
+    }
+
     /// Box actions back to pre-tanh values `atanh((a − c)/h)`, clamped inside `±(1 − 1e-6)`.
     pub fn pre_tanh(&self, a: Tensor<2>) -> Tensor<2> {
-        let (c, h) = self.centre_half(&a.device());
-        let y = ((a - c) / h).clamp(-1.0 + 1e-6, 1.0 - 1e-6);
+        self.pre_tanh_within(a, 1e-6)
+    }
+
+    /// [`Self::pre_tanh`] with the unit-box value clamped inside `±(1 − margin)`: a label on
+    /// the box's face (a clamped expert action) becomes `atanh(1 − margin)`, not ±7.
+    pub fn pre_tanh_within(&self, a: Tensor<2>, margin: f32) -> Tensor<2> {
+        let m = margin.max(1e-6);
+        let y = self.to_unit(a).clamp(-1.0 + m, 1.0 - m);
         // atanh(y) = ½ log((1 + y)/(1 − y))
         (y.clone().add_scalar(1.0) / y.neg().add_scalar(1.0))
             .log()

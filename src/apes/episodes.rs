@@ -104,6 +104,28 @@ impl EpisodeBuffer {
             .collect()
     }
 
+    /// `n` time steps drawn uniformly from every stored step (an episode with probability
+    /// proportional to its length, then a step of it), as `(episode, step)`.
+    pub fn sample_steps(&self, n: usize, rng: &mut StdRng) -> Vec<(&Episode, usize)> {
+        let longest = self.episodes.iter().map(Episode::len).max().unwrap_or(1);
+        (0..n)
+            .map(|_| loop {
+                // rejection keeps the draw exact for episodes of any length
+                let e = &self.episodes[rng.random_range(0..self.episodes.len())];
+                let t = rng.random_range(0..longest);
+                if t < e.len() {
+                    break (e, t);
+                }
+            })
+            .collect()
+    }
+
+    /// The mean episode length (0 when empty).
+    pub fn mean_len(&self) -> f32 {
+        let steps: usize = self.episodes.iter().map(Episode::len).sum();
+        steps as f32 / self.episodes.len().max(1) as f32
+    }
+
     /// Writes the buffer to `path`: a little-endian header, then per episode its length,
     /// flag and buffers.
     pub fn save(&self, path: &Path) -> Result<()> {
@@ -228,6 +250,9 @@ pub struct EpisodeBatch {
     pub lens: Vec<usize>,
     /// Terminated (no bootstrap after the last step).
     pub terminated: Vec<bool>,
+    /// The mean episode length of the data the batch was drawn from: per-episode sums (eq.
+    /// 4.6's mask penalty) are this many per-step means.
+    pub episode_len: f32,
 }
 
 impl EpisodeBatch {
@@ -279,6 +304,7 @@ impl EpisodeBatch {
             valid.extend((0..t).map(|s| (s < e.len()) as u8 as f32));
         }
         let labelled = episodes.iter().all(|e| !e.label.is_empty());
+        let episode_len = valid.iter().sum::<f32>() / b.max(1) as f32;
         Self {
             b,
             t,
@@ -290,6 +316,58 @@ impl EpisodeBatch {
             valid,
             lens: episodes.iter().map(|e| e.len()).collect(),
             terminated: episodes.iter().map(|e| e.terminated).collect(),
+            episode_len,
+        }
+    }
+
+    /// A batch of single steps (BC's `batch = "steps"`): row `i` is step `t_i` of its
+    /// episode with its whole history window, as a one-step episode (`T = 1`, the state
+    /// rows `x_{t_i}` and `x_{t_i + 1}`); `episode_len` is the mean length of the buffer the
+    /// steps came from.
+    pub fn of_steps(
+        picks: &[(&Episode, usize)],
+        episode_len: f32,
+        specs: &[&InputSpec],
+        obs_dim: usize,
+        act_dim: usize,
+        device: &Device,
+    ) -> Self {
+        let b = picks.len();
+        let inputs = specs
+            .iter()
+            .map(|spec| {
+                let w = spec.width(act_dim);
+                let mut data = Vec::with_capacity(b * 2 * w);
+                for (e, t) in picks {
+                    for step in [*t, *t + 1] {
+                        spec.fill(&e.obs, &e.act, step, obs_dim, act_dim, &mut data);
+                    }
+                }
+                matrix(data, b * 2, w, device)
+            })
+            .collect();
+        let at = |v: &[f32], t: usize, w: usize| v[t * w..(t + 1) * w].to_vec();
+        let act: Vec<f32> = picks.iter().flat_map(|(e, t)| at(&e.act, *t, act_dim)).collect();
+        let labelled = picks.iter().all(|(e, _)| !e.label.is_empty());
+        let label: Vec<f32> = picks
+            .iter()
+            .flat_map(|(e, t)| at(if labelled { &e.label } else { &e.act }, *t, act_dim))
+            .collect();
+        Self {
+            b,
+            t: 1,
+            inputs,
+            act: matrix(act, b, act_dim, device),
+            label: labelled.then(|| matrix(label, b, act_dim, device)),
+            reward: picks.iter().map(|(e, t)| e.reward[*t]).collect(),
+            log_behaviour: picks.iter().map(|(e, t)| e.log_behaviour[*t]).collect(),
+            valid: vec![1.0; b],
+            lens: vec![1; b],
+            terminated: picks
+                .iter()
+                .map(|(e, t)| e.terminated && t + 1 == e.len())
+                .collect(),
+            episode_len,
         }
     }
 
@@ -343,5 +421,46 @@ mod tests {
         let mut r1 = StdRng::seed_from_u64(0);
         let mut r2 = StdRng::seed_from_u64(0);
         assert_eq!(buf.sample(4, &mut r1), back.sample(4, &mut r2));
+    }
+    /// A step batch holds, row for row, what the episode batch holds at the same steps:
+    /// every input at `x_t` and `x_{t+1}`, the action and the label; the steps are drawn
+    /// uniformly over all stored steps (an episode twice as long is drawn twice as often).
+    #[test]
+    fn step_batches_are_the_episode_batch_rows_and_uniform_over_steps() {
+        use crate::apes::inputs::InputSpec;
+        let d = Device::flex();
+        let mut buf = EpisodeBuffer::new(4, 6, 2, 1);
+        buf.push(episode(2, 0.0));
+        buf.push(episode(6, 1.0));
+        let spec = InputSpec {
+            current: vec![[1, 2]],
+            slots: 3,
+            slot_obs: vec![[0, 2]],
+            slot_action: true,
+        };
+        let w = spec.width(1);
+        let mut rng = StdRng::seed_from_u64(3);
+        let picks = buf.sample_steps(4000, &mut rng);
+        let long = picks.iter().filter(|(e, _)| e.len() == 6).count() as f64 / 4000.0;
+        assert!((long - 0.75).abs() < 0.03, "{long}");
+        let picks = &picks[..12];
+        let steps = EpisodeBatch::of_steps(picks, buf.mean_len(), &[&spec], 2, 1, &d);
+        assert_eq!(steps.episode_len, 4.0);
+        let whole = EpisodeBatch::new(&[&buf.episodes[0], &buf.episodes[1]], 6, &[&spec], 2, 1, &d);
+        let rows = |t: &Tensor<2>| crate::tensors::to_vec(t.clone());
+        let (si, wi) = (rows(&steps.inputs[0]), rows(&whole.inputs[0]));
+        let (sl, wl) = (rows(steps.label.as_ref().unwrap()), rows(whole.label.as_ref().unwrap()));
+        let (sa, wa) = (rows(&steps.act), rows(&whole.act));
+        for (i, (e, t)) in picks.iter().enumerate() {
+            let b = (e.len() == 6) as usize;
+            for k in 0..2 {
+                let s = &si[(2 * i + k) * w..(2 * i + k + 1) * w];
+                let r = b * 7 + t + k;
+                assert_eq!(s, &wi[r * w..(r + 1) * w], "pick {i} row {k}");
+            }
+            assert_eq!(sl[i], wl[b * 6 + t]);
+            assert_eq!(sa[i], wa[b * 6 + t]);
+            assert_eq!(steps.reward[i], whole.reward[b * 6 + t]);
+        }
     }
 }

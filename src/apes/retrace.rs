@@ -116,4 +116,53 @@ mod tests {
             "{y:?}"
         );
     }
+    /// On-policy data (π = b, and π > b, whose trace is clipped to 1) with `V'(x_{t+1})`
+    /// equal to `Q'(x_{t+1}, a_{t+1})`: the traces are λ and Retrace is the λ-return, here
+    /// computed as its definition, the (1 − λ)λ^(n−1)-weighted mix of n-step returns with
+    /// the rest of the weight on the full Monte Carlo return of a terminated episode.
+    #[test]
+    fn on_policy_retrace_is_the_lambda_return() {
+        let (gamma, lambda) = (0.9f64, 0.7f64);
+        let reward = [0.5, -1.0, 2.0, 0.25, 1.0];
+        let q = [0.3, 1.1, -0.4, 0.9, 0.6];
+        let len = reward.len();
+        // V'(x_{t+1}) = Q'(x_{t+1}, a_{t+1}); the last step terminates
+        let v_next: Vec<f32> = (0..len).map(|t| if t + 1 < len { q[t + 1] } else { 0.0 }).collect();
+        let n_step = |t: usize, n: usize| -> f64 {
+            let mut g = 0.0;
+            for j in 0..n {
+                g += gamma.powi(j as i32) * reward[t + j] as f64;
+            }
+            if t + n < len {
+                g += gamma.powi(n as i32) * q[t + n] as f64;
+            }
+            g
+        };
+        let lambda_return = |t: usize| -> f64 {
+            let rest = len - t;
+            let mixed: f64 = (1..rest)
+                .map(|n| (1.0 - lambda) * lambda.powi(n as i32 - 1) * n_step(t, n))
+                .sum();
+            mixed + lambda.powi(rest as i32 - 1) * n_step(t, rest)
+        };
+        for log_ratio in [[0.0f32; 5], [0.0, 0.7, 2.0, 0.1, 3.0]] {
+            let y = retrace_targets(
+                &RetraceInputs {
+                    reward: &reward,
+                    q_taken: &q,
+                    v_next: &v_next,
+                    log_ratio: &log_ratio,
+                    lens: &[len],
+                    terminated: &[true],
+                    t: len,
+                },
+                gamma as f32,
+                lambda as f32,
+            );
+            for (t, got) in y.iter().enumerate() {
+                let want = lambda_return(t);
+                assert!((*got as f64 - want).abs() < 1e-5, "t={t}: {got} vs λ-return {want}");
+            }
+        }
+    }
 }

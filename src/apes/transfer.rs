@@ -9,13 +9,16 @@
 //!    `V'(x) = Σ_z πH(z|x) Q'(x, a_z)`, exact in z; Retrace (λ, traces clipped to [0, 1])
 //!    turns them into targets with `log π(a_t|x_t)` from the same πL pass ([`super::retrace`]).
 //! 3. Both critics regress onto the targets (eq. B.9), masked to real steps.
-//! 4. The policy step maximises `Σ_z πH(z|x)[Q'(x, a_z) − (action-level KL terms)] −
+//! 4. The policy step maximises `Σ_z πH(z|x)[Q(x, a_z) − (action-level KL terms)] −
 //!    β0·KL_z(πH ‖ πH0) − βu·KL_z(πH ‖ U)` per step (eq. 4.4 with the bound of eq. 4.3 / B.5):
 //!    the latent-level KLs in closed form, the action-level ones by the one-sample-per-latent
-//!    estimate with exact mixture densities. It reads the *target* critics, as MPO does, so
-//!    the one critic pass of step 2 serves both Retrace and the policy step (where πL is
-//!    trained the critic is re-run with gradients into the actions).
-//! 5. Polyak averaging of the target critics.
+//!    estimate with exact mixture densities. `Q` is the online double-Q minimum before this
+//!    update's critic step, as in SAC (B.3: "kept constant with the original SAC
+//!    implementation"); [`PolicyCritic::Target`] reads the Polyak targets instead, as MPO
+//!    does, which saves a critic pass (step 2's serves both) but trains πH against a critic
+//!    that is ~94 % its random initialisation after 100 updates at τ = 6e-4.
+//! 5. Polyak averaging of the target critics, at a per-update rate that keeps table B.4's
+//!    τ per environment step ([`PolyakPer`]).
 use burn::module::Module;
 use burn::nn::activation::ActivationConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
@@ -49,6 +52,11 @@ pub struct RlHyper {
     pub beta_u: f64,
     /// Polyak rate of the target critics (table B.4's "Q update rate", 6e-4).
     pub polyak: f64,
+    /// What `polyak` is a rate per: an environment step (the thesis' one update per step;
+    /// with fewer updates each applies `1 − (1 − τ)^(steps per update)`) or an update.
+    pub polyak_per: PolyakPer,
+    /// Which critics the policy step reads (SAC: the online ones).
+    pub policy_critic: PolicyCritic,
     /// Retrace λ (0.99).
     pub retrace_lambda: f64,
     /// Discount γ (not in the thesis).
@@ -57,6 +65,38 @@ pub struct RlHyper {
     pub batch_episodes: usize,
     /// Adam epsilon.
     pub adam_eps: f32,
+}
+
+/// The unit of `rl.polyak`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolyakPer {
+    /// Per environment step: the targets' time constant in env steps is the thesis' at any
+    /// number of updates per episode.
+    EnvStep,
+    /// Per gradient update (the form before issue 28).
+    Update,
+}
+
+impl PolyakPer {
+    /// The rate applied at each update when `env_steps_per_update` environment steps pass
+    /// between updates.
+    pub fn per_update(self, tau: f64, env_steps_per_update: f64) -> f64 {
+        match self {
+            Self::EnvStep => 1.0 - (1.0 - tau).powf(env_steps_per_update),
+            Self::Update => tau,
+        }
+    }
+}
+
+/// The critics the policy step differentiates through.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyCritic {
+    /// The online critics before this update's critic step (SAC).
+    Online,
+    /// The Polyak targets (MPO's form; the form before issue 28).
+    Target,
 }
 
 /// Who is trained, who is frozen, and where the KL is taken (table B.2).
@@ -158,6 +198,8 @@ pub struct TransferLearner {
     pub bx: ActionBox,
     /// πH / critic, πL and prior inputs.
     pub specs: [InputSpec; 3],
+    /// The Polyak rate applied per update (`hyper.polyak` through `hyper.polyak_per`).
+    pub polyak_rate: f64,
 }
 
 fn adam(eps: f32) -> ModuleOptimizer {
@@ -195,7 +237,7 @@ fn min_of_members(q: Tensor<3>) -> Tensor<2> {
 
 impl TransferLearner {
     /// A learner for `roles`: fresh trained modules and critics on `device` (autodiff), the
-    /// given frozen πL and prior.
+    /// given frozen πL and prior; `env_steps_per_update` sets the Polyak rate per update.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         roles: Roles,
@@ -205,6 +247,7 @@ impl TransferLearner {
         bx: ActionBox,
         frozen_low: Option<LatentGaussian>,
         prior: Option<Prior>,
+        env_steps_per_update: f64,
         device: &Device,
     ) -> Self {
         let a = bx.dim();
@@ -234,6 +277,7 @@ impl TransferLearner {
             critic,
             opt_pi: adam(hyper.adam_eps),
             opt_q: adam(hyper.adam_eps),
+            polyak_rate: hyper.polyak_per.per_update(hyper.polyak, env_steps_per_update),
             hyper,
             bx,
             specs,
@@ -272,10 +316,15 @@ impl TransferLearner {
             Tensor::cat(vec![x_steps.clone().inner(), batch.act.clone().inner()], 1),
         );
 
-        // 1. the policy at every state (K samples per state for the hierarchical ones)
+        // 1. the policy at every state (K samples per state for the hierarchical ones); the
+        // policy step reads the critics before this update's critic step
+        let online = match self.hyper.policy_critic {
+            PolicyCritic::Online => Some(self.critic.valid()),
+            PolicyCritic::Target => None,
+        };
         let (v_all, log_pi_taken, policy_loss, kl_prior) = match self.roles {
-            Roles::FlatScratch => self.flat_terms(batch, &target, rng, &mean),
-            _ => self.hierarchical_terms(batch, &target, rng, &mean),
+            Roles::FlatScratch => self.flat_terms(batch, &target, online.as_ref(), rng, &mean),
+            _ => self.hierarchical_terms(batch, &target, online.as_ref(), rng, &mean),
         };
 
         // 2. Retrace targets
@@ -324,7 +373,7 @@ impl TransferLearner {
         self.policy = self.opt_pi.step(self.hyper.pi_lr, self.policy.clone(), g);
 
         // 5. Polyak
-        self.target = polyak(self.target.clone(), &self.critic, self.hyper.polyak);
+        self.target = polyak(self.target.clone(), &self.critic, self.polyak_rate);
         RlStats {
             critic_loss: critic_value,
             policy_loss: policy_value,
@@ -335,11 +384,13 @@ impl TransferLearner {
     }
 
     /// Steps 1–2 and the policy loss of SAC-rec, one flat policy on x_k:
-    /// `mean[βu(log π(a|x) + log vol) − Q'(x, a)]`, a ~ π reparameterised through the critic.
+    /// `mean[βu(log π(a|x) + log vol) − Q(x, a)]`, a ~ π reparameterised through the critic
+    /// `online` (the targets where `None`).
     fn flat_terms(
         &self,
         batch: &EpisodeBatch,
         target: &EnsembleMlp,
+        online: Option<&EnsembleMlp>,
         rng: &mut StdRng,
         mean: &dyn Fn(Tensor<2>) -> Tensor<1>,
     ) -> (Tensor<2>, Tensor<2>, Tensor<1>, f64) {
@@ -356,21 +407,27 @@ impl TransferLearner {
         };
         let log_pi_taken = at_steps.log_prob_in(batch.act.clone(), bx);
         // the critic's weights are constants here: the gradient reaches π through a
-        let q = q_min(target, Tensor::cat(vec![x_all, a], 1));
+        let q = q_min(online.unwrap_or(target), Tensor::cat(vec![x_all.clone(), a.clone()], 1));
+        let v = match online {
+            Some(_) => q_min(target, Tensor::cat(vec![x_all.inner(), a.inner()], 1)),
+            None => q.clone().inner(),
+        };
         let per = logp
             .add_scalar(bx.log_volume())
             .mul_scalar(self.hyper.beta_u)
-            - q.clone();
+            - q;
         let loss = mean(batch.steps(per, false));
-        (q, log_pi_taken, loss, f64::NAN)
+        (v, log_pi_taken, loss, f64::NAN)
     }
 
     /// Steps 1–2 and the policy loss of the hierarchical variants: `(V'(x) [N1, 1],
-    /// log π(a_t|x_t) [N, 1], policy loss, KL to the prior)`.
+    /// log π(a_t|x_t) [N, 1], policy loss, KL to the prior)`; the policy reads `online`
+    /// (the targets where `None`).
     fn hierarchical_terms(
         &self,
         batch: &EpisodeBatch,
         target: &EnsembleMlp,
+        online: Option<&EnsembleMlp>,
         rng: &mut StdRng,
         mean: &dyn Fn(Tensor<2>) -> Tensor<1>,
     ) -> (Tensor<2>, Tensor<2>, Tensor<1>, f64) {
@@ -413,10 +470,15 @@ impl TransferLearner {
 
         // the policy loss per state, then over the real steps
         let trains_low = self.policy.low.is_some();
-        let q_for_pi = if trains_low {
-            q_min_per_latent(target, x_all.clone(), samples.a.clone(), k).reshape([n1, k])
-        } else {
-            q_z
+        let q_for_pi = match (trains_low, online) {
+            // πL trains: the critic is re-run with the gradient into the actions
+            (true, _) => q_min_per_latent(online.unwrap_or(target), x_all.clone(), samples.a.clone(), k)
+                .reshape([n1, k]),
+            (false, Some(q)) => {
+                q_min_per_latent(q, x_all.clone().inner(), samples.a.clone().inner(), k)
+                    .reshape([n1, k])
+            }
+            (false, None) => q_z,
         };
         let mut per_z = q_for_pi.neg(); // [N1, K]
         let mut kl_prior = f64::NAN;
@@ -547,6 +609,8 @@ mod tests {
             beta0: 0.1,
             beta_u: 0.1,
             polyak: 0.5,
+            polyak_per: PolyakPer::Update,
+            policy_critic: PolicyCritic::Online,
             retrace_lambda: 0.99,
             gamma: 0.99,
             batch_episodes: 4,
@@ -573,6 +637,7 @@ mod tests {
                 bx.clone(),
                 frozen_low,
                 prior,
+                1.0,
                 &d,
             );
             let before = (
@@ -626,5 +691,78 @@ mod tests {
                 stats.kl_prior
             );
         }
+    }
+    /// The KL the latent-prior variants pay and report is `KL(πH ‖ πH0) = Σ p log(p/q)`
+    /// with πH the trained policy: computed here from both networks' outputs by hand over
+    /// the real steps (swapping πH and πH0 gives a different number).
+    #[test]
+    fn the_latent_kl_is_from_pi_to_the_prior() {
+        let d = Device::flex().autodiff();
+        let plain = Device::flex();
+        d.seed(2);
+        let m = tiny_model();
+        let bx = ActionBox::new(vec![0.0], vec![1.0]);
+        let mut env = CorridorMaze::new(CorridorMazeConfig::interpolate()).unwrap();
+        let mut rng = StdRng::seed_from_u64(4);
+        let mut buf = EpisodeBuffer::new(8, 30, 8, 1);
+        for e in 0..3 {
+            let ep = crate::experiments::apes::run_episode(&mut env, e, |_, _| {
+                (vec![rng.random_range(0.0f32..1.0)], None, 0.0)
+            })
+            .unwrap();
+            buf.push(ep);
+        }
+        let specs = [m.inputs.high.clone(), m.inputs.low.clone(), m.inputs.prior.clone()];
+        let refs: Vec<&InputSpec> = specs.iter().collect();
+        let hyper = RlHyper {
+            q_lr: 1e-3,
+            pi_lr: 1e-3,
+            beta0: 0.1,
+            beta_u: 0.1,
+            polyak: 0.5,
+            polyak_per: PolyakPer::Update,
+            policy_critic: PolicyCritic::Online,
+            retrace_lambda: 0.99,
+            gamma: 0.99,
+            batch_episodes: 3,
+            adam_eps: 1e-8,
+        };
+        let prior = Prior::new(PriorKind::Fixed(FixedMask::History(1)), &m, 1, &plain);
+        let mut l = TransferLearner::new(
+            Roles::LatentPrior,
+            &m,
+            specs.clone(),
+            hyper,
+            bx,
+            Some(low_net(&m, 1, &plain)),
+            Some(prior.clone()),
+            1.0,
+            &d,
+        );
+        let sample = buf.sample(3, &mut rng);
+        let batch = EpisodeBatch::new(&sample, 30, &refs, 8, 1, &d);
+        let high = l.policy.high.clone().unwrap();
+        let stats = l.update(&batch, &mut rng);
+        let logits = |t: Tensor<2>| -> Vec<Vec<f64>> {
+            let k = t.dims()[1];
+            to_vec(t).chunks(k).map(|c| c.iter().map(|&v| v as f64).collect()).collect()
+        };
+        let p = logits(batch.steps(high.forward(batch.inputs[0].clone()), false).inner());
+        let (gated, _) = prior.gate(batch.inputs[2].clone().inner(), None);
+        let q = logits(batch.steps(prior.high.as_ref().unwrap().forward(gated), false));
+        let log_softmax = |l: &[f64]| -> Vec<f64> {
+            let lse = l.iter().map(|x| x.exp()).sum::<f64>().ln();
+            l.iter().map(|x| x - lse).collect()
+        };
+        let kl = |a: &[f64], b: &[f64]| -> f64 {
+            let (la, lb) = (log_softmax(a), log_softmax(b));
+            la.iter().zip(&lb).map(|(x, y)| x.exp() * (x - y)).sum()
+        };
+        let valid: Vec<usize> = (0..p.len()).filter(|&i| batch.valid[i] > 0.0).collect();
+        let mean = |f: &dyn Fn(usize) -> f64| valid.iter().map(|&i| f(i)).sum::<f64>() / valid.len() as f64;
+        let want = mean(&|i| kl(&p[i], &q[i]));
+        let swapped = mean(&|i| kl(&q[i], &p[i]));
+        assert!((stats.kl_prior - want).abs() < 1e-4 * (1.0 + want), "{} vs {want} by hand", stats.kl_prior);
+        assert!((want - swapped).abs() > 1e-3, "the test cannot tell the directions apart: {want} {swapped}");
     }
 }

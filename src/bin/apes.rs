@@ -1,6 +1,6 @@
 //! `cargo run --release --bin apes -- bc [runs/apes/corridor_bc.toml]`,
 //! `apes transfer runs/apes/corridor_sparse2.toml --set variant=apes --set prior=PATH`,
-//! `apes expert CONFIG`, `apes report DIR...`.
+//! `apes expert CONFIG`, `apes explore CONFIG --prior PATH`, `apes report DIR...`.
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
@@ -31,6 +31,18 @@ enum Job {
         #[arg(long, default_value_t = 100)]
         episodes: usize,
     },
+    /// Rolls out an exported prior on a config's env (z from πH0, a from πL) and prints its
+    /// mean return and success rate (JSON): what it offers a transfer run to explore.
+    Explore {
+        /// Any APES config (its `[env]` is used), e.g. a transfer config.
+        config: PathBuf,
+        /// The prior's folder (`<bc run>/priors/<name>`).
+        #[arg(long)]
+        prior: PathBuf,
+        /// Episodes.
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+    },
     /// Tables 4.2–4.4 (markdown and CSV) from run folders.
     Report {
         /// Run folders, or folders holding them.
@@ -48,6 +60,11 @@ fn main() {
         Job::Bc(args) => apes::bc::run(&args),
         Job::Transfer(args) => apes::transfer::run(&args),
         Job::Expert { config, episodes } => apes::expert(&config, episodes),
+        Job::Explore {
+            config,
+            prior,
+            episodes,
+        } => apes::explore::explore(&config, &prior, episodes),
         Job::Report { dirs, out } => {
             print!("{}", apes::report::report(&dirs, &out)?);
             println!("tables: {}", out.display());

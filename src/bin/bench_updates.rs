@@ -152,7 +152,7 @@ fn apes_transfer_rate(device: &burn::tensor::Device, secs: f64) -> (f64, u64, Ap
     use embodied::apes::episodes::{EpisodeBatch, EpisodeBuffer};
     use embodied::apes::inputs::FixedMask;
     use embodied::apes::model::{low_net, Prior, PriorKind};
-    use embodied::apes::transfer::{Roles, TransferLearner};
+    use embodied::apes::transfer::{PolicyCritic, PolyakPer, Roles, TransferLearner};
     use embodied::experiments::apes::transfer::TransferConfig;
     let cfg: TransferConfig = embodied::config::load(std::path::Path::new(APES_CONFIG), &[])
         .expect("the APES transfer config")
@@ -179,14 +179,19 @@ fn apes_transfer_rate(device: &burn::tensor::Device, secs: f64) -> (f64, u64, Ap
         m.inputs.prior.clone(),
     ];
     let refs: Vec<&_> = specs.iter().collect();
+    // the JAX reference's update: the policy step on the target critics' pass, τ per update
+    let mut rl = cfg.rl.clone();
+    rl.policy_critic = PolicyCritic::Target;
+    rl.polyak_per = PolyakPer::Update;
     let mut learner = TransferLearner::new(
         Roles::of("h1").unwrap(),
         m,
         specs.clone(),
-        cfg.rl.clone(),
+        rl,
         bx,
         Some(low),
         Some(prior),
+        1.0,
         device,
     );
     let max_len = buffer.max_len();

@@ -19,7 +19,7 @@ use super::{
     act, blueprint, checked_env, each_seed, episode_rng, expert_return, input_now, mean_return,
     run_episode, Ended, APP_ID,
 };
-use crate::apes::bc::{bc_loss, bc_nets, bc_step, BcHyper, BcNets, BcTerms};
+use crate::apes::bc::{bc_loss, bc_nets, bc_step, BcBatch, BcHyper, BcNets, BcOptimizers, BcTerms};
 use crate::apes::episodes::{EpisodeBatch, EpisodeBuffer};
 use crate::apes::export::{export, Manifest, FORMAT};
 use crate::apes::model::{ModelConfig, PriorKind};
@@ -107,7 +107,9 @@ impl Validate for BcConfig {
             }
             c.positive("beta0", h.beta0);
             c.range("dagger_rate", h.dagger_rate, 0.0, 1.0);
-            c.range("batch_episodes", h.batch_episodes, 1, 1 << 16);
+            c.range("mask_lr", h.mask_lr, 0.0, 10.0);
+            c.range("label_margin", h.label_margin, 1e-6, 0.5);
+            c.range("batch_size", h.batch_size, 1, 1 << 16);
             c.range("updates_per_episode", h.updates_per_episode, 0.0, 1e4);
             c.range("warmup_episodes", h.warmup_episodes, 1, 100_000_000);
         });
@@ -342,9 +344,13 @@ impl Domain {
     }
 }
 
-/// The checkpointed parts of a BC seed: every network (one module) and its Adam.
-fn bc_parts<'a>(nets: &'a mut BcNets, opt: &'a mut burn::optim::ModuleOptimizer) -> Vec<Part<'a>> {
-    vec![Part::module("nets", nets), Part::optimizer("adam", opt)]
+/// The checkpointed parts of a BC seed: every network (one module) and both Adams.
+fn bc_parts<'a>(nets: &'a mut BcNets, opt: &'a mut BcOptimizers) -> Vec<Part<'a>> {
+    vec![
+        Part::module("nets", nets),
+        Part::optimizer("adam", &mut opt.nets),
+        Part::optimizer("adam_mask", &mut opt.mask),
+    ]
 }
 
 fn train_seed(
@@ -362,9 +368,7 @@ fn train_seed(
     let device = cfg.device.autodiff();
     device.seed(seed);
     let (mut nets, kinds) = bc_nets(&cfg.priors, m, a_dim, &device).map_err(anyhow::Error::msg)?;
-    let mut opt = burn::optim::AdamConfig::new()
-        .with_epsilon(h.adam_eps)
-        .init();
+    let mut opt = BcOptimizers::new(h.adam_eps);
     let max_len = dom.env.max_episode_steps();
     let mut buffer = EpisodeBuffer::new(sched.replay_episodes, max_len, obs_dim, a_dim);
     let mut state = BcState {
@@ -419,8 +423,17 @@ fn train_seed(
             state.credit += h.updates_per_episode;
         }
         while state.credit >= 1.0 - 1e-9 {
-            let sample = buffer.sample(h.batch_episodes, &mut rng);
-            let batch = EpisodeBatch::new(&sample, max_len, &spec_refs, obs_dim, a_dim, &device);
+            let batch = match h.batch {
+                BcBatch::Steps => {
+                    let picks = buffer.sample_steps(h.batch_size, &mut rng);
+                    let len = buffer.mean_len();
+                    EpisodeBatch::of_steps(&picks, len, &spec_refs, obs_dim, a_dim, &device)
+                }
+                BcBatch::Episodes => {
+                    let sample = buffer.sample(h.batch_size, &mut rng);
+                    EpisodeBatch::new(&sample, max_len, &spec_refs, obs_dim, a_dim, &device)
+                }
+            };
             state.last = bc_step(&mut nets, &mut opt, &kinds, &batch, h, &dom.bx, &mut rng);
             state.credit -= 1.0;
             state.updates += 1;
@@ -438,6 +451,8 @@ fn train_seed(
                 ("losses/nll".to_string(), last.nll),
                 ("charts/kl_zu".to_string(), last.kl_zu),
                 ("charts/kl_au".to_string(), last.kl_au),
+                ("charts/saturated_labels".to_string(), last.saturated),
+                ("losses/nll_saturated".to_string(), last.nll_saturated),
                 ("charts/updates".to_string(), state.updates as f64),
             ];
             // NaN until the first update (the columns are fixed by the first row)

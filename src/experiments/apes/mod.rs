@@ -7,6 +7,7 @@
 //! Runs go to `runs/out/apes_bc/` and `runs/out/apes_transfer/`; both record to the rerun
 //! application `embodied_apes` (layout `rerun_blueprints/apes.rbl`).
 pub mod bc;
+pub mod explore;
 pub mod report;
 pub mod transfer;
 
@@ -161,9 +162,11 @@ pub enum Ended<T> {
     Diverged(u64),
 }
 
-/// Trains the seeds in turn (`train(seed, seed folder)`), each resuming from its own folder;
-/// on an interruption writes the run-level checkpoint `--resume` looks for. Returns every
-/// seed's outcome, or the exit code to stop with.
+/// Trains the seeds in turn (`train(seed, seed folder)`), each resuming from its own folder.
+/// The run-level checkpoint `--resume` looks for is written before each seed starts, so a
+/// run killed at any point (SIGKILL, a lost node) resumes: the seed's own latest checkpoint
+/// says where, and a seed killed before its first one starts again from scratch. Returns
+/// every seed's outcome, or the exit code to stop with.
 pub fn each_seed<T>(
     run: &crate::run::Run,
     seeds: &[u64],
@@ -172,12 +175,12 @@ pub fn each_seed<T>(
 ) -> Result<std::result::Result<Vec<T>, i32>> {
     let mut done = Vec::new();
     for (k, &seed) in seeds.iter().enumerate() {
+        crate::run::save_checkpoint(&run.dir, k as u64, 0, |d| {
+            crate::run::write_state(d, &RunMarker { seed_index: k })
+        })?;
         match train(seed, &run.dir.join(format!("seed_{seed}")))? {
             Ended::Done(t) => done.push(t),
             Ended::Interrupted => {
-                crate::run::save_checkpoint(&run.dir, k as u64, 0, |d| {
-                    crate::run::write_state(d, &RunMarker { seed_index: k })
-                })?;
                 println!(
                     "interrupted: resume with --resume --out {}",
                     run.dir.display()
@@ -367,8 +370,8 @@ pub struct ExpertReport {
     pub expert_return_mean: f64,
 }
 
-/// Runs the expert of `path`'s env and prints an [`ExpertReport`] as one JSON line.
-pub fn expert(path: &std::path::Path, episodes: usize) -> Result<i32> {
+/// The env of any APES config's `[env]` table (an error names the file and the key).
+pub fn env_of_config(path: &std::path::Path) -> Result<Box<dyn ExpertEnv>> {
     let text = std::fs::read_to_string(path).map_err(|e| crate::config::ConfigError::Io {
         path: path.into(),
         reason: e.to_string(),
@@ -391,7 +394,12 @@ pub fn expert(path: &std::path::Path, episodes: usize) -> Result<i32> {
         })?
         .try_into()
         .map_err(|e: toml::de::Error| field(e.to_string()))?;
-    let mut env = env_cfg.make().map_err(field)?;
+    Ok(env_cfg.make().map_err(field)?)
+}
+
+/// Runs the expert of `path`'s env and prints an [`ExpertReport`] as one JSON line.
+pub fn expert(path: &std::path::Path, episodes: usize) -> Result<i32> {
+    let mut env = env_of_config(path)?;
     let mut rng = StdRng::seed_from_u64(0);
     let rets = returns(env.as_mut(), episodes, 0, |_, env| {
         let a = env.expert_action(&mut rng);

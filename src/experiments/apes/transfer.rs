@@ -266,6 +266,9 @@ pub fn build_learner(
     let bx = action_box(env).map_err(anyhow::Error::msg)?;
     let high = cfg.model.inputs.high.clone();
     let plain = device.clone().inner();
+    // the Polyak rate's env steps per update (table B.4's τ is per env step)
+    let steps_per_update =
+        env.max_episode_steps() as f64 / cfg.schedule.updates_per_episode.max(1) as f64;
     if !roles.needs_prior() {
         let specs = [
             high,
@@ -280,6 +283,7 @@ pub fn build_learner(
             bx,
             None,
             None,
+            steps_per_update,
             device,
         ));
     }
@@ -324,6 +328,7 @@ pub fn build_learner(
         bx,
         frozen_low,
         prior,
+        steps_per_update,
         device,
     );
     if cfg.init_high_from_bc {

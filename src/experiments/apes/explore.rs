@@ -1,0 +1,97 @@
+//! `apes explore CONFIG --prior PATH`: what an exported prior offers a transfer task to
+//! explore with (issue 28). Each step samples the latent from πH0 on the gated history and
+//! the action from πL (BC's, or KL-a's own πL0; the flat prior samples its action directly),
+//! so the returns say whether acting from the prior alone ever reaches the task's reward,
+//! which decides whether a transfer run can learn from a sparse one.
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use burn::prelude::Device;
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use serde::Serialize;
+
+use super::{env_of_config, input_now, returns};
+use crate::apes::action_box;
+use crate::apes::export::import;
+use crate::apes::model::HierPolicy;
+use crate::tensors::to_vec;
+
+/// One JSON line of `apes explore` (keys are an interface, see the README).
+#[derive(Serialize)]
+pub struct ExploreReport {
+    /// The config whose env was rolled out.
+    pub config: String,
+    /// The prior's folder.
+    pub prior: String,
+    /// The prior's name (manifest).
+    pub name: String,
+    /// Episodes.
+    pub episodes: usize,
+    /// Mean return of the prior's rollouts.
+    pub return_mean: f64,
+    /// Their standard deviation.
+    pub return_std: f64,
+    /// The fraction of episodes with any reward.
+    pub rewarded_rate: f64,
+    /// The fraction of episodes that earned the env's maximum return.
+    pub success_rate: f64,
+    /// The env's maximum return.
+    pub max_return: f64,
+}
+
+/// Rolls out the prior in `prior` on `config`'s env for `episodes` episodes and prints an
+/// [`ExploreReport`].
+pub fn explore(config: &Path, prior: &Path, episodes: usize) -> Result<i32> {
+    let mut env = env_of_config(config)?;
+    let device = Device::flex();
+    let obs_dim = env.observation_space().dim();
+    let bx = action_box(env.as_ref()).map_err(anyhow::Error::msg)?;
+    let imported = import(prior, env.id(), obs_dim, &bx, &device)
+        .with_context(|| format!("--prior {}", prior.display()))?;
+    let m = &imported.manifest;
+    let (prior_spec, low_spec) = (m.model.inputs.prior.clone(), m.model.inputs.low.clone());
+    let p = &imported.prior;
+    // the latent priors act through BC's πL, KL-a through its own πL0
+    let hier = p.high.clone().map(|high| HierPolicy {
+        high,
+        low: p.low.clone().unwrap_or_else(|| imported.low.clone()),
+    });
+    let a_dim = bx.dim();
+    let mut rng = StdRng::seed_from_u64(0);
+    let rets = returns(env.as_mut(), episodes, 0, |ep, _| {
+        let x = input_now(&prior_spec, ep, obs_dim, a_dim, &device);
+        let (gated, _) = p.gate(x, None);
+        let a = match (&hier, &p.flat) {
+            (Some(pi), _) => {
+                let s = input_now(&low_spec, ep, obs_dim, a_dim, &device);
+                pi.act(gated, s, &bx, &mut rng, false).0
+            }
+            (None, Some(flat)) => {
+                let eps = crate::bbac::normal(&mut rng, 1, a_dim, &device);
+                to_vec(flat.forward(gated).rsample_in(eps, &bx).0)
+            }
+            (None, None) => unreachable!("an imported prior has πH0 or a flat πL0"),
+        };
+        (a, None, 0.0)
+    })
+    .context("prior rollout")?;
+    let (mean, std) = crate::plot::mean_std(&rets);
+    let max_return = env.max_return();
+    let share = |f: &dyn Fn(f64) -> bool| {
+        rets.iter().filter(|r| f(**r)).count() as f64 / episodes.max(1) as f64
+    };
+    let report = ExploreReport {
+        config: config.display().to_string(),
+        prior: prior.display().to_string(),
+        name: m.name.clone(),
+        episodes,
+        return_mean: mean,
+        return_std: std,
+        rewarded_rate: share(&|r| r > 0.0),
+        success_rate: share(&|r| r >= max_return - 1e-9),
+        max_return,
+    };
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(0)
+}
