@@ -88,4 +88,19 @@ pub(crate) mod test_util {
             assert!(text.contains(p), "no `{p}` in:\n{text}");
         }
     }
+
+    /// Every float parameter of `m` times `k` (a network's output made far from uniform,
+    /// where KL(p ‖ q) and KL(q ‖ p) agree to second order).
+    pub fn scaled<M: burn::module::Module>(m: M, k: f64) -> M {
+        struct Scale(f64);
+        impl burn::module::ModuleMapper for Scale {
+            fn map_float<const D: usize>(
+                &mut self,
+                p: burn::module::Param<burn::Tensor<D>>,
+            ) -> burn::module::Param<burn::Tensor<D>> {
+                p.map(|t| t.mul_scalar(self.0))
+            }
+        }
+        m.map(&mut Scale(k))
+    }
 }

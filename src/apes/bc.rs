@@ -322,6 +322,7 @@ mod tests {
     use crate::apes::inputs::{fixed_mask, FixedMask, InputSpec};
     use crate::apes::model::Inputs;
     use crate::tensors::to_vec;
+    use crate::test_util::scaled;
     use burn::module::{ModuleVisitor, Param};
     use burn::tensor::Gradients;
     use rand::SeedableRng;
@@ -374,17 +375,6 @@ mod tests {
         let mut c = Collect(g, Vec::new());
         m.visit(&mut c);
         c.1
-    }
-
-    /// Every float parameter of `m` times `k`.
-    fn scaled<M: Module>(m: M, k: f64) -> M {
-        struct Scale(f64);
-        impl burn::module::ModuleMapper for Scale {
-            fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
-                p.map(|t| t.mul_scalar(self.0))
-            }
-        }
-        m.map(&mut Scale(k))
     }
 
     fn host(t: Tensor<2>) -> (Vec<f64>, usize) {

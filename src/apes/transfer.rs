@@ -174,6 +174,19 @@ pub struct RlStats {
     pub trace: f64,
 }
 
+/// What steps 1–2 of an update read: the batch, the Polyak targets (V' for Retrace), the
+/// critics the policy step reads (the targets where `None`) and the masked mean over steps.
+#[derive(Clone, Copy)]
+struct StepInputs<'a> {
+    batch: &'a EpisodeBatch,
+    target: &'a EnsembleMlp,
+    online: Option<&'a EnsembleMlp>,
+    mean: &'a dyn Fn(Tensor<2>) -> Tensor<1>,
+}
+
+/// `(V'(x) [N1, 1], log π(a_t|x_t) [N, 1], policy loss, KL to the prior)`.
+type PolicyTerms = (Tensor<2>, Tensor<2>, Tensor<1>, f64);
+
 /// The transfer learner of one seed.
 pub struct TransferLearner {
     /// The variant's roles.
@@ -322,9 +335,15 @@ impl TransferLearner {
             PolicyCritic::Online => Some(self.critic.valid()),
             PolicyCritic::Target => None,
         };
+        let step = StepInputs {
+            batch,
+            target: &target,
+            online: online.as_ref(),
+            mean: &mean,
+        };
         let (v_all, log_pi_taken, policy_loss, kl_prior) = match self.roles {
-            Roles::FlatScratch => self.flat_terms(batch, &target, online.as_ref(), rng, &mean),
-            _ => self.hierarchical_terms(batch, &target, online.as_ref(), rng, &mean),
+            Roles::FlatScratch => self.flat_terms(step, rng),
+            _ => self.hierarchical_terms(step, rng),
         };
 
         // 2. Retrace targets
@@ -386,14 +405,8 @@ impl TransferLearner {
     /// Steps 1–2 and the policy loss of SAC-rec, one flat policy on x_k:
     /// `mean[βu(log π(a|x) + log vol) − Q(x, a)]`, a ~ π reparameterised through the critic
     /// `online` (the targets where `None`).
-    fn flat_terms(
-        &self,
-        batch: &EpisodeBatch,
-        target: &EnsembleMlp,
-        online: Option<&EnsembleMlp>,
-        rng: &mut StdRng,
-        mean: &dyn Fn(Tensor<2>) -> Tensor<1>,
-    ) -> (Tensor<2>, Tensor<2>, Tensor<1>, f64) {
+    fn flat_terms(&self, step: StepInputs, rng: &mut StdRng) -> PolicyTerms {
+        let StepInputs { batch, target, online, mean } = step;
         let device = batch.act.device();
         let n1 = batch.b * (batch.t + 1);
         let bx = &self.bx;
@@ -423,14 +436,8 @@ impl TransferLearner {
     /// Steps 1–2 and the policy loss of the hierarchical variants: `(V'(x) [N1, 1],
     /// log π(a_t|x_t) [N, 1], policy loss, KL to the prior)`; the policy reads `online`
     /// (the targets where `None`).
-    fn hierarchical_terms(
-        &self,
-        batch: &EpisodeBatch,
-        target: &EnsembleMlp,
-        online: Option<&EnsembleMlp>,
-        rng: &mut StdRng,
-        mean: &dyn Fn(Tensor<2>) -> Tensor<1>,
-    ) -> (Tensor<2>, Tensor<2>, Tensor<1>, f64) {
+    fn hierarchical_terms(&self, step: StepInputs, rng: &mut StdRng) -> PolicyTerms {
+        let StepInputs { batch, target, online, mean } = step;
         let device = batch.act.device();
         let (b, t) = (batch.b, batch.t);
         let n1 = b * (t + 1);
@@ -576,34 +583,45 @@ mod tests {
             .collect()
     }
 
-    /// One update moves exactly what table B.2 says each variant trains: πH (or the flat
-    /// policy), πL where it is trained (its gradient comes through the critic, whose
-    /// weights are constants there), the critics and their Polyak targets; the frozen πL and
-    /// prior stay bit-identical.
-    #[test]
-    fn an_update_trains_what_the_variant_trains_and_nothing_else() {
-        let d = Device::flex().autodiff();
-        let plain = Device::flex();
-        d.seed(1);
-        let m = tiny_model();
-        let bx = ActionBox::new(vec![0.0], vec![1.0]);
+    /// `n` episodes of uniformly random actions on the interpolate task.
+    fn random_episodes(n: usize, rng: &mut StdRng) -> EpisodeBuffer {
         let mut env = CorridorMaze::new(CorridorMazeConfig::interpolate()).unwrap();
-        let mut rng = StdRng::seed_from_u64(0);
         let mut buf = EpisodeBuffer::new(8, 30, 8, 1);
-        for e in 0..4 {
-            let ep = crate::experiments::apes::run_episode(&mut env, e, |_, _| {
+        for e in 0..n {
+            let ep = crate::experiments::apes::run_episode(&mut env, e as u64, |_, _| {
                 (vec![rng.random_range(0.0f32..1.0)], None, 0.0)
             })
             .unwrap();
             buf.push(ep);
         }
-        let specs = [
-            m.inputs.high.clone(),
-            m.inputs.low.clone(),
-            m.inputs.prior.clone(),
-        ];
-        let refs: Vec<&InputSpec> = specs.iter().collect();
-        let hyper = RlHyper {
+        buf
+    }
+
+    /// What every test here starts from: the tiny model on the interpolate task's box,
+    /// `n` random episodes and the three input selections.
+    struct Fixture {
+        d: Device,
+        plain: Device,
+        m: ModelConfig,
+        bx: ActionBox,
+        rng: StdRng,
+        buf: EpisodeBuffer,
+        specs: [InputSpec; 3],
+    }
+
+    fn fixture(seed: u64, n: usize) -> Fixture {
+        let d = Device::flex().autodiff();
+        d.seed(seed);
+        let m = tiny_model();
+        let mut rng = StdRng::seed_from_u64(seed);
+        let buf = random_episodes(n, &mut rng);
+        let specs = [m.inputs.high.clone(), m.inputs.low.clone(), m.inputs.prior.clone()];
+        Fixture { d, plain: Device::flex(), bx: ActionBox::new(vec![0.0], vec![1.0]), m, rng, buf, specs }
+    }
+
+    /// Fast rates and a large Polyak step, so one update moves everything it trains.
+    fn test_hyper(batch_episodes: usize) -> RlHyper {
+        RlHyper {
             q_lr: 1e-3,
             pi_lr: 1e-3,
             beta0: 0.1,
@@ -613,9 +631,20 @@ mod tests {
             policy_critic: PolicyCritic::Online,
             retrace_lambda: 0.99,
             gamma: 0.99,
-            batch_episodes: 4,
+            batch_episodes,
             adam_eps: 1e-8,
-        };
+        }
+    }
+
+    /// One update moves exactly what table B.2 says each variant trains: πH (or the flat
+    /// policy), πL where it is trained (its gradient comes through the critic, whose
+    /// weights are constants there), the critics and their Polyak targets; the frozen πL and
+    /// prior stay bit-identical.
+    #[test]
+    fn an_update_trains_what_the_variant_trains_and_nothing_else() {
+        let Fixture { d, plain, m, bx, mut rng, buf, specs } = fixture(1, 4);
+        let refs: Vec<&InputSpec> = specs.iter().collect();
+        let hyper = test_hyper(4);
         for (variant, kind) in [
             ("h1", Some(PriorKind::Fixed(FixedMask::History(1)))),
             ("apes", Some(PriorKind::Learned)),
@@ -692,42 +721,63 @@ mod tests {
             );
         }
     }
+    /// SAC's policy step (issue 28): with `PolicyCritic::Online` πH's update is the same
+    /// whatever the Polyak targets hold (they enter only Retrace's target); with `Target`
+    /// it reads them. Two learners differ only in their targets (one fresh, one another
+    /// random critic).
+    #[test]
+    fn the_policy_step_reads_the_online_critic_not_the_targets() {
+        let Fixture { d, plain, m, bx, mut rng, buf, specs } = fixture(6, 3);
+        let refs: Vec<&InputSpec> = specs.iter().collect();
+        let sample = buf.sample(3, &mut rng);
+        let batch = EpisodeBatch::new(&sample, 30, &refs, 8, 1, &d);
+        let (low, prior) = (
+            low_net(&m, 1, &plain),
+            Prior::new(PriorKind::Fixed(FixedMask::History(1)), &m, 1, &plain),
+        );
+        let learner = || {
+            let (low, prior) = (Some(low.clone()), Some(prior.clone()));
+            TransferLearner::new(Roles::LatentPrior, &m, specs.clone(), test_hyper(3), bx.clone(), low, prior, 1.0, &d)
+        };
+        let (base, other) = (learner(), learner());
+        // a fresh learner with `base`'s modules, its policy step reading `critic`
+        let twin = |critic: PolicyCritic, target: &EnsembleMlp| TransferLearner {
+            roles: base.roles,
+            policy: base.policy.clone(),
+            frozen_low: base.frozen_low.clone(),
+            prior: base.prior.clone(),
+            critic: base.critic.clone(),
+            target: target.clone(),
+            opt_pi: adam(1e-8),
+            opt_q: adam(1e-8),
+            hyper: RlHyper { policy_critic: critic, ..base.hyper.clone() },
+            bx: base.bx.clone(),
+            specs: base.specs.clone(),
+            polyak_rate: base.polyak_rate,
+        };
+        let high_after = |critic: PolicyCritic, target: &EnsembleMlp| {
+            let mut l = twin(critic, target);
+            l.update(&batch, &mut StdRng::seed_from_u64(8));
+            snapshot(l.policy.high.as_ref().unwrap())
+        };
+        let (own, others) = (&base.target, &other.target);
+        assert_ne!(snapshot(own), snapshot(others));
+        assert_eq!(high_after(PolicyCritic::Online, own), high_after(PolicyCritic::Online, others));
+        assert_ne!(high_after(PolicyCritic::Target, own), high_after(PolicyCritic::Target, others));
+    }
+
     /// The KL the latent-prior variants pay and report is `KL(πH ‖ πH0) = Σ p log(p/q)`
     /// with πH the trained policy: computed here from both networks' outputs by hand over
     /// the real steps (swapping πH and πH0 gives a different number).
     #[test]
     fn the_latent_kl_is_from_pi_to_the_prior() {
-        let d = Device::flex().autodiff();
-        let plain = Device::flex();
-        d.seed(2);
-        let m = tiny_model();
-        let bx = ActionBox::new(vec![0.0], vec![1.0]);
-        let mut env = CorridorMaze::new(CorridorMazeConfig::interpolate()).unwrap();
-        let mut rng = StdRng::seed_from_u64(4);
-        let mut buf = EpisodeBuffer::new(8, 30, 8, 1);
-        for e in 0..3 {
-            let ep = crate::experiments::apes::run_episode(&mut env, e, |_, _| {
-                (vec![rng.random_range(0.0f32..1.0)], None, 0.0)
-            })
-            .unwrap();
-            buf.push(ep);
-        }
-        let specs = [m.inputs.high.clone(), m.inputs.low.clone(), m.inputs.prior.clone()];
+        let Fixture { d, plain, m, bx, mut rng, buf, specs } = fixture(2, 3);
         let refs: Vec<&InputSpec> = specs.iter().collect();
-        let hyper = RlHyper {
-            q_lr: 1e-3,
-            pi_lr: 1e-3,
-            beta0: 0.1,
-            beta_u: 0.1,
-            polyak: 0.5,
-            polyak_per: PolyakPer::Update,
-            policy_critic: PolicyCritic::Online,
-            retrace_lambda: 0.99,
-            gamma: 0.99,
-            batch_episodes: 3,
-            adam_eps: 1e-8,
-        };
-        let prior = Prior::new(PriorKind::Fixed(FixedMask::History(1)), &m, 1, &plain);
+        let hyper = test_hyper(3);
+        // a peaked prior, so that the two directions of the KL differ by far more than the
+        // tolerance
+        let mut prior = Prior::new(PriorKind::Fixed(FixedMask::History(1)), &m, 1, &plain);
+        prior.high = prior.high.take().map(|h| crate::test_util::scaled(h, 4.0));
         let mut l = TransferLearner::new(
             Roles::LatentPrior,
             &m,
@@ -763,6 +813,6 @@ mod tests {
         let want = mean(&|i| kl(&p[i], &q[i]));
         let swapped = mean(&|i| kl(&q[i], &p[i]));
         assert!((stats.kl_prior - want).abs() < 1e-4 * (1.0 + want), "{} vs {want} by hand", stats.kl_prior);
-        assert!((want - swapped).abs() > 1e-3, "the test cannot tell the directions apart: {want} {swapped}");
+        assert!((want - swapped).abs() > 1e-2 * (1.0 + want), "the test cannot tell the directions apart: {want} {swapped}");
     }
 }

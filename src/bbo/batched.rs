@@ -23,53 +23,7 @@ use super::gradient_bbo::{LowerLevel, UpperStep};
 use super::tdc::GradientTd;
 use super::{Algorithm, PriorForm};
 
-/// The network's sizes and activation.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Geometry {
-    /// Input size.
-    pub d: usize,
-    /// Hidden units.
-    pub h: usize,
-    /// tanh (else ReLU).
-    pub tanh: bool,
-}
-
-impl Geometry {
-    /// Number of parameters.
-    pub fn len(&self) -> usize {
-        self.d * self.h + 2 * self.h + 1
-    }
-    /// Never (a net has at least its output bias).
-    pub fn is_empty(&self) -> bool {
-        false
-    }
-    fn split<'a>(&self, p: &'a [f32]) -> (&'a [f32], &'a [f32], &'a [f32], f32) {
-        let (w1, rest) = p.split_at(self.d * self.h);
-        let (b1, rest) = rest.split_at(self.h);
-        let (w2, b2) = rest.split_at(self.h);
-        (w1, b1, w2, b2[0])
-    }
-    fn split_mut<'a>(
-        &self,
-        p: &'a mut [f32],
-    ) -> (&'a mut [f32], &'a mut [f32], &'a mut [f32], &'a mut f32) {
-        let (w1, rest) = p.split_at_mut(self.d * self.h);
-        let (b1, rest) = rest.split_at_mut(self.h);
-        let (w2, b2) = rest.split_at_mut(self.h);
-        (w1, b1, w2, &mut b2[0])
-    }
-    /// Glorot-uniform weights (bound `√(6/(fan_in + fan_out))`, the Keras default the thesis'
-    /// code used, A.2.2) and zero biases, drawn from `rng`.
-    pub fn glorot(&self, rng: &mut StdRng) -> Vec<f32> {
-        let mut p = vec![0.0; self.len()];
-        let (w1, _, w2, _) = self.split_mut(&mut p);
-        let a1 = (6.0 / (self.d + self.h) as f64).sqrt() as f32;
-        w1.iter_mut().for_each(|w| *w = rng.random_range(-a1..a1));
-        let a2 = (6.0 / (self.h + 1) as f64).sqrt() as f32;
-        w2.iter_mut().for_each(|w| *w = rng.random_range(-a2..a2));
-        p
-    }
-}
+pub use super::value_net::Geometry;
 
 /// `dst[m×n] (+)= a[m×k] · b[k×n]`, row-major `dst`, `a` and `b` given with their row and
 /// column strides; on the calling thread. matrixmultiply packs both operands into its own

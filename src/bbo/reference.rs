@@ -56,7 +56,7 @@ impl Reference {
     }
 
     /// The reference of flat parameters `p` of geometry `g` (the batched trainer's layout).
-    pub fn flat(g: &super::batched::Geometry, p: &[f32]) -> Self {
+    pub fn flat(g: &super::value_net::Geometry, p: &[f32]) -> Self {
         Self {
             d: g.d,
             h: g.h,

@@ -450,6 +450,12 @@ fn parts<'a>(model: &'a mut Mlp, optim: &'a mut ModuleOptimizer) -> Vec<Part<'a>
 struct FitState {
     step: u64,
     wall_time_s: f64,
+    /// The last losses, so that resuming a finished run reports them (TOML has no NaN:
+    /// absent before the first step; older checkpoints lack them).
+    #[serde(default)]
+    train_loss: Option<f64>,
+    #[serde(default)]
+    eval_loss: Option<f64>,
 }
 
 fn fit_dynamics(
@@ -468,9 +474,12 @@ fn fit_dynamics(
         .init(&device);
     let mut optim: ModuleOptimizer = AdamConfig::new().with_epsilon(m.adam_eps).init();
     let mut start = 0u64;
+    let mut last = (f64::NAN, f64::NAN);
     if let Some(ck) = resume {
         load_parts(parts(&mut model, &mut optim), ck)?;
-        start = read_state::<FitState>(ck)?.step;
+        let state = read_state::<FitState>(ck)?;
+        start = state.step;
+        last = (state.train_loss.unwrap_or(f64::NAN), state.eval_loss.unwrap_or(f64::NAN));
         println!("resuming from {} (step {start})", ck.display());
     }
     let mut metrics = Metrics::open(&run.dir, resume.map(|_| start))?;
@@ -486,8 +495,8 @@ fn fit_dynamics(
 
     let mut report = FitReport {
         steps_done: start,
-        final_train_loss: f64::NAN,
-        final_eval_loss: f64::NAN,
+        final_train_loss: last.0,
+        final_eval_loss: last.1,
         zero_change_eval_loss: zero_change,
         diverged_at_step: None,
         interrupted: false,
@@ -538,9 +547,12 @@ fn fit_dynamics(
         if step % m.checkpoint_every == 0 || step == m.steps || interrupted {
             metrics.flush()?;
             save_checkpoint(&run.dir, step, m.keep_every, |d| {
+                let finite = |x: f64| x.is_finite().then_some(x);
                 let state = FitState {
                     step,
                     wall_time_s: run.wall_time(),
+                    train_loss: finite(report.final_train_loss),
+                    eval_loss: finite(report.final_eval_loss),
                 };
                 save_parts(parts(&mut model, &mut optim), d)?;
                 write_state(d, &state)
