@@ -54,8 +54,13 @@ impl RunArgs {
     }
 }
 
-/// Exit status of a run that stopped on SIGINT (or `--stop-after`) after checkpointing.
-pub const EXIT_INTERRUPTED: i32 = 130;
+pub use crate::progress::EXIT_INTERRUPTED;
+
+/// What `run::start` returns under `--check-config` once the config has loaded and
+/// passed its checks: not a failure; [`exit_on_error`] prints it and exits 0.
+#[derive(Debug, thiserror::Error)]
+#[error("config ok")]
+pub struct ConfigChecked;
 /// Exit status of a run whose training diverged (NaN or inf); `summary.json` says where.
 pub const EXIT_DIVERGED: i32 = 3;
 /// Exit status for bad input (config, CLI values, model or motion files).
@@ -83,7 +88,7 @@ pub fn exit_on_error(main: impl FnOnce() -> anyhow::Result<i32>) -> ! {
     crate::keep_freed_memory();
     match main() {
         Ok(code) => std::process::exit(code),
-        Err(e) if e.is::<crate::run::ConfigChecked>() => {
+        Err(e) if e.is::<ConfigChecked>() => {
             println!("{e}");
             std::process::exit(0)
         }

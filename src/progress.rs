@@ -18,6 +18,9 @@ pub fn bar(len: u64, prefix: &str) -> ProgressBar {
     pb
 }
 
+/// Exit status of a run that stopped on SIGINT (or `--stop-after`) after checkpointing.
+pub const EXIT_INTERRUPTED: i32 = 130;
+
 static STOP: AtomicBool = AtomicBool::new(false);
 static INSTALL: Once = Once::new();
 
@@ -28,7 +31,7 @@ pub fn install_stop_handler() {
         let _ = ctrlc::set_handler(|| {
             if STOP.swap(true, Ordering::SeqCst) {
                 eprintln!("\nsecond interrupt: exiting without a checkpoint");
-                std::process::exit(crate::cli::EXIT_INTERRUPTED);
+                std::process::exit(EXIT_INTERRUPTED);
             }
             eprintln!("\ninterrupt: finishing the current step and writing a checkpoint (Ctrl-C again to quit now)");
         });

@@ -188,11 +188,7 @@ pub fn start<C: Experiment>(
     })
 }
 
-/// What [`start`] returns under `--check-config` once the config has loaded and passed its
-/// checks: not a failure; [`crate::cli::exit_on_error`] prints it and exits 0.
-#[derive(Debug, thiserror::Error)]
-#[error("config ok")]
-pub struct ConfigChecked;
+pub use crate::cli::ConfigChecked;
 
 /// Seconds since the Unix epoch (0 on a clock set before it): run names and resume files.
 fn unix_time() -> u64 {
