@@ -122,7 +122,13 @@ fn full_and_resumed(
 /// after its first checkpoint (no checkpoint on the way out), resumes it to the end and
 /// checks it against the uninterrupted run in `full`: the same metrics row for row and the
 /// same `summary.json` apart from wall time and the run folder's own path.
-fn killed_and_resumed(tmp: &std::path::Path, cmd: &str, config: &str, sets: &[&str], full: &std::path::Path) {
+fn killed_and_resumed(
+    tmp: &std::path::Path,
+    cmd: &str,
+    config: &str,
+    sets: &[&str],
+    full: &std::path::Path,
+) {
     let cut = tmp.join("killed");
     let mut child = common::spawn(BIN, &args(cmd, config, &cut, sets, &[]));
     common::wait_for(&[cut.join("seed_0/checkpoints/latest")], 300);
@@ -132,18 +138,40 @@ fn killed_and_resumed(tmp: &std::path::Path, cmd: &str, config: &str, sets: &[&s
         .subsec_nanos() as u64
         % 50;
     std::thread::sleep(std::time::Duration::from_millis(delay));
-    assert!(child.try_wait().unwrap().is_none(), "{cmd} ended before the kill ({delay} ms after its first checkpoint): make the run longer");
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "{cmd} ended before the kill ({delay} ms after its first checkpoint): make the run longer"
+    );
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
-    let o = call(&[cmd.to_string(), "--resume".into(), "--out".into(), cut.display().to_string()]);
-    assert!(o.status.success(), "killed {delay} ms after the first checkpoint: {}", text(&o));
-    assert_eq!(metrics(full), metrics(&cut), "killed {delay} ms after the first checkpoint");
+    let o = call(&[
+        cmd.to_string(),
+        "--resume".into(),
+        "--out".into(),
+        cut.display().to_string(),
+    ]);
+    assert!(
+        o.status.success(),
+        "killed {delay} ms after the first checkpoint: {}",
+        text(&o)
+    );
+    assert_eq!(
+        metrics(full),
+        metrics(&cut),
+        "killed {delay} ms after the first checkpoint"
+    );
     let strip = |dir: &std::path::Path| {
         let mut v = summary(dir);
-        v.as_object_mut().unwrap().retain(|k, _| !k.contains("wall") && !k.contains("second"));
+        v.as_object_mut()
+            .unwrap()
+            .retain(|k, _| !k.contains("wall") && !k.contains("second"));
         v.to_string().replace(dir.to_str().unwrap(), "")
     };
-    assert_eq!(strip(full), strip(&cut), "killed {delay} ms after the first checkpoint");
+    assert_eq!(
+        strip(full),
+        strip(&cut),
+        "killed {delay} ms after the first checkpoint"
+    );
 }
 
 #[test]
@@ -288,7 +316,13 @@ fn transfer_resume_is_exact() {
         &sets,
     );
     assert_eq!(summary(&full)["returns"], summary(&cut)["returns"]);
-    killed_and_resumed(tmp.path(), "transfer", "runs/apes/corridor_sparse2.toml", &sets, &full);
+    killed_and_resumed(
+        tmp.path(),
+        "transfer",
+        "runs/apes/corridor_sparse2.toml",
+        &sets,
+        &full,
+    );
 }
 
 /// BC with DAgger learns the expert in the shipped schedule (batches of 128 time steps, one
@@ -336,7 +370,13 @@ fn bc_resume_is_exact() {
         a["priors"].to_string().replace(full.to_str().unwrap(), ""),
         b["priors"].to_string().replace(cut.to_str().unwrap(), "")
     );
-    killed_and_resumed(tmp.path(), "bc", "runs/apes/corridor_bc.toml", TINY_BC, &full);
+    killed_and_resumed(
+        tmp.path(),
+        "bc",
+        "runs/apes/corridor_bc.toml",
+        TINY_BC,
+        &full,
+    );
 }
 
 /// Bad config values stop before any work with exit 2 and a message naming the file, the

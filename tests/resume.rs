@@ -51,11 +51,17 @@ fn resume_after_interruption_reproduces_the_uninterrupted_run() {
         metrics_without_wall_time(&full),
         metrics_without_wall_time(&part)
     );
-    assert_eq!(summary["dynamics_model"], common::summary(&part)["dynamics_model"]);
+    assert_eq!(
+        summary["dynamics_model"],
+        common::summary(&part)["dynamics_model"]
+    );
     // resuming a finished run reports the same fit again (it once wrote null losses)
     let o = tiny_demo(&part, &["--resume"]);
     assert!(o.status.success(), "{}", text(&o));
-    assert_eq!(summary["dynamics_model"], common::summary(&part)["dynamics_model"]);
+    assert_eq!(
+        summary["dynamics_model"],
+        common::summary(&part)["dynamics_model"]
+    );
 
     // a fresh run into a folder that holds one is refused, not overwritten
     let o = tiny_demo(&full, &[]);

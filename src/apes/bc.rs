@@ -166,7 +166,9 @@ pub fn bc_loss(
     let view = nets.pi.view(x_high, s.clone());
     let k = view.k();
     let margin = h.label_margin as f32;
-    let nll_rows = view.log_prob_pre_tanh(bx.pre_tanh_within(label.clone(), margin), bx).neg();
+    let nll_rows = view
+        .log_prob_pre_tanh(bx.pre_tanh_within(label.clone(), margin), bx)
+        .neg();
     let nll = mean(nll_rows.clone());
     let kl_zu = mean(view.high.kl_uniform());
     let eps = normal(rng, n * k, a_dim, &device);
@@ -235,7 +237,11 @@ fn saturation(bx: &ActionBox, label: Tensor<2>, nll: Tensor<2>, valid: &[f32]) -
     let unit = crate::tensors::to_vec(bx.to_unit(label.inner()));
     let nll = crate::tensors::to_vec(nll.inner());
     let (mut n, mut hit, mut sum) = (0usize, 0usize, 0.0f64);
-    for (i, row) in unit.chunks(a_dim).enumerate().filter(|(i, _)| valid[*i] > 0.0) {
+    for (i, row) in unit
+        .chunks(a_dim)
+        .enumerate()
+        .filter(|(i, _)| valid[*i] > 0.0)
+    {
         n += 1;
         if row.iter().any(|y| y.abs() >= 1.0 - 1e-3) {
             hit += 1;
@@ -385,7 +391,9 @@ mod tests {
     /// `log πL(a|s, z)` of one pre-tanh value in the box, by hand.
     fn log_tanh_normal(u: f64, mu: f64, log_std: f64, half: f64) -> f64 {
         let z = (u - mu) / log_std.exp();
-        -0.5 * z * z - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln()
+        -0.5 * z * z
+            - log_std
+            - 0.5 * (2.0 * std::f64::consts::PI).ln()
             - (1.0 - u.tanh().powi(2)).ln()
             - half.ln()
     }
@@ -419,7 +427,10 @@ mod tests {
             p.high = p.high.take().map(|h| scaled(h, 4.0));
         }
         let mut rng = StdRng::seed_from_u64(11);
-        let eps_: Vec<Episode> = [3, 2].iter().map(|&n| random_episode(n, 8, &mut rng)).collect();
+        let eps_: Vec<Episode> = [3, 2]
+            .iter()
+            .map(|&n| random_episode(n, 8, &mut rng))
+            .collect();
         let refs: Vec<&Episode> = eps_.iter().collect();
         let specs = [&m.inputs.high, &m.inputs.low, &m.inputs.prior];
         let batch = EpisodeBatch::new(&refs, 4, &specs, 8, 1, &d);
@@ -441,7 +452,13 @@ mod tests {
             .enumerate()
             .map(|(i, x)| (*x as f32) * h1[i % w])
             .collect();
-        let q_h1 = host(nets.priors[0].high.as_ref().unwrap().forward(matrix(gated, xp.len() / w, w, &d))).0;
+        let q_h1 = host(nets.priors[0].high.as_ref().unwrap().forward(matrix(
+            gated,
+            xp.len() / w,
+            w,
+            &d,
+        )))
+        .0;
         let q_apes = host(nets.priors[1].high.as_ref().unwrap().forward(rows(2))).0;
         let (labels, _) = host(batch.label.clone().unwrap());
         let n = labels.len();
@@ -450,9 +467,8 @@ mod tests {
         let (c, half) = (0.5, 1.5);
         let (mut nll, mut kl_zu, mut kl_au, mut kl0, mut kl1) = (0.0, 0.0, 0.0, 0.0, 0.0);
         let mut kl_rev0 = 0.0;
-        let kl = |p: &[f64], q: &[f64]| -> f64 {
-            p.iter().zip(q).map(|(p, q)| p * (p / q).ln()).sum()
-        };
+        let kl =
+            |p: &[f64], q: &[f64]| -> f64 { p.iter().zip(q).map(|(p, q)| p * (p / q).ln()).sum() };
         let count: f64 = batch.valid.iter().map(|&v| v as f64).sum();
         for i in (0..n).filter(|&i| batch.valid[i] > 0.0) {
             let p = softmax(&logits[i * k..(i + 1) * k]);
@@ -476,16 +492,26 @@ mod tests {
         let [nll, kl_zu, kl_au, kl0, kl1, kl_rev0] =
             [nll, kl_zu, kl_au, kl0, kl1, kl_rev0].map(|x| x / count);
         let penalty = h.alpha_m * w as f64 / 2.5;
-        let want = h.beta_ae * nll + h.beta_zu * kl_zu + h.beta_au * kl_au + h.beta0 * (kl0 + kl1) + penalty;
+        let want = h.beta_ae * nll
+            + h.beta_zu * kl_zu
+            + h.beta_au * kl_au
+            + h.beta0 * (kl0 + kl1)
+            + penalty;
         let close = |a: f64, b: f64, what: &str| {
-            assert!((a - b).abs() <= 1e-4 * (1.0 + b.abs()), "{what}: {a} vs {b} by hand")
+            assert!(
+                (a - b).abs() <= 1e-4 * (1.0 + b.abs()),
+                "{what}: {a} vs {b} by hand"
+            )
         };
         close(terms.nll, nll, "nll");
         close(terms.kl_zu, kl_zu, "KL(πH ‖ U)");
         close(terms.kl_au, kl_au, "E KL(πL ‖ U)");
         close(terms.kl_prior[0], kl0, "KL(πH ‖ πH0) H1");
         close(terms.kl_prior[1], kl1, "KL(πH ‖ πH0) APES");
-        assert!((kl0 - kl_rev0).abs() > 1e-2 * (1.0 + kl0), "KL {kl0} too symmetric to test ({kl_rev0})");
+        assert!(
+            (kl0 - kl_rev0).abs() > 1e-2 * (1.0 + kl0),
+            "KL {kl0} too symmetric to test ({kl_rev0})"
+        );
         close(terms.total, want, "total");
         close(scalar(total.inner()), want, "loss tensor");
         assert_eq!(terms.rho, vec![models::density(&h1), 1.0]);
@@ -504,13 +530,24 @@ mod tests {
         let names = ["h1".to_string(), "apes".to_string()];
         let (nets, kinds) = bc_nets(&names, &m, 1, &d).unwrap();
         let mut rng = StdRng::seed_from_u64(2);
-        let eps_: Vec<Episode> = [4, 3].iter().map(|&n| random_episode(n, 8, &mut rng)).collect();
+        let eps_: Vec<Episode> = [4, 3]
+            .iter()
+            .map(|&n| random_episode(n, 8, &mut rng))
+            .collect();
         let refs: Vec<&Episode> = eps_.iter().collect();
         let specs = [&m.inputs.high, &m.inputs.low, &m.inputs.prior];
         let batch = EpisodeBatch::new(&refs, 4, &specs, 8, 1, &d);
         let grads = |beta0: f64| {
             let h = BcHyper { beta0, ..hyper() };
-            let (loss, _) = bc_loss(&nets, &kinds, &batch, &h, &bx, &mut StdRng::seed_from_u64(9), true);
+            let (loss, _) = bc_loss(
+                &nets,
+                &kinds,
+                &batch,
+                &h,
+                &bx,
+                &mut StdRng::seed_from_u64(9),
+                true,
+            );
             let g = loss.backward();
             (
                 grads_of(&nets.pi, &g),
@@ -529,7 +566,11 @@ mod tests {
         assert!(h1_0.iter().flatten().all(|g| *g == 0.0));
         // the penalty alone pushes every logit down; the KL's gradient reaches them too
         assert!(mask_0[0].iter().all(|g| *g > 0.0), "{mask_0:?}");
-        let moved = mask_a[0].iter().zip(&mask_0[0]).filter(|(a, b)| a != b).count();
+        let moved = mask_a[0]
+            .iter()
+            .zip(&mask_0[0])
+            .filter(|(a, b)| a != b)
+            .count();
         assert!(moved > mask_a[0].len() / 2, "{mask_a:?} vs {mask_0:?}");
     }
 
@@ -556,7 +597,10 @@ mod tests {
         nets.priors[0].high = Some(nets.pi.high.clone());
         nets.priors[0].low = Some(nets.pi.low.clone());
         let mut rng = StdRng::seed_from_u64(8);
-        let eps_: Vec<Episode> = [4, 2].iter().map(|&n| random_episode(n, 8, &mut rng)).collect();
+        let eps_: Vec<Episode> = [4, 2]
+            .iter()
+            .map(|&n| random_episode(n, 8, &mut rng))
+            .collect();
         let refs: Vec<&Episode> = eps_.iter().collect();
         let specs = [&m.inputs.high, &m.inputs.low, &m.inputs.prior];
         let batch = EpisodeBatch::new(&refs, 4, &specs, 8, 1, &d);
@@ -564,7 +608,10 @@ mod tests {
         assert!(terms.kl_prior[0].abs() < 1e-5, "{}", terms.kl_prior[0]);
         // a prior with its own weights is measurably different
         let (fresh, _) = bc_nets(&["h3_kl_a".to_string()], &m, 1, &d).unwrap();
-        let nets = BcNets { pi: nets.pi, priors: fresh.priors };
+        let nets = BcNets {
+            pi: nets.pi,
+            priors: fresh.priors,
+        };
         let (_, terms) = bc_loss(&nets, &kinds, &batch, &hyper(), &bx, &mut rng, true);
         assert!(terms.kl_prior[0].abs() > 1e-3, "{}", terms.kl_prior[0]);
     }
@@ -641,11 +688,17 @@ mod tests {
         }
         let w = logits(&nets);
         assert!(w[3] > 0.0, "x_3's logit {w:?}");
-        assert!(w.iter().enumerate().all(|(i, &v)| i == 3 || v < 0.0), "{w:?}");
+        assert!(
+            w.iter().enumerate().all(|(i, &v)| i == 3 || v < 0.0),
+            "{w:?}"
+        );
         // decided, not drifted: a hard RelaxedBernoulli sample is open with probability
         // σ(w), so |w| > ln 19 means the prior trained behind its frozen mask ≥ 95 % of the
         // time (π's 3e-4 leaves |w| ≈ 0.2 here, the empty-mask defect of issue 28)
-        assert!(w.iter().all(|v| v.abs() > 19f32.ln()), "undecided logits {w:?}");
+        assert!(
+            w.iter().all(|v| v.abs() > 19f32.ln()),
+            "undecided logits {w:?}"
+        );
         nets.priors[0].freeze_mask();
         let mut keep = vec![0.0; 10];
         keep[3] = 1.0;

@@ -347,7 +347,10 @@ impl EpisodeBatch {
             })
             .collect();
         let at = |v: &[f32], t: usize, w: usize| v[t * w..(t + 1) * w].to_vec();
-        let act: Vec<f32> = picks.iter().flat_map(|(e, t)| at(&e.act, *t, act_dim)).collect();
+        let act: Vec<f32> = picks
+            .iter()
+            .flat_map(|(e, t)| at(&e.act, *t, act_dim))
+            .collect();
         let labelled = picks.iter().all(|(e, _)| !e.label.is_empty());
         let label: Vec<f32> = picks
             .iter()
@@ -449,7 +452,10 @@ mod tests {
         let whole = EpisodeBatch::new(&[&buf.episodes[0], &buf.episodes[1]], 6, &[&spec], 2, 1, &d);
         let rows = |t: &Tensor<2>| crate::tensors::to_vec(t.clone());
         let (si, wi) = (rows(&steps.inputs[0]), rows(&whole.inputs[0]));
-        let (sl, wl) = (rows(steps.label.as_ref().unwrap()), rows(whole.label.as_ref().unwrap()));
+        let (sl, wl) = (
+            rows(steps.label.as_ref().unwrap()),
+            rows(whole.label.as_ref().unwrap()),
+        );
         let (sa, wa) = (rows(&steps.act), rows(&whole.act));
         for (i, (e, t)) in picks.iter().enumerate() {
             let b = (e.len() == 6) as usize;

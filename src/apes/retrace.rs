@@ -127,7 +127,9 @@ mod tests {
         let q = [0.3, 1.1, -0.4, 0.9, 0.6];
         let len = reward.len();
         // V'(x_{t+1}) = Q'(x_{t+1}, a_{t+1}); the last step terminates
-        let v_next: Vec<f32> = (0..len).map(|t| if t + 1 < len { q[t + 1] } else { 0.0 }).collect();
+        let v_next: Vec<f32> = (0..len)
+            .map(|t| if t + 1 < len { q[t + 1] } else { 0.0 })
+            .collect();
         let n_step = |t: usize, n: usize| -> f64 {
             let mut g = 0.0;
             for j in 0..n {
@@ -161,7 +163,10 @@ mod tests {
             );
             for (t, got) in y.iter().enumerate() {
                 let want = lambda_return(t);
-                assert!((*got as f64 - want).abs() < 1e-5, "t={t}: {got} vs λ-return {want}");
+                assert!(
+                    (*got as f64 - want).abs() < 1e-5,
+                    "t={t}: {got} vs λ-return {want}"
+                );
             }
         }
     }

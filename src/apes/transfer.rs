@@ -290,7 +290,9 @@ impl TransferLearner {
             critic,
             opt_pi: adam(hyper.adam_eps),
             opt_q: adam(hyper.adam_eps),
-            polyak_rate: hyper.polyak_per.per_update(hyper.polyak, env_steps_per_update),
+            polyak_rate: hyper
+                .polyak_per
+                .per_update(hyper.polyak, env_steps_per_update),
             hyper,
             bx,
             specs,
@@ -406,7 +408,12 @@ impl TransferLearner {
     /// `mean[βu(log π(a|x) + log vol) − Q(x, a)]`, a ~ π reparameterised through the critic
     /// `online` (the targets where `None`).
     fn flat_terms(&self, step: StepInputs, rng: &mut StdRng) -> PolicyTerms {
-        let StepInputs { batch, target, online, mean } = step;
+        let StepInputs {
+            batch,
+            target,
+            online,
+            mean,
+        } = step;
         let device = batch.act.device();
         let n1 = batch.b * (batch.t + 1);
         let bx = &self.bx;
@@ -420,7 +427,10 @@ impl TransferLearner {
         };
         let log_pi_taken = at_steps.log_prob_in(batch.act.clone(), bx);
         // the critic's weights are constants here: the gradient reaches π through a
-        let q = q_min(online.unwrap_or(target), Tensor::cat(vec![x_all.clone(), a.clone()], 1));
+        let q = q_min(
+            online.unwrap_or(target),
+            Tensor::cat(vec![x_all.clone(), a.clone()], 1),
+        );
         let v = match online {
             Some(_) => q_min(target, Tensor::cat(vec![x_all.inner(), a.inner()], 1)),
             None => q.clone().inner(),
@@ -437,7 +447,12 @@ impl TransferLearner {
     /// log π(a_t|x_t) [N, 1], policy loss, KL to the prior)`; the policy reads `online`
     /// (the targets where `None`).
     fn hierarchical_terms(&self, step: StepInputs, rng: &mut StdRng) -> PolicyTerms {
-        let StepInputs { batch, target, online, mean } = step;
+        let StepInputs {
+            batch,
+            target,
+            online,
+            mean,
+        } = step;
         let device = batch.act.device();
         let (b, t) = (batch.b, batch.t);
         let n1 = b * (t + 1);
@@ -479,8 +494,13 @@ impl TransferLearner {
         let trains_low = self.policy.low.is_some();
         let q_for_pi = match (trains_low, online) {
             // πL trains: the critic is re-run with the gradient into the actions
-            (true, _) => q_min_per_latent(online.unwrap_or(target), x_all.clone(), samples.a.clone(), k)
-                .reshape([n1, k]),
+            (true, _) => q_min_per_latent(
+                online.unwrap_or(target),
+                x_all.clone(),
+                samples.a.clone(),
+                k,
+            )
+            .reshape([n1, k]),
             (false, Some(q)) => {
                 q_min_per_latent(q, x_all.clone().inner(), samples.a.clone().inner(), k)
                     .reshape([n1, k])
@@ -615,8 +635,20 @@ mod tests {
         let m = tiny_model();
         let mut rng = StdRng::seed_from_u64(seed);
         let buf = random_episodes(n, &mut rng);
-        let specs = [m.inputs.high.clone(), m.inputs.low.clone(), m.inputs.prior.clone()];
-        Fixture { d, plain: Device::flex(), bx: ActionBox::new(vec![0.0], vec![1.0]), m, rng, buf, specs }
+        let specs = [
+            m.inputs.high.clone(),
+            m.inputs.low.clone(),
+            m.inputs.prior.clone(),
+        ];
+        Fixture {
+            d,
+            plain: Device::flex(),
+            bx: ActionBox::new(vec![0.0], vec![1.0]),
+            m,
+            rng,
+            buf,
+            specs,
+        }
     }
 
     /// Fast rates and a large Polyak step, so one update moves everything it trains.
@@ -642,7 +674,15 @@ mod tests {
     /// prior stay bit-identical.
     #[test]
     fn an_update_trains_what_the_variant_trains_and_nothing_else() {
-        let Fixture { d, plain, m, bx, mut rng, buf, specs } = fixture(1, 4);
+        let Fixture {
+            d,
+            plain,
+            m,
+            bx,
+            mut rng,
+            buf,
+            specs,
+        } = fixture(1, 4);
         let refs: Vec<&InputSpec> = specs.iter().collect();
         let hyper = test_hyper(4);
         for (variant, kind) in [
@@ -727,7 +767,15 @@ mod tests {
     /// random critic).
     #[test]
     fn the_policy_step_reads_the_online_critic_not_the_targets() {
-        let Fixture { d, plain, m, bx, mut rng, buf, specs } = fixture(6, 3);
+        let Fixture {
+            d,
+            plain,
+            m,
+            bx,
+            mut rng,
+            buf,
+            specs,
+        } = fixture(6, 3);
         let refs: Vec<&InputSpec> = specs.iter().collect();
         let sample = buf.sample(3, &mut rng);
         let batch = EpisodeBatch::new(&sample, 30, &refs, 8, 1, &d);
@@ -737,7 +785,17 @@ mod tests {
         );
         let learner = || {
             let (low, prior) = (Some(low.clone()), Some(prior.clone()));
-            TransferLearner::new(Roles::LatentPrior, &m, specs.clone(), test_hyper(3), bx.clone(), low, prior, 1.0, &d)
+            TransferLearner::new(
+                Roles::LatentPrior,
+                &m,
+                specs.clone(),
+                test_hyper(3),
+                bx.clone(),
+                low,
+                prior,
+                1.0,
+                &d,
+            )
         };
         let (base, other) = (learner(), learner());
         // a fresh learner with `base`'s modules, its policy step reading `critic`
@@ -750,7 +808,10 @@ mod tests {
             target: target.clone(),
             opt_pi: adam(1e-8),
             opt_q: adam(1e-8),
-            hyper: RlHyper { policy_critic: critic, ..base.hyper.clone() },
+            hyper: RlHyper {
+                policy_critic: critic,
+                ..base.hyper.clone()
+            },
             bx: base.bx.clone(),
             specs: base.specs.clone(),
             polyak_rate: base.polyak_rate,
@@ -762,8 +823,14 @@ mod tests {
         };
         let (own, others) = (&base.target, &other.target);
         assert_ne!(snapshot(own), snapshot(others));
-        assert_eq!(high_after(PolicyCritic::Online, own), high_after(PolicyCritic::Online, others));
-        assert_ne!(high_after(PolicyCritic::Target, own), high_after(PolicyCritic::Target, others));
+        assert_eq!(
+            high_after(PolicyCritic::Online, own),
+            high_after(PolicyCritic::Online, others)
+        );
+        assert_ne!(
+            high_after(PolicyCritic::Target, own),
+            high_after(PolicyCritic::Target, others)
+        );
     }
 
     /// The KL the latent-prior variants pay and report is `KL(πH ‖ πH0) = Σ p log(p/q)`
@@ -771,7 +838,15 @@ mod tests {
     /// the real steps (swapping πH and πH0 gives a different number).
     #[test]
     fn the_latent_kl_is_from_pi_to_the_prior() {
-        let Fixture { d, plain, m, bx, mut rng, buf, specs } = fixture(2, 3);
+        let Fixture {
+            d,
+            plain,
+            m,
+            bx,
+            mut rng,
+            buf,
+            specs,
+        } = fixture(2, 3);
         let refs: Vec<&InputSpec> = specs.iter().collect();
         let hyper = test_hyper(3);
         // a peaked prior, so that the two directions of the KL differ by far more than the
@@ -795,9 +870,16 @@ mod tests {
         let stats = l.update(&batch, &mut rng);
         let logits = |t: Tensor<2>| -> Vec<Vec<f64>> {
             let k = t.dims()[1];
-            to_vec(t).chunks(k).map(|c| c.iter().map(|&v| v as f64).collect()).collect()
+            to_vec(t)
+                .chunks(k)
+                .map(|c| c.iter().map(|&v| v as f64).collect())
+                .collect()
         };
-        let p = logits(batch.steps(high.forward(batch.inputs[0].clone()), false).inner());
+        let p = logits(
+            batch
+                .steps(high.forward(batch.inputs[0].clone()), false)
+                .inner(),
+        );
         let (gated, _) = prior.gate(batch.inputs[2].clone().inner(), None);
         let q = logits(batch.steps(prior.high.as_ref().unwrap().forward(gated), false));
         let log_softmax = |l: &[f64]| -> Vec<f64> {
@@ -809,10 +891,19 @@ mod tests {
             la.iter().zip(&lb).map(|(x, y)| x.exp() * (x - y)).sum()
         };
         let valid: Vec<usize> = (0..p.len()).filter(|&i| batch.valid[i] > 0.0).collect();
-        let mean = |f: &dyn Fn(usize) -> f64| valid.iter().map(|&i| f(i)).sum::<f64>() / valid.len() as f64;
+        let mean = |f: &dyn Fn(usize) -> f64| {
+            valid.iter().map(|&i| f(i)).sum::<f64>() / valid.len() as f64
+        };
         let want = mean(&|i| kl(&p[i], &q[i]));
         let swapped = mean(&|i| kl(&q[i], &p[i]));
-        assert!((stats.kl_prior - want).abs() < 1e-4 * (1.0 + want), "{} vs {want} by hand", stats.kl_prior);
-        assert!((want - swapped).abs() > 1e-2 * (1.0 + want), "the test cannot tell the directions apart: {want} {swapped}");
+        assert!(
+            (stats.kl_prior - want).abs() < 1e-4 * (1.0 + want),
+            "{} vs {want} by hand",
+            stats.kl_prior
+        );
+        assert!(
+            (want - swapped).abs() > 1e-2 * (1.0 + want),
+            "the test cannot tell the directions apart: {want} {swapped}"
+        );
     }
 }

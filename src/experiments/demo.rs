@@ -479,7 +479,10 @@ fn fit_dynamics(
         load_parts(parts(&mut model, &mut optim), ck)?;
         let state = read_state::<FitState>(ck)?;
         start = state.step;
-        last = (state.train_loss.unwrap_or(f64::NAN), state.eval_loss.unwrap_or(f64::NAN));
+        last = (
+            state.train_loss.unwrap_or(f64::NAN),
+            state.eval_loss.unwrap_or(f64::NAN),
+        );
         println!("resuming from {} (step {start})", ck.display());
     }
     let mut metrics = Metrics::open(&run.dir, resume.map(|_| start))?;
