@@ -235,6 +235,12 @@ impl CorridorMaze {
         let margin = 1e-4 * (hi - lo);
         rng.random_range(lo + margin..hi - margin) as f32
     }
+
+    /// The middle of the expert's interval: what its uniform actions scatter around.
+    pub fn expert_mean_action(&self) -> f32 {
+        let (lo, hi) = self.expert_interval();
+        (0.5 * (lo + hi)) as f32
+    }
 }
 
 impl Env for CorridorMaze {

@@ -433,18 +433,25 @@ impl CubeStack {
 
     /// The expert's action in the current state (module doc), noise included.
     pub fn expert_action(&self, rng: &mut StdRng) -> Vec<f32> {
+        let sigma = self.cfg.expert_noise;
+        let noise = Normal::new(0.0, sigma.max(1e-12)).expect("a finite std");
+        self.expert_command(|| if sigma > 0.0 { noise.sample(rng) } else { 0.0 })
+    }
+
+    /// The expert's action without its noise: what its noisy actions scatter around.
+    pub fn expert_mean_action(&self) -> Vec<f32> {
+        self.expert_command(|| 0.0)
+    }
+
+    /// The clamped P-controller towards the plan's target, `noise()` added per axis.
+    fn expert_command(&self, mut noise: impl FnMut() -> f64) -> Vec<f32> {
         const GAIN: f64 = 21.0;
         let Some((_, target, grip)) = self.expert_plan() else {
             return vec![0.0; 4];
         };
         let g = self.grip();
-        let sigma = self.cfg.expert_noise;
-        let noise = Normal::new(0.0, sigma.max(1e-12)).expect("a finite std");
         let mut a: Vec<f32> = (0..3)
-            .map(|i| {
-                let n = if sigma > 0.0 { noise.sample(rng) } else { 0.0 };
-                (GAIN * (target[i] - g[i]) + n).clamp(-1.0, 1.0) as f32
-            })
+            .map(|i| (GAIN * (target[i] - g[i]) + noise()).clamp(-1.0, 1.0) as f32)
             .collect();
         a.push(grip as f32);
         a

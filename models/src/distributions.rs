@@ -29,6 +29,28 @@ pub fn log_density_terms<const D: usize>(
     normal - log_det
 }
 
+/// `log Φ(x)`, the standard normal's log-CDF, finite with finite gradients for every `x`: erf
+/// above `x = −3`, below it `log φ(x) + log R(−x)` with Sampford's bound on Mills' ratio
+/// `R(t) ≈ 4 / (3t + √(t² + 8))` (0.07 % off at the switch, tighter beyond), where
+/// `1 + erf` would round to 0 in f32.
+pub fn log_normal_cdf<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    const SWITCH: f32 = -3.0;
+    let near = x
+        .clone()
+        .clamp_min(SWITCH)
+        .mul_scalar(std::f32::consts::FRAC_1_SQRT_2)
+        .erf()
+        .add_scalar(1.0)
+        .mul_scalar(0.5)
+        .log();
+    let t = x.clone().clamp_max(SWITCH).neg();
+    let mills = (t.clone().mul_scalar(3.0) + t.clone().square().add_scalar(8.0).sqrt())
+        .recip()
+        .mul_scalar(4.0);
+    let tail = t.square().mul_scalar(-0.5) - 0.5 * (2.0 * std::f32::consts::PI).ln() + mills.log();
+    near.mask_where(x.lower_elem(SWITCH), tail)
+}
+
 impl TanhGaussian {
     /// Reparameterised sample from unit-normal noise `eps`: returns `(action, log_prob)`.
     ///
@@ -174,6 +196,44 @@ impl TanhGaussian {
 mod tests {
     use super::*;
     use crate::test_device;
+
+    /// `log Φ` against tabulated values on both sides of the switch, and its gradient
+    /// against the analytic `φ(x)/Φ(x)` (finite deep in the tail, where erf alone gives 0).
+    #[test]
+    fn log_normal_cdf_matches_tables_and_its_gradient_is_the_inverse_mills_ratio() {
+        let d = test_device().autodiff();
+        // Φ(x) from the tables (Abramowitz & Stegun 26.2)
+        let table = [
+            (2.0f32, 0.977_249_87f64),
+            (0.0, 0.5),
+            (-1.0, 0.158_655_25),
+            (-2.9, 1.865_88e-3),
+            (-3.1, 9.676_03e-4),
+            (-5.0, 2.866_52e-7),
+            (-10.0, 7.619_85e-24),
+        ];
+        let xs: Vec<f32> = table.iter().map(|t| t.0).collect();
+        let x = Tensor::<1>::from_floats(xs.as_slice(), &d).require_grad();
+        let y = log_normal_cdf(x.clone());
+        let vals: Vec<f32> = y.clone().inner().into_data().try_to_vec().unwrap();
+        for ((xv, p), v) in table.iter().zip(&vals) {
+            assert!(
+                (*v as f64 - p.ln()).abs() < 2e-3 * p.ln().abs().max(1.0),
+                "log Φ({xv}) = {v}, expected {}",
+                p.ln()
+            );
+        }
+        let g = y.sum().backward();
+        let grad: Vec<f32> = x.grad(&g).unwrap().into_data().try_to_vec().unwrap();
+        for ((xv, p), gv) in table.iter().zip(&grad) {
+            let phi = (-0.5 * (*xv as f64).powi(2)).exp() / (2.0 * std::f64::consts::PI).sqrt();
+            let want = phi / p;
+            assert!(
+                (*gv as f64 - want).abs() < 1e-2 * want.max(1.0),
+                "d log Φ/dx at {xv}: {gv}, expected {want}"
+            );
+        }
+    }
 
     /// The log-density equals the analytic change of variables, and integrates to 1 over (-1, 1).
     #[test]

@@ -28,7 +28,7 @@ pub mod mlp;
 pub mod policy;
 
 pub use categorical::{logsumexp, Categorical};
-pub use distributions::{ActionBox, TanhGaussian};
+pub use distributions::{log_normal_cdf, ActionBox, TanhGaussian};
 pub use ensemble::{EnsembleLinear, EnsembleMlp, EnsembleMlpConfig};
 pub use latent::{cross_log_prob, LatentGaussian, LatentGaussianConfig};
 pub use mask::{density, LearnedMask, LearnedMaskConfig};

@@ -30,7 +30,10 @@ use rand::{rngs::StdRng, Rng};
 use serde::{Deserialize, Serialize};
 
 use super::episodes::EpisodeBatch;
-use super::model::{masked_mean, HierPolicy, LatentView, ModelConfig, Prior, PriorKind};
+use super::model::{
+    censored_mixture_log_prob, masked_mean, HierPolicy, LatentView, ModelConfig, Prior, PriorKind,
+    ON_FACE,
+};
 use crate::bbac::normal;
 use crate::tensors::{matrix, scalar};
 
@@ -60,6 +63,10 @@ pub struct BcHyper {
     /// pre-tanh target of ±7.25, which the tanh-Gaussian can only fit with a huge mean and a
     /// tiny std.
     pub label_margin: f64,
+    /// How a label on the box's face enters the likelihood (not in the thesis): as a density
+    /// at `atanh(1 − label_margin)`, or censored, as the probability πL puts beyond the face.
+    #[serde(default)]
+    pub saturated_labels: SaturatedLabels,
     /// How often `α_m ‖m‖₁` is paid: once per episode (eq. 4.4 / 4.6, the default) or at
     /// every step (the form before issue 28, 24× / 35× the thesis' weight).
     pub mask_penalty: MaskPenalty,
@@ -90,6 +97,19 @@ pub enum MaskPenalty {
     PerEpisode,
     /// At every step: `α_m ‖m‖₁` beside the per-step means.
     PerStep,
+}
+
+/// How expert labels on the action box's face (clamped commands) enter π's likelihood.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SaturatedLabels {
+    /// As any label: the tanh-Gaussian's density at the pre-tanh target `atanh(1 − margin)`.
+    #[default]
+    Density,
+    /// Censored (Tobit): the clamped command only says the expert's wish lay beyond the face,
+    /// so such a dimension contributes `log P(tanh u ≥ 1 − δ)` (δ = 1e-3), a probability ≤ 1,
+    /// instead of a density that grows without bound as the std shrinks.
+    Censored,
 }
 
 /// The unit of a BC minibatch (B.3 says "entire episodes", table B.3 "batch size 128").
@@ -166,9 +186,15 @@ pub fn bc_loss(
     let view = nets.pi.view(x_high, s.clone());
     let k = view.k();
     let margin = h.label_margin as f32;
-    let nll_rows = view
-        .log_prob_pre_tanh(bx.pre_tanh_within(label.clone(), margin), bx)
-        .neg();
+    let nll_rows = match h.saturated_labels {
+        SaturatedLabels::Density => {
+            view.log_prob_pre_tanh(bx.pre_tanh_within(label.clone(), margin), bx)
+        }
+        SaturatedLabels::Censored => {
+            censored_mixture_log_prob(&view.high, &view.low, label.clone(), bx, margin)
+        }
+    }
+    .neg();
     let nll = mean(nll_rows.clone());
     let kl_zu = mean(view.high.kl_uniform());
     let eps = normal(rng, n * k, a_dim, &device);
@@ -230,7 +256,7 @@ pub fn bc_loss(
     (total, terms)
 }
 
-/// The fraction of real steps whose label touches the box's face (within 1e-3 in unit-box
+/// The fraction of real steps whose label touches the box's face (within [`ON_FACE`] in unit-box
 /// terms) and their mean NLL (issue 28's check of CubeStack's clamped expert actions).
 fn saturation(bx: &ActionBox, label: Tensor<2>, nll: Tensor<2>, valid: &[f32]) -> (f64, f64) {
     let a_dim = bx.dim();
@@ -243,7 +269,7 @@ fn saturation(bx: &ActionBox, label: Tensor<2>, nll: Tensor<2>, valid: &[f32]) -
         .filter(|(i, _)| valid[*i] > 0.0)
     {
         n += 1;
-        if row.iter().any(|y| y.abs() >= 1.0 - 1e-3) {
+        if row.iter().any(|y| y.abs() >= 1.0 - ON_FACE) {
             hit += 1;
             sum += nll[i] as f64;
         }
@@ -345,6 +371,7 @@ mod tests {
             beta_ae: 1.3,
             alpha_m: 0.4,
             label_margin: 1e-6,
+            saturated_labels: SaturatedLabels::Density,
             mask_penalty: MaskPenalty::PerEpisode,
             mask_lr: 1e-2,
             dagger_rate: 0.1,

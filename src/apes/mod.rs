@@ -28,6 +28,8 @@ use serde::{Deserialize, Serialize};
 pub trait ExpertEnv: Env + Send {
     /// The expert's action in the current state.
     fn expert_action(&self, rng: &mut StdRng) -> Vec<f32>;
+    /// The expert's action without its noise (the centre its actions scatter around).
+    fn expert_mean_action(&self) -> Vec<f32>;
     /// The most a policy can earn in one episode.
     fn max_return(&self) -> f64;
     /// The MuJoCo scene to draw at each step of a rollout, and the points whose paths the
@@ -53,6 +55,9 @@ impl ExpertEnv for CorridorMaze {
     fn expert_action(&self, rng: &mut StdRng) -> Vec<f32> {
         vec![CorridorMaze::expert_action(self, rng)]
     }
+    fn expert_mean_action(&self) -> Vec<f32> {
+        vec![CorridorMaze::expert_mean_action(self)]
+    }
     fn max_return(&self) -> f64 {
         self.config().max_return()
     }
@@ -61,6 +66,9 @@ impl ExpertEnv for CorridorMaze {
 impl ExpertEnv for CubeStack {
     fn expert_action(&self, rng: &mut StdRng) -> Vec<f32> {
         CubeStack::expert_action(self, rng)
+    }
+    fn expert_mean_action(&self) -> Vec<f32> {
+        CubeStack::expert_mean_action(self)
     }
     fn max_return(&self) -> f64 {
         CubeStack::max_return(self)

@@ -4,10 +4,11 @@
 //! categorical latent exactly.
 use burn::nn::activation::ActivationConfig;
 use burn::prelude::*;
+use models::distributions::log_density_terms;
 use models::{
-    cross_log_prob, logsumexp, ActionBox, Categorical, GaussianActor, GaussianActorConfig,
-    LatentGaussian, LatentGaussianConfig, LearnedMask, LearnedMaskConfig, Mlp, MlpConfig,
-    TanhGaussian,
+    cross_log_prob, log_normal_cdf, logsumexp, ActionBox, Categorical, GaussianActor,
+    GaussianActorConfig, LatentGaussian, LatentGaussianConfig, LearnedMask, LearnedMaskConfig, Mlp,
+    MlpConfig, TanhGaussian,
 };
 use serde::{Deserialize, Serialize};
 
@@ -338,6 +339,54 @@ pub fn mixture_log_prob(
         .sub_scalar(bx.log_half_width())
 }
 
+/// How close to the box's face (in unit-box terms) a label counts as on it: a clamped
+/// expert command.
+pub const ON_FACE: f32 = 1e-3;
+
+/// `log Σ_z q(z) Π_i f_zi` for one box-action `label` per row, where `f_zi` is component z's
+/// density at dimension i (pre-tanh target `atanh` of the label within `margin`) for labels
+/// inside the box and, for labels on its face (within [`ON_FACE`]), the probability
+/// `P(±tanh u ≥ 1 − ON_FACE)` = `Φ((±μ − atanh(1 − ON_FACE))/σ)`: the censored likelihood of
+/// a command the expert clamped // [N, 1]
+pub fn censored_mixture_log_prob(
+    q: &Categorical,
+    components: &TanhGaussian,
+    label: Tensor<2>,
+    bx: &ActionBox,
+    margin: f32,
+) -> Tensor<2> {
+    let k = q.categories();
+    let [n, a] = label.dims();
+    let device = label.device();
+    let y = bx.to_unit(label.clone());
+    let upper = y
+        .clone()
+        .greater_equal_elem(1.0 - ON_FACE)
+        .float()
+        .reshape([n, 1, a]);
+    let lower = y.lower_equal_elem(ON_FACE - 1.0).float().reshape([n, 1, a]);
+    let inside = (upper.clone() + lower.clone()).neg().add_scalar(1.0);
+    let u = bx.pre_tanh_within(label, margin).reshape([n, 1, a]);
+    let mean = components.mean.clone().reshape([n, k, a]);
+    let log_std = components.log_std.clone().reshape([n, k, a]);
+    let log_h: Vec<f32> = bx
+        .low
+        .iter()
+        .zip(&bx.high)
+        .map(|(l, h)| (0.5 * (h - l)).ln())
+        .collect();
+    let log_h = Tensor::<1>::from_floats(log_h.as_slice(), &device).reshape([1, 1, a]);
+    let density = log_density_terms(u, mean.clone(), log_std.clone()) - log_h;
+    let face = (1.0 - ON_FACE).atanh();
+    let std = log_std.exp();
+    let beyond_up = log_normal_cdf((mean.clone().sub_scalar(face)) / std.clone());
+    let beyond_down = log_normal_cdf((mean.neg().sub_scalar(face)) / std);
+    let per_latent = (density * inside + beyond_up * upper + beyond_down * lower)
+        .sum_dim(2)
+        .reshape([n, k]);
+    logsumexp(per_latent + q.log_probs.clone(), 1)
+}
+
 /// Repeats every row of `x` `k` times (row `n·k + j` is row `n`) // [N·k, w]
 pub fn repeat_rows(x: Tensor<2>, k: usize) -> Tensor<2> {
     let [n, w] = x.dims();
@@ -370,6 +419,55 @@ mod tests {
             let e = PriorKind::parse(bad).unwrap_err();
             assert!(e.contains(bad) && e.contains("h<n>_kl_a"), "{e}");
         }
+    }
+
+    /// A label with one dimension inside the box and one on its face: per latent, the inside
+    /// one's density times the face one's probability mass beyond `atanh(1 − ON_FACE)` (by
+    /// quadrature of the Gaussian), mixed by πH; a label wholly inside gives the density.
+    #[test]
+    fn censored_likelihood_is_density_inside_and_tail_mass_on_the_face() {
+        let d = Device::flex();
+        let bx = ActionBox::new(vec![-1.0, 0.0], vec![1.0, 4.0]);
+        let q = Categorical::from_logits(Tensor::<2>::from_floats([[0.3, -0.2]], &d));
+        let (mu, ls) = ([[0.2f32, 2.5], [-0.4, 4.5]], [[-0.5f32, 0.1], [-1.0, -0.7]]);
+        let comps = TanhGaussian {
+            mean: Tensor::<2>::from_floats(mu, &d),
+            log_std: Tensor::<2>::from_floats(ls, &d),
+        };
+        // dimension 0 at 0.3 (inside), dimension 1 at the box's top 4.0 (clamped)
+        let label = Tensor::<2>::from_floats([[0.3, 4.0]], &d);
+        let got = censored_mixture_log_prob(&q, &comps, label, &bx, 1e-6).into_scalar::<f32>();
+        let p: Vec<f32> = q.probs().into_data().try_into_vec().unwrap();
+        let normal = |u: f64, m: f64, s: f64| {
+            (-0.5 * ((u - m) / s).powi(2)).exp() / (s * (2.0 * std::f64::consts::PI).sqrt())
+        };
+        let face = (1.0 - ON_FACE as f64).atanh();
+        let by_hand: f64 = (0..2)
+            .map(|z| {
+                let (m0, s0) = (mu[z][0] as f64, (ls[z][0] as f64).exp());
+                let u0 = 0.3f64.atanh();
+                let dens = normal(u0, m0, s0) / (1.0 - 0.3f64 * 0.3); // half-width 1
+                let (m1, s1) = (mu[z][1] as f64, (ls[z][1] as f64).exp());
+                let steps = 200_000;
+                let hi = m1 + 12.0 * s1;
+                let du = (hi - face) / steps as f64;
+                let mass: f64 = (0..steps)
+                    .map(|i| normal(face + (i as f64 + 0.5) * du, m1, s1) * du)
+                    .sum();
+                p[z] as f64 * dens * mass
+            })
+            .sum();
+        assert!(
+            (got as f64 - by_hand.ln()).abs() < 2e-3,
+            "{got} vs {}",
+            by_hand.ln()
+        );
+        // wholly inside: the mixture density of the density form
+        let inside = Tensor::<2>::from_floats([[0.3, 1.0]], &d);
+        let a =
+            censored_mixture_log_prob(&q, &comps, inside.clone(), &bx, 1e-6).into_scalar::<f32>();
+        let b = mixture_log_prob(&q, &comps, bx.pre_tanh(inside), &bx).into_scalar::<f32>();
+        assert!((a - b).abs() < 1e-5, "{a} vs {b}");
     }
 
     /// The mixture density integrates to one over the box and equals the hand-summed

@@ -214,6 +214,32 @@ pub struct SeedSummary {
     pub updates: u64,
     /// Per prior: ρ(m), KL, path.
     pub priors: BTreeMap<String, PriorSummary>,
+    /// π's action error against the expert's noise-free action, on π's greedy rollouts and
+    /// on the expert's (absent in summaries written before it existed).
+    #[serde(default)]
+    pub action_error: Vec<ActionError>,
+}
+
+/// How far π's actions fall from the expert's noise-free action `a*`, over the states of
+/// greedy-π rollouts (`on = "pi"`) or of noisy-expert rollouts (`on = "expert"`): per action
+/// dimension, in box units, the mean |a − a*| of π's greedy action (most likely latent,
+/// `tanh(μ)`) and of the latent whose `tanh(μ)` is nearest `a*`; πH's mean probability of
+/// each of those latents; and the rollouts' mean return. A small nearest-latent error beside
+/// a large greedy one says πL has the action but πH does not choose it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ActionError {
+    /// Whose rollouts: `pi` or `expert`.
+    pub on: String,
+    /// Mean |a − a*| of the greedy action, per dimension.
+    pub greedy: Vec<f64>,
+    /// Mean |a − a*| of the nearest latent's action, per dimension.
+    pub nearest_latent: Vec<f64>,
+    /// πH's mean probability of its greedy latent.
+    pub p_greedy: f64,
+    /// πH's mean probability of the nearest latent.
+    pub p_nearest: f64,
+    /// Mean return of the rollouts.
+    pub return_mean: f64,
 }
 
 /// `summary.json` of `apes bc` (keys are an interface: see the README).
@@ -581,17 +607,82 @@ fn finish_seed(
         }
     }
     log_rollout(viz, cfg, dom, &nets_plain, kinds, seed, dir)?;
+    let action_error = action_errors(dom, &nets_plain.pi, seed, sched.eval_episodes.min(20))?;
     println!(
         "seed {seed}: source return {policy_return:.2}, held-out NLL {:.3}",
         terms.nll
     );
+    for e in &action_error {
+        println!(
+            "seed {seed}: on {} rollouts (return {:.2}) |a - a*| greedy {:.3?}, nearest latent {:.3?}; πH p(greedy) {:.2}, p(nearest) {:.2}",
+            e.on, e.return_mean, e.greedy, e.nearest_latent, e.p_greedy, e.p_nearest
+        );
+    }
     Ok(Ended::Done(SeedSummary {
         seed,
         policy_return,
         bc_loss: terms.nll,
         updates: state.updates,
         priors,
+        action_error,
     }))
+}
+
+/// [`ActionError`] on `episodes` rollouts of greedy π and of the noisy expert.
+fn action_errors(
+    dom: &mut Domain,
+    pi: &crate::apes::model::HierPolicy,
+    seed: u64,
+    episodes: usize,
+) -> Result<Vec<ActionError>> {
+    let (obs_dim, a_dim) = (dom.obs_dim, dom.bx.dim());
+    let (bx, specs, plain) = (dom.bx.clone(), dom.specs.clone(), dom.plain.clone());
+    let mut out = Vec::new();
+    for on in ["pi", "expert"] {
+        let mut rng = episode_rng(seed, u64::MAX - 3);
+        let (mut greedy, mut nearest) = (vec![0.0; a_dim], vec![0.0; a_dim]);
+        let (mut p_greedy, mut p_nearest, mut steps) = (0.0, 0.0, 0usize);
+        let rets = super::returns(dom.env.as_mut(), episodes, seed ^ 0xAC7E, |ep, env| {
+            let target = env.expert_mean_action();
+            let x = input_now(&specs[0], ep, obs_dim, a_dim, &plain);
+            let s = input_now(&specs[1], ep, obs_dim, a_dim, &plain);
+            let view = pi.view(x, s);
+            let p = crate::tensors::to_vec(view.high.probs());
+            let means = crate::tensors::to_vec(bx.to_box(view.low.mean.clone().tanh()));
+            let err = |z: usize| -> Vec<f64> {
+                (0..a_dim)
+                    .map(|i| (means[z * a_dim + i] - target[i]).abs() as f64)
+                    .collect()
+            };
+            let total = |z: usize| err(z).iter().sum::<f64>();
+            let zg = view.high.argmax()[0];
+            let zn = (0..p.len())
+                .min_by(|&a, &b| total(a).total_cmp(&total(b)))
+                .unwrap_or(0);
+            for (acc, z) in [(&mut greedy, zg), (&mut nearest, zn)] {
+                for (a, e) in acc.iter_mut().zip(err(z)) {
+                    *a += e;
+                }
+            }
+            (p_greedy, p_nearest, steps) =
+                (p_greedy + p[zg] as f64, p_nearest + p[zn] as f64, steps + 1);
+            let a = match on {
+                "pi" => means[zg * a_dim..(zg + 1) * a_dim].to_vec(),
+                _ => env.expert_action(&mut rng),
+            };
+            (a, None, 0.0)
+        })?;
+        let n = steps.max(1) as f64;
+        out.push(ActionError {
+            on: on.to_string(),
+            greedy: greedy.iter().map(|v| v / n).collect(),
+            nearest_latent: nearest.iter().map(|v| v / n).collect(),
+            p_greedy: p_greedy / n,
+            p_nearest: p_nearest / n,
+            return_mean: crate::plot::mean_std(&rets).0,
+        });
+    }
+    Ok(out)
 }
 
 /// Figure 4.4: the mask as an image, one row per history slot (oldest on top), one column
