@@ -29,6 +29,11 @@ pub struct LatentGaussianConfig {
     /// Upper bound of the log-std.
     #[config(default = 2.0)]
     pub log_std_max: f32,
+    /// Magnitude of the one-hot latent fed to the trunk (1: a plain one-hot). Larger values
+    /// make the latents' outputs differ more at initialisation and their first-layer
+    /// weights learn faster, breaking the symmetry between latents.
+    #[config(default = 1.0)]
+    pub latent_scale: f32,
 }
 
 /// `πL(a | s, z)`.
@@ -39,6 +44,7 @@ pub struct LatentGaussian {
     act_dim: usize,
     log_std_min: f32,
     log_std_max: f32,
+    latent_scale: f32,
 }
 
 impl LatentGaussianConfig {
@@ -53,6 +59,7 @@ impl LatentGaussianConfig {
             act_dim: self.act_dim,
             log_std_min: self.log_std_min,
             log_std_max: self.log_std_max,
+            latent_scale: self.latent_scale,
         }
     }
 }
@@ -64,7 +71,8 @@ impl LatentGaussian {
     /// - `s`: `[batch, state_dim]`, `z`: `[batch, latents]` -> distribution over `[batch, act]`
     pub fn forward(&self, s: Tensor<2>, z: Tensor<2>) -> TanhGaussian {
         gaussian_head(
-            self.trunk.forward(Tensor::cat(vec![s, z], 1)),
+            self.trunk
+                .forward(Tensor::cat(vec![s, z.mul_scalar(self.latent_scale)], 1)),
             self.act_dim,
             self.log_std_min,
             self.log_std_max,
@@ -168,6 +176,38 @@ pub fn cross_log_prob(dist: &TanhGaussian, u: Tensor<2>, components: usize) -> T
 mod tests {
     use super::*;
     use crate::test_device;
+
+    /// `latent_scale` multiplies the one-hot latent and nothing else: with the same weights, a
+    /// scale-3 module on a one-hot equals a scale-1 module on the one-hot times 3, for every
+    /// latent of `all_latents`, and differs from the scale-1 module on the plain one-hot.
+    #[test]
+    fn latent_scale_multiplies_the_latent_input_only() {
+        let d = test_device();
+        let plain = LatentGaussianConfig::new(2, 3, 1)
+            .with_hidden(vec![8])
+            .init(&d);
+        // the same weights behind a scale of 3 (one init: parallel tests share the seed)
+        let scaled = LatentGaussian {
+            trunk: plain.trunk.clone(),
+            latent_scale: 3.0,
+            ..plain.clone()
+        };
+        let s = Tensor::<2>::from_floats([[0.3, -1.2], [0.7, 0.1]], &d);
+        let vals = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+        let got = vals(scaled.all_latents(s.clone()).mean);
+        let eye = Tensor::<2>::eye(3, &d);
+        let by_hand: Vec<f32> = (0..2)
+            .flat_map(|i| {
+                let row = s.clone().slice([i..i + 1, 0..2]).expand([3, 2]);
+                vals(plain.forward(row, eye.clone().mul_scalar(3.0)).mean)
+            })
+            .collect();
+        for (a, b) in got.iter().zip(&by_hand) {
+            assert!((a - b).abs() < 1e-5, "{got:?} vs {by_hand:?}");
+        }
+        let unscaled = vals(plain.all_latents(s).mean);
+        assert!(got.iter().zip(&unscaled).any(|(a, b)| (a - b).abs() > 1e-3));
+    }
 
     /// Evaluating once per distinct row gives exactly `all_latents`, and the gradient of a
     /// loss reaches the weights as it would through `all_latents`.

@@ -667,6 +667,7 @@ mod tests {
             log_std_max: 2.0,
             mask_temperature: 0.5,
             mask_init_logit: 0.0,
+            latent_input_scale: 1.0,
             inputs: Inputs {
                 high: spec(vec![[0, 10]]),
                 low: spec(vec![[10, 11]]),

@@ -203,6 +203,7 @@ pub(crate) mod tests {
             log_std_max: 2.0,
             mask_temperature: 0.5,
             mask_init_logit: 3.0,
+            latent_input_scale: 1.0,
             inputs: Inputs {
                 high: spec(vec![[4, 8]], 3, true),
                 low: spec(vec![], 1, false),

@@ -28,11 +28,19 @@ pub struct ModelConfig {
     pub log_std_max: f32,
     /// RelaxedBernoulli temperature τ of learned masks (not in the thesis: 0.5).
     pub mask_temperature: f32,
+    /// Magnitude of the one-hot latent πL and πL0 read (not in the thesis: 1, a plain
+    /// one-hot; see [`models::LatentGaussianConfig::latent_scale`]).
+    #[serde(default = "one")]
+    pub latent_input_scale: f32,
     /// Initial logit of learned masks (not in the thesis: 0, every input open with
     /// probability ½ at the start).
     pub mask_init_logit: f32,
     /// What each module reads.
     pub inputs: Inputs,
+}
+
+fn one() -> f32 {
+    1.0
 }
 
 /// The input selections of table B.2.
@@ -143,6 +151,7 @@ pub fn low_net(cfg: &ModelConfig, act_dim: usize, device: &Device) -> LatentGaus
         .with_hidden(cfg.hidden.clone())
         .with_log_std_min(cfg.log_std_min)
         .with_log_std_max(cfg.log_std_max)
+        .with_latent_scale(cfg.latent_input_scale)
         .init(device)
 }
 
