@@ -156,11 +156,17 @@ impl ActionBox {
 
     /// `Σ_i log h_i`, subtracted from `(-1, 1)` log-densities.
     pub fn log_half_width(&self) -> f32 {
+        self.log_half_widths().iter().sum()
+    }
+
+    /// `log h_i` per dimension (a density's Jacobian term where only some dimensions are
+    /// densities, as in a censored likelihood).
+    pub fn log_half_widths(&self) -> Vec<f32> {
         self.low
             .iter()
             .zip(&self.high)
             .map(|(l, h)| (0.5 * (h - l)).ln())
-            .sum()
+            .collect()
     }
 
     /// `log` of the box volume: the log-density of the uniform on it is its negative.

@@ -188,7 +188,6 @@ mod tests {
             .init(&d);
         // the same weights behind a scale of 3 (one init: parallel tests share the seed)
         let scaled = LatentGaussian {
-            trunk: plain.trunk.clone(),
             latent_scale: 3.0,
             ..plain.clone()
         };

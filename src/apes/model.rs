@@ -378,13 +378,8 @@ pub fn censored_mixture_log_prob(
     let u = bx.pre_tanh_within(label, margin).reshape([n, 1, a]);
     let mean = components.mean.clone().reshape([n, k, a]);
     let log_std = components.log_std.clone().reshape([n, k, a]);
-    let log_h: Vec<f32> = bx
-        .low
-        .iter()
-        .zip(&bx.high)
-        .map(|(l, h)| (0.5 * (h - l)).ln())
-        .collect();
-    let log_h = Tensor::<1>::from_floats(log_h.as_slice(), &device).reshape([1, 1, a]);
+    let log_h =
+        Tensor::<1>::from_floats(bx.log_half_widths().as_slice(), &device).reshape([1, 1, a]);
     let density = log_density_terms(u, mean.clone(), log_std.clone()) - log_h;
     let face = (1.0 - ON_FACE).atanh();
     let std = log_std.exp();
