@@ -432,6 +432,35 @@ mod tests {
         e.into_iter().map(|x| x / s).collect()
     }
 
+    /// `m` with `shift` added to its only parameter of two entries: the output bias of the
+    /// two-latent heads of these tests (their hidden layers are wider).
+    fn shift_output_bias<M: burn::module::Module>(m: M, shift: [f64; 2]) -> M {
+        struct Shift([f64; 2], usize);
+        impl burn::module::ModuleMapper for Shift {
+            fn map_float<const D: usize>(
+                &mut self,
+                p: burn::module::Param<burn::Tensor<D>>,
+            ) -> burn::module::Param<burn::Tensor<D>> {
+                if D != 1 || p.shape().dims::<1>()[0] != 2 {
+                    return p;
+                }
+                self.1 += 1;
+                let s = self.0;
+                p.map(|t| {
+                    let add = burn::Tensor::<1>::from_floats(s, &t.device()).reshape(t.shape());
+                    t + add
+                })
+            }
+        }
+        let mut shift = Shift(shift, 0);
+        let m = m.map(&mut shift);
+        assert_eq!(
+            shift.1, 1,
+            "expected exactly one output bias of two entries"
+        );
+        m
+    }
+
     /// Two episodes (3 and 2 steps, padded to 4), two latents, the box [−1, 2], an H1 and
     /// an APES prior: every term of the loss and the total equal a computation from the
     /// networks' raw outputs in f64, with the KLs as `KL(π ‖ π0) = Σ p log(p/q)` (π0 in the
@@ -448,10 +477,14 @@ mod tests {
         let (mut nets, kinds) = bc_nets(&names, &m, 1, &d).unwrap();
         // latent distributions far from uniform and from each other, so that KL(π ‖ π0)
         // and KL(π0 ‖ π) differ by far more than the tolerance (near uniform they agree to
-        // second order)
-        nets.pi.high = scaled(nets.pi.high, 4.0);
+        // second order); the output biases make that so whatever the random weights are (the
+        // device seed is global, so tests running beside this one change the draws)
+        nets.pi.high = shift_output_bias(scaled(nets.pi.high, 4.0), [3.0, -3.0]);
         for p in nets.priors.iter_mut() {
-            p.high = p.high.take().map(|h| scaled(h, 4.0));
+            p.high = p
+                .high
+                .take()
+                .map(|h| shift_output_bias(scaled(h, 4.0), [-1.5, 1.5]));
         }
         let mut rng = StdRng::seed_from_u64(11);
         let eps_: Vec<Episode> = [3, 2]
