@@ -348,71 +348,141 @@ pub fn map_panels(
     Ok(())
 }
 
+/// One panel of [`gray_panels`], optionally with a name for every column (drawn upright
+/// above it) and every row (drawn to its left).
+pub struct GrayPanel {
+    /// Heading above the panel.
+    pub name: String,
+    /// Cell values, row-major.
+    pub values: Vec<f32>,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// One label per column, or none.
+    pub columns: Vec<String>,
+    /// One label per row, or none.
+    pub rows: Vec<String>,
+}
+
+impl GrayPanel {
+    /// An unlabelled panel.
+    pub fn new(name: impl Into<String>, values: Vec<f32>, width: usize, height: usize) -> Self {
+        GrayPanel {
+            name: name.into(),
+            values,
+            width,
+            height,
+            columns: Vec::new(),
+            rows: Vec::new(),
+        }
+    }
+
+    /// The panel with its columns and rows named.
+    pub fn labelled(mut self, columns: Vec<String>, rows: Vec<String>) -> Self {
+        self.columns = columns;
+        self.rows = rows;
+        self
+    }
+}
+
 /// Grey-level panels side by side in one PNG, each `height × width` row-major (row 0 at the
 /// top) of brightness values in [0, 1] (0 black, 1 white): figure 4.4's mask (black =
 /// masked) and figure B.2's latent histograms along a rollout.
-pub fn gray_panels(
-    path: &Path,
-    title: &str,
-    panels: &[(String, Vec<f32>, usize, usize)],
-) -> Result<()> {
+pub fn gray_panels(path: &Path, title: &str, panels: &[GrayPanel]) -> Result<()> {
     if panels.is_empty() {
         bail!("gray_panels: no panel");
     }
-    let cell = |w: usize, h: usize| (12u32).max(240 / w.max(h).max(1) as u32);
+    for p in panels {
+        if p.values.len() != p.width * p.height {
+            bail!(
+                "gray_panels: panel {} has {} values for {}x{}",
+                p.name,
+                p.values.len(),
+                p.width,
+                p.height
+            );
+        }
+        for (what, labels, n) in [("column", &p.columns, p.width), ("row", &p.rows, p.height)] {
+            if !labels.is_empty() && labels.len() != n {
+                bail!(
+                    "gray_panels: panel {} has {} {what} labels for {n} {what}s",
+                    p.name,
+                    labels.len()
+                );
+            }
+        }
+    }
+    const CHAR_W: u32 = 7;
+    let cell = |p: &GrayPanel| (12u32).max(240 / p.width.max(p.height).max(1) as u32);
+    let longest = |labels: &[String]| labels.iter().map(|l| l.chars().count()).max().unwrap_or(0);
+    let row_w = |p: &GrayPanel| match longest(&p.rows) {
+        0 => 0,
+        n => CHAR_W * n as u32 + 6,
+    };
+    let col_h = panels
+        .iter()
+        .map(|p| match longest(&p.columns) {
+            0 => 0,
+            n => CHAR_W * n as u32 + 6,
+        })
+        .max()
+        .unwrap_or(0);
     let label_h = 22u32;
     let width: u32 = (panels
         .iter()
-        .map(|(_, _, w, h)| cell(*w, *h) * *w as u32 + 16)
+        .map(|p| row_w(p) + cell(p) * p.width as u32 + 16)
         .sum::<u32>()
         + 8)
-    .max(7 * title.chars().count() as u32 + 16);
+    .max(CHAR_W * title.chars().count() as u32 + 16);
     let height: u32 = panels
         .iter()
-        .map(|(_, _, w, h)| cell(*w, *h) * *h as u32)
+        .map(|p| cell(p) * p.height as u32)
         .max()
         .unwrap_or(0)
         + label_h
+        + col_h
         + 32;
     let text = font_ready();
     let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
     root.fill(&RGBColor(200, 200, 230))?;
+    let font = |size: u32| ("sans-serif", size).into_font();
     if text {
-        root.draw(&Text::new(
-            title.to_string(),
-            (8, 4),
-            ("sans-serif", 14).into_font(),
-        ))?;
+        root.draw(&Text::new(title.to_string(), (8, 4), font(14)))?;
     }
     let mut x0 = 8i32;
-    for (name, values, w, h) in panels {
-        if values.len() != w * h {
-            bail!(
-                "gray_panels: panel {name} has {} values for {w}x{h}",
-                values.len()
-            );
-        }
-        let c = cell(*w, *h) as i32;
-        let y0 = 24 + label_h as i32;
+    for p in panels {
+        let c = cell(p) as i32;
+        let gx0 = x0 + row_w(p) as i32;
+        let y0 = 24 + (label_h + col_h) as i32;
         if text {
-            root.draw(&Text::new(
-                name.clone(),
-                (x0, 24),
-                ("sans-serif", 11).into_font(),
-            ))?;
+            root.draw(&Text::new(p.name.clone(), (x0, 24), font(11)))?;
+            for (j, l) in p.columns.iter().enumerate() {
+                // upright, reading bottom to top, ending just above its column
+                let at = (gx0 + j as i32 * c + (c - 11) / 2, y0 - 4);
+                root.draw(&Text::new(
+                    l.clone(),
+                    at,
+                    font(11).transform(FontTransform::Rotate270),
+                ))?;
+            }
+            for (i, l) in p.rows.iter().enumerate() {
+                let at = (x0, y0 + i as i32 * c + (c - 11) / 2);
+                root.draw(&Text::new(l.clone(), at, font(11)))?;
+            }
         }
-        for (i, v) in values.iter().enumerate() {
-            let (gy, gx) = ((i / w) as i32, (i % w) as i32);
+        for (i, v) in p.values.iter().enumerate() {
+            let (gy, gx) = ((i / p.width) as i32, (i % p.width) as i32);
             let g = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
             root.draw(&Rectangle::new(
                 [
-                    (x0 + gx * c, y0 + gy * c),
-                    (x0 + (gx + 1) * c, y0 + (gy + 1) * c),
+                    (gx0 + gx * c, y0 + gy * c),
+                    (gx0 + (gx + 1) * c, y0 + (gy + 1) * c),
                 ],
                 RGBColor(g, g, g).filled(),
             ))?;
         }
-        x0 += c * *w as i32 + 16;
+        x0 = gx0 + c * p.width as i32 + 16;
     }
     root.present()
         .with_context(|| format!("cannot write {}", path.display()))?;
@@ -535,8 +605,15 @@ mod tests {
         let bytes = std::fs::read(&p).unwrap();
         assert_eq!(&bytes[1..4], b"PNG");
         let g = dir.path().join("g.png");
-        gray_panels(&g, "t", &[("m".into(), vec![0.0, 1.0, 1.0, 0.0], 2, 2)]).unwrap();
+        let panel = |v: Vec<f32>| GrayPanel::new("m", v, 2, 2);
+        gray_panels(&g, "t", &[panel(vec![0.0, 1.0, 1.0, 0.0])]).unwrap();
         assert_eq!(&std::fs::read(&g).unwrap()[1..4], b"PNG");
-        assert!(gray_panels(&g, "t", &[("m".into(), vec![0.0], 2, 2)]).is_err());
+        assert!(gray_panels(&g, "t", &[panel(vec![0.0])]).is_err());
+        let names = |n: usize| (0..n).map(|i| format!("x{i}")).collect::<Vec<_>>();
+        let labelled = panel(vec![0.0; 4]).labelled(names(2), names(2));
+        gray_panels(&g, "t", &[labelled]).unwrap();
+        // a label per column and per row, or none
+        let short = panel(vec![0.0; 4]).labelled(names(3), Vec::new());
+        assert!(gray_panels(&g, "t", &[short]).is_err());
     }
 }

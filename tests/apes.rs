@@ -252,6 +252,15 @@ fn bc_exports_priors_and_transfer_loads_them_or_refuses() {
     let csv = std::fs::read_to_string(rep.join("table_4_2.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4, "{csv}");
     assert!(rep.join("table_4_3.csv").is_file() && rep.join("tables.md").is_file());
+    // figure 4.4 from the BC run's APES prior, and the BC run's own per-seed one
+    let fig = rep.join("figure_4_4_CorridorMaze_0.png");
+    assert_eq!(
+        &std::fs::read(&fig).unwrap()[1..4],
+        b"PNG",
+        "{}",
+        fig.display()
+    );
+    assert!(bc.join("seed_0/mask_apes.png").is_file());
 
     // a prior that is not the variant's, and a variant that needs one without it
     let o = tiny_transfer(

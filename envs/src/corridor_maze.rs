@@ -209,6 +209,14 @@ impl CorridorMaze {
         o
     }
 
+    /// A short name for every observation entry, in order (figure axes).
+    pub fn observation_names() -> Vec<String> {
+        let depth = (1..=CORRIDORS).map(|c| format!("depth {c}"));
+        depth
+            .chain((1..=CORRIDORS).map(|c| format!("task {c}")))
+            .collect()
+    }
+
     /// The interval of actions that move the agent optimally from the current state.
     pub fn expert_interval(&self) -> (f64, f64) {
         let (n, w) = (CORRIDORS as f64, self.cfg.width);

@@ -353,6 +353,20 @@ impl CubeStack {
         o
     }
 
+    /// A short name for every observation entry, in order (figure axes).
+    pub fn observation_names() -> Vec<String> {
+        let xyz = ["x", "y", "z"];
+        let mut n: Vec<String> = xyz.iter().map(|a| format!("grip {a}")).collect();
+        n.push("grasp".into());
+        for rel in ["", "d"] {
+            for c in 0..CUBES {
+                n.extend(xyz.iter().map(|a| format!("cube{c} {rel}{a}")));
+            }
+        }
+        n.extend((0..CUBES).map(|c| format!("task {c}")));
+        n
+    }
+
     /// The height the next cube's centre has when it rests on top of the stack: half a cube
     /// above the pad or above the top of the last cube stacked, wherever that came to rest
     /// (a cube that lands leaning on the tube lifts the stack above it by a centimetre or two).
@@ -562,6 +576,11 @@ mod tests {
         let mut e = env(2, 35);
         let o = e.reset(Some(3)).unwrap();
         assert_eq!(o.len(), OBS_TASK.end);
+        let names = CubeStack::observation_names();
+        assert_eq!(names.len(), o.len());
+        assert_eq!(names[OBS_GRASP], "grasp");
+        assert_eq!(names[OBS_CUBES_REL.start], "cube0 dx");
+        assert_eq!(names[OBS_TASK.start], "task 0");
         let g = e.grip();
         for i in 0..3 {
             assert!((o[OBS_GRIP][i] as f64 - g[i]).abs() < 1e-6);

@@ -85,6 +85,18 @@ pub struct Imported {
     pub high: Mlp,
 }
 
+/// The manifest of the prior in `dir`, unchecked.
+pub fn read_manifest(dir: &Path) -> Result<Manifest> {
+    let path = dir.join("manifest.toml");
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "prior {}: cannot read manifest.toml (expected a folder written by `apes bc`, e.g. runs/out/apes_bc/<run>/priors/apes)",
+            dir.display()
+        )
+    })?;
+    toml::from_str(&text).with_context(|| format!("{}: not an APES prior manifest", path.display()))
+}
+
 /// Reads the prior in `dir` for an env `env_id` with `obs_dim` observation entries and action
 /// box `bx`; every mismatch is an error naming the manifest, the field and both values.
 pub fn import(
@@ -95,14 +107,7 @@ pub fn import(
     device: &Device,
 ) -> Result<Imported> {
     let path = dir.join("manifest.toml");
-    let text = std::fs::read_to_string(&path).with_context(|| {
-        format!(
-            "prior {}: cannot read manifest.toml (expected a folder written by `apes bc`, e.g. runs/out/apes_bc/<run>/priors/apes)",
-            dir.display()
-        )
-    })?;
-    let m: Manifest = toml::from_str(&text)
-        .with_context(|| format!("{}: not an APES prior manifest", path.display()))?;
+    let m = read_manifest(dir)?;
     let bad = |key: &str, message: String| -> anyhow::Error {
         ConfigError::Field {
             path: path.clone(),

@@ -603,7 +603,17 @@ fn finish_seed(
             },
         );
         if kinds[i] == PriorKind::Learned {
-            mask_figure(viz, dir, name, seed, &prior.mask, &m.inputs.prior, a_dim)?;
+            let id = dom.env.spec().id.clone();
+            mask_figure(
+                viz,
+                dir,
+                &id,
+                name,
+                seed,
+                &prior.mask,
+                &m.inputs.prior,
+                a_dim,
+            )?;
         }
     }
     log_rollout(viz, cfg, dom, &nets_plain, kinds, seed, dir)?;
@@ -685,11 +695,12 @@ fn action_errors(
     Ok(out)
 }
 
-/// Figure 4.4: the mask as an image, one row per history slot (oldest on top), one column
-/// per slot entry, black = masked: in rerun (`bc/mask/seed_<s>`) and as `mask_<name>.png`.
+/// Figure 4.4 of one seed's learned mask: in rerun (`bc/mask/seed_<s>`) and as
+/// `mask_<name>.png` ([`super::mask_png`]).
 fn mask_figure(
     viz: &Viz,
     dir: &Path,
+    env_id: &str,
     name: &str,
     seed: u64,
     mask: &[f32],
@@ -709,13 +720,14 @@ fn mask_figure(
         format!("bc/mask/seed_{seed}"),
         &rerun::Image::from_rgb24(rgb, [w as u32, h as u32]),
     )?;
-    crate::plot::gray_panels(
+    let title = format!("{name} mask after BC, seed {seed}");
+    super::mask_png(
         &dir.join(format!("mask_{name}.png")),
-        &format!(
-            "{name} mask after BC, seed {seed} (row = history slot, oldest on top; black = masked; ρ = {:.2})",
-            models::density(mask)
-        ),
-        &[(name.to_string(), body.to_vec(), w, h)],
+        &title,
+        env_id,
+        mask,
+        spec,
+        a_dim,
     )
 }
 
@@ -789,7 +801,7 @@ fn log_rollout(
     let k = m.latents;
     let names = std::iter::once("πH(z | x_k)".to_string())
         .chain(latent_priors.iter().map(|(n, _)| format!("πH0 {n}")));
-    let panels: Vec<(String, Vec<f32>, usize, usize)> = names
+    let panels: Vec<crate::plot::GrayPanel> = names
         .zip(&hist)
         .filter(|(_, h)| !h.is_empty())
         .map(|(name, h)| {
@@ -797,7 +809,8 @@ fn log_rollout(
             let img = (0..k * steps)
                 .map(|i| 1.0 - h[(i % steps) * k + i / steps])
                 .collect();
-            (name, img, steps, k)
+            let latents = (0..k).map(|z| format!("z{z}")).collect();
+            crate::plot::GrayPanel::new(name, img, steps, k).labelled(Vec::new(), latents)
         })
         .collect();
     crate::plot::gray_panels(

@@ -244,6 +244,62 @@ pub fn run_episode(
     }
 }
 
+/// A short name for every observation entry of the env `env_id` (figure axes); `o<i>` for an
+/// env without names.
+pub fn observation_names(env_id: &str, obs_dim: usize) -> Vec<String> {
+    let names = match env_id {
+        "CorridorMaze" => envs::CorridorMaze::observation_names(),
+        "CubeStack" => envs::CubeStack::observation_names(),
+        _ => Vec::new(),
+    };
+    (0..obs_dim)
+        .map(|i| names.get(i).cloned().unwrap_or_else(|| format!("o{i}")))
+        .collect()
+}
+
+/// Figure 4.4 as a PNG: the history part of `mask` (over `spec`'s slots) as an image, one row
+/// per slot (oldest on top, labelled `t-19` … `t`), one column per slot entry (labelled with
+/// the observation entry's name or `a<j>(t-1)`), black = masked, `ρ(m)` in the title.
+pub fn mask_png(
+    path: &std::path::Path,
+    title: &str,
+    env_id: &str,
+    mask: &[f32],
+    spec: &InputSpec,
+    a_dim: usize,
+) -> Result<()> {
+    let (w, h) = (spec.slot_width(a_dim), spec.slots);
+    let body = &mask[spec.current_width()..];
+    let obs_dim = spec.slot_obs.iter().map(|&[_, b]| b).max().unwrap_or(0);
+    let names = observation_names(env_id, obs_dim);
+    let mut columns: Vec<String> = spec
+        .slot_obs
+        .iter()
+        .flat_map(|&[a, b]| names[a..b].to_vec())
+        .collect();
+    if spec.slot_action {
+        columns.extend((0..a_dim).map(|j| match a_dim {
+            1 => "a(t-1)".to_string(),
+            _ => format!("a{j}(t-1)"),
+        }));
+    }
+    let rows = (0..h)
+        .map(|r| match h - 1 - r {
+            0 => "t".to_string(),
+            back => format!("t-{back}"),
+        })
+        .collect();
+    let panel = crate::plot::GrayPanel::new(env_id, body.to_vec(), w, h).labelled(columns, rows);
+    crate::plot::gray_panels(
+        path,
+        &format!(
+            "{title} (row = history slot, oldest on top; black = masked; ρ = {:.2})",
+            models::density(mask)
+        ),
+        &[panel],
+    )
+}
+
 /// The `[1, width]` input of `spec` at the episode's current step.
 pub fn input_now(
     spec: &InputSpec,

@@ -87,6 +87,23 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
         }
     }
     std::fs::write(out.join("table_4_3.csv"), &csv)?;
+    let mut figures = String::new();
+    for (k, (f, s)) in bc.iter().enumerate() {
+        // figure 4.4 from the best seed's exported APES prior
+        let prior = f.with_file_name("priors").join("apes");
+        if !prior.join("manifest.toml").is_file() {
+            continue;
+        }
+        let m = crate::apes::export::read_manifest(&prior)?;
+        let png = out.join(format!("figure_4_4_{}_{k}.png", s.env));
+        let title = format!("APES mask, {} (BC seed {})", s.env, m.seed);
+        let a_dim = m.action_box.dim();
+        super::mask_png(&png, &title, &s.env, &m.mask, &m.model.inputs.prior, a_dim)?;
+        figures += &format!("- {}: {}\n", png.display(), prior.display());
+    }
+    if !figures.is_empty() {
+        md += &format!("\nFigure 4.4 (the learned masks):\n\n{figures}");
+    }
     md += "\n## Tables 4.2 and 4.4: transfer return (mean ± std over seeds)\n\n";
     md += "| variant | task | return | seeds | env steps | thesis | run |\n|---|---|---|---|---|---|---|\n";
     let mut csv =
