@@ -432,6 +432,31 @@ mod tests {
         e.into_iter().map(|x| x / s).collect()
     }
 
+    /// A seeded autodiff device, the tiny model (edited), the box [−1, 2] and BC's nets for an
+    /// H1 and an APES prior.
+    fn h1_and_apes(
+        seed: u64,
+        edit: impl FnOnce(&mut ModelConfig),
+    ) -> (Device, ModelConfig, ActionBox, BcNets, Vec<PriorKind>) {
+        let d = Device::flex().autodiff();
+        d.seed(seed);
+        let mut m = tiny_model();
+        edit(&mut m);
+        let bx = ActionBox::new(vec![-1.0], vec![2.0]);
+        let names = ["h1".to_string(), "apes".to_string()];
+        let (nets, kinds) = bc_nets(&names, &m, 1, &d).unwrap();
+        (d, m, bx, nets, kinds)
+    }
+
+    /// Random episodes of `lens` steps (8 observation entries, 1 action) as one batch padded
+    /// to 4 steps, read through `m`'s three inputs.
+    fn random_batch(m: &ModelConfig, lens: &[usize], rng: &mut StdRng, d: &Device) -> EpisodeBatch {
+        let eps: Vec<Episode> = lens.iter().map(|&n| random_episode(n, 8, rng)).collect();
+        let refs: Vec<&Episode> = eps.iter().collect();
+        let specs = [&m.inputs.high, &m.inputs.low, &m.inputs.prior];
+        EpisodeBatch::new(&refs, 4, &specs, 8, 1, d)
+    }
+
     /// `m` with `shift` added to its only parameter of two entries: the output bias of the
     /// two-latent heads of these tests (their hidden layers are wider).
     fn shift_output_bias<M: burn::module::Module>(m: M, shift: [f64; 2]) -> M {
@@ -468,13 +493,7 @@ mod tests {
     /// L̄ = 2.5; the per-step form is 2.5× as much).
     #[test]
     fn bc_loss_equals_a_hand_computation_term_by_term() {
-        let d = Device::flex().autodiff();
-        d.seed(3);
-        let mut m = tiny_model();
-        m.latents = 2;
-        let bx = ActionBox::new(vec![-1.0], vec![2.0]);
-        let names = ["h1".to_string(), "apes".to_string()];
-        let (mut nets, kinds) = bc_nets(&names, &m, 1, &d).unwrap();
+        let (d, m, bx, mut nets, kinds) = h1_and_apes(3, |m| m.latents = 2);
         // latent distributions far from uniform and from each other, so that KL(π ‖ π0)
         // and KL(π0 ‖ π) differ by far more than the tolerance (near uniform they agree to
         // second order); the output biases make that so whatever the random weights are (the
@@ -487,13 +506,7 @@ mod tests {
                 .map(|h| shift_output_bias(scaled(h, 4.0), [-1.5, 1.5]));
         }
         let mut rng = StdRng::seed_from_u64(11);
-        let eps_: Vec<Episode> = [3, 2]
-            .iter()
-            .map(|&n| random_episode(n, 8, &mut rng))
-            .collect();
-        let refs: Vec<&Episode> = eps_.iter().collect();
-        let specs = [&m.inputs.high, &m.inputs.low, &m.inputs.prior];
-        let batch = EpisodeBatch::new(&refs, 4, &specs, 8, 1, &d);
+        let batch = random_batch(&m, &[3, 2], &mut rng, &d);
         let h = hyper();
         let mut loss_rng = StdRng::seed_from_u64(5);
         let mut eps_rng = loss_rng.clone();
@@ -582,21 +595,9 @@ mod tests {
     /// the straight-through mask (nonzero, and from the penalty alone when β0 = 0).
     #[test]
     fn priors_never_push_pi_and_the_mask_logits_get_a_gradient() {
-        let d = Device::flex().autodiff();
-        d.seed(4);
-        let mut m = tiny_model();
-        m.mask_init_logit = 0.0;
-        let bx = ActionBox::new(vec![-1.0], vec![2.0]);
-        let names = ["h1".to_string(), "apes".to_string()];
-        let (nets, kinds) = bc_nets(&names, &m, 1, &d).unwrap();
+        let (d, m, bx, nets, kinds) = h1_and_apes(4, |m| m.mask_init_logit = 0.0);
         let mut rng = StdRng::seed_from_u64(2);
-        let eps_: Vec<Episode> = [4, 3]
-            .iter()
-            .map(|&n| random_episode(n, 8, &mut rng))
-            .collect();
-        let refs: Vec<&Episode> = eps_.iter().collect();
-        let specs = [&m.inputs.high, &m.inputs.low, &m.inputs.prior];
-        let batch = EpisodeBatch::new(&refs, 4, &specs, 8, 1, &d);
+        let batch = random_batch(&m, &[4, 3], &mut rng, &d);
         let grads = |beta0: f64| {
             let h = BcHyper { beta0, ..hyper() };
             let (loss, _) = bc_loss(
@@ -657,13 +658,7 @@ mod tests {
         nets.priors[0].high = Some(nets.pi.high.clone());
         nets.priors[0].low = Some(nets.pi.low.clone());
         let mut rng = StdRng::seed_from_u64(8);
-        let eps_: Vec<Episode> = [4, 2]
-            .iter()
-            .map(|&n| random_episode(n, 8, &mut rng))
-            .collect();
-        let refs: Vec<&Episode> = eps_.iter().collect();
-        let specs = [&m.inputs.high, &m.inputs.low, &m.inputs.prior];
-        let batch = EpisodeBatch::new(&refs, 4, &specs, 8, 1, &d);
+        let batch = random_batch(&m, &[4, 2], &mut rng, &d);
         let (_, terms) = bc_loss(&nets, &kinds, &batch, &hyper(), &bx, &mut rng, true);
         assert!(terms.kl_prior[0].abs() < 1e-5, "{}", terms.kl_prior[0]);
         // a prior with its own weights is measurably different
