@@ -8,28 +8,51 @@ use anyhow::{Context, Result};
 use super::bc::BcSummary;
 use super::transfer::TransferSummary;
 
-/// Table 4.3 of the thesis: (prior, ρ(m), KL(πH ‖ πH0)).
-pub const TABLE_4_3: [(&str, f64, f64); 5] = [
-    ("s", 0.04, 0.81),
-    ("h1", 0.05, 0.22),
-    ("h10", 0.50, 0.12),
-    ("h20", 1.00, 0.11),
-    ("apes", 0.05, 0.20),
+/// Table 4.3 of the thesis: (prior, CorridorMaze ρ(m) and KL(πH ‖ πH0), CubeStack's).
+pub const TABLE_4_3: [(&str, [f64; 2], [f64; 2]); 5] = [
+    ("s", [0.04, 0.81], [0.03, 0.75]),
+    ("h1", [0.05, 0.22], [0.05, 0.65]),
+    ("h10", [0.50, 0.12], [0.50, 0.49]),
+    ("h20", [1.00, 0.11], [1.00, 0.47]),
+    ("apes", [0.05, 0.20], [0.10, 0.50]),
 ];
 
-/// Tables 4.2 and 4.4 of the thesis, CorridorMaze: (variant, Nc = 2 sparse, Nc = 4 semi-sparse).
-pub const TABLE_4_2_4_4: [(&str, f64, f64); 10] = [
-    ("apes", 0.90, 6.70),
-    ("h1", 0.80, 6.33),
-    ("h10", 0.25, 4.12),
-    ("h20", 0.15, 3.79),
-    ("s", 0.00, 2.96),
-    ("no_prior", 0.00, 2.30),
-    ("sac_hier_rec", 0.00, 0.07),
-    ("sac_rec", 0.00, 0.08),
-    ("h1_kl_a", 0.75, 5.65),
-    ("h1_flat", 0.06, 4.42),
+/// Tables 4.2 and 4.4 of the thesis: (variant, CorridorMaze Nc = 2 sparse, CorridorMaze Nc = 4
+/// semi-sparse, CubeStack Nc = 4 sparse where table 4.2 has it).
+pub const TABLE_4_2_4_4: [(&str, f64, f64, Option<f64>); 10] = [
+    ("apes", 0.90, 6.70, Some(3.30)),
+    ("h1", 0.80, 6.33, Some(3.13)),
+    ("h10", 0.25, 4.12, Some(1.25)),
+    ("h20", 0.15, 3.79, Some(1.10)),
+    ("s", 0.00, 2.96, Some(2.05)),
+    ("no_prior", 0.00, 2.30, Some(0.00)),
+    ("sac_hier_rec", 0.00, 0.07, Some(0.01)),
+    ("sac_rec", 0.00, 0.08, Some(0.01)),
+    ("h1_kl_a", 0.75, 5.65, None),
+    ("h1_flat", 0.06, 4.42, None),
 ];
+
+/// Table 4.3's (ρ(m), KL) for `prior` in the env `env`.
+fn thesis_4_3(env: &str, prior: &str) -> Option<[f64; 2]> {
+    let (_, corridor, cubes) = TABLE_4_3.iter().find(|(t, _, _)| *t == prior)?;
+    match env {
+        "CorridorMaze" => Some(*corridor),
+        "CubeStack" => Some(*cubes),
+        _ => None,
+    }
+}
+
+/// Table 4.2 / 4.4's return for `variant` on the transfer task of `env` whose maximum is
+/// `max_return` (CorridorMaze: 1 on Nc = 2 sparse, 8 on Nc = 4 semi-sparse).
+fn thesis_4_2(env: &str, max_return: f64, variant: &str) -> Option<f64> {
+    let (_, sparse2, semi4, cubes) = TABLE_4_2_4_4.iter().find(|(v, ..)| *v == variant)?;
+    match env {
+        "CorridorMaze" if max_return <= 1.0 => Some(*sparse2),
+        "CorridorMaze" => Some(*semi4),
+        "CubeStack" => *cubes,
+        _ => None,
+    }
+}
 
 /// Reads every `summary.json` under `dirs` (a run folder or a folder of them) and writes
 /// `tables.md`, `table_4_3.csv` and `table_4_2.csv` into `out`; returns the markdown.
@@ -54,9 +77,10 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
         }
     }
     std::fs::create_dir_all(out)?;
-    let mut md = String::from("# APES on CorridorMaze\n\n## Table 4.3: priors after BC\n\n");
-    md += "| prior | ρ(m) | KL(πH‖πH0) | thesis ρ / KL | BC run |\n|---|---|---|---|---|\n";
-    let mut csv = String::from("prior,rho_m,kl_h_h0,thesis_rho_m,thesis_kl,run\n");
+    let mut md = String::from("# APES\n\n## Table 4.3: priors after BC\n\n");
+    md +=
+        "| env | prior | ρ(m) | KL(πH‖πH0) | thesis ρ / KL | BC run |\n|---|---|---|---|---|---|\n";
+    let mut csv = String::from("env,prior,rho_m,kl_h_h0,thesis_rho_m,thesis_kl,run\n");
     for (f, s) in &bc {
         // table 4.3's priors first, then the action-level ones (their KL is over actions)
         let mut names: Vec<&String> = s.priors.keys().collect();
@@ -68,18 +92,20 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
         });
         for name in names {
             let p = &s.priors[name];
-            let (th_md, th_csv) = match TABLE_4_3.iter().find(|(t, _, _)| t == name) {
-                Some((_, rho, kl)) => (format!("{rho:.2} / {kl:.2}"), format!("{rho},{kl}")),
+            let (th_md, th_csv) = match thesis_4_3(&s.env, name) {
+                Some([rho, kl]) => (format!("{rho:.2} / {kl:.2}"), format!("{rho},{kl}")),
                 None => ("- (KL over actions)".to_string(), ",".to_string()),
             };
             md += &format!(
-                "| {name} | {:.2} | {:.3} | {th_md} | {} |\n",
+                "| {} | {name} | {:.2} | {:.3} | {th_md} | {} |\n",
+                s.env,
                 p.rho_m,
                 p.kl_h_h0,
                 f.display()
             );
             csv += &format!(
-                "{name},{},{},{th_csv},{}\n",
+                "{},{name},{},{},{th_csv},{}\n",
+                s.env,
                 p.rho_m,
                 p.kl_h_h0,
                 f.display()
@@ -105,19 +131,18 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
         md += &format!("\nFigure 4.4 (the learned masks):\n\n{figures}");
     }
     md += "\n## Tables 4.2 and 4.4: transfer return (mean ± std over seeds)\n\n";
-    md += "| variant | task | return | seeds | env steps | thesis | run |\n|---|---|---|---|---|---|---|\n";
-    let mut csv =
-        String::from("variant,max_return,return_mean,return_std,n_seeds,env_steps,thesis,run\n");
+    md += "| env | variant | task | return | seeds | env steps | thesis | run |\n|---|---|---|---|---|---|---|---|\n";
+    let mut csv = String::from(
+        "env,variant,max_return,return_mean,return_std,n_seeds,env_steps,thesis,run\n",
+    );
     for (f, s) in &rl {
-        let thesis = TABLE_4_2_4_4
-            .iter()
-            .find(|(v, _, _)| *v == s.variant)
-            .map(|(_, a, b)| if s.max_return <= 1.0 { *a } else { *b });
+        let thesis = thesis_4_2(&s.env, s.max_return, &s.variant);
         let th = thesis
             .map(|t| format!("{t:.2}"))
             .unwrap_or_else(|| "-".into());
         md += &format!(
-            "| {} | max {} | {:.2} ± {:.2} | {} | {} | {th} | {} |\n",
+            "| {} | {} | max {} | {:.2} ± {:.2} | {} | {} | {th} | {} |\n",
+            s.env,
             s.variant,
             s.max_return,
             s.return_mean,
@@ -127,7 +152,8 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
             f.display()
         );
         csv += &format!(
-            "{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{}\n",
+            s.env,
             s.variant,
             s.max_return,
             s.return_mean,
@@ -168,4 +194,23 @@ fn collect(d: &Path, files: &mut Vec<PathBuf>) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each env's runs sit beside that env's column of the thesis' tables (CubeStack's Nc = 4
+    /// has a maximum of 4 like no CorridorMaze task, and no KL-a or flat row).
+    #[test]
+    fn thesis_numbers_are_the_runs_own_envs() {
+        assert_eq!(thesis_4_3("CorridorMaze", "h1"), Some([0.05, 0.22]));
+        assert_eq!(thesis_4_3("CubeStack", "h1"), Some([0.05, 0.65]));
+        assert_eq!(thesis_4_3("CubeStack", "h1_kl_a"), None);
+        assert_eq!(thesis_4_2("CorridorMaze", 1.0, "apes"), Some(0.90));
+        assert_eq!(thesis_4_2("CorridorMaze", 8.0, "apes"), Some(6.70));
+        assert_eq!(thesis_4_2("CubeStack", 4.0, "apes"), Some(3.30));
+        assert_eq!(thesis_4_2("CubeStack", 4.0, "h1_flat"), None);
+        assert_eq!(thesis_4_2("Cartpole", 1.0, "apes"), None);
+    }
 }
