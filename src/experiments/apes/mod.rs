@@ -269,6 +269,14 @@ pub fn mask_png(
     a_dim: usize,
 ) -> Result<()> {
     let (w, h) = (spec.slot_width(a_dim), spec.slots);
+    if mask.len() != spec.width(a_dim) {
+        anyhow::bail!(
+            "{}: a mask of {} entries for an input of {}",
+            path.display(),
+            mask.len(),
+            spec.width(a_dim)
+        );
+    }
     let body = &mask[spec.current_width()..];
     let obs_dim = spec.slot_obs.iter().map(|&[_, b]| b).max().unwrap_or(0);
     let names = observation_names(env_id, obs_dim);
