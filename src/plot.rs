@@ -415,19 +415,13 @@ pub fn gray_panels(path: &Path, title: &str, panels: &[GrayPanel]) -> Result<()>
     }
     const CHAR_W: u32 = 7;
     let cell = |p: &GrayPanel| (12u32).max(240 / p.width.max(p.height).max(1) as u32);
-    let longest = |labels: &[String]| labels.iter().map(|l| l.chars().count()).max().unwrap_or(0);
-    let row_w = |p: &GrayPanel| match longest(&p.rows) {
-        0 => 0,
-        n => CHAR_W * n as u32 + 6,
+    // pixels the longest label of a row or column set needs (0 without labels)
+    let extent = |labels: &[String]| match labels.iter().map(|l| l.chars().count()).max() {
+        None | Some(0) => 0,
+        Some(n) => CHAR_W * n as u32 + 6,
     };
-    let col_h = panels
-        .iter()
-        .map(|p| match longest(&p.columns) {
-            0 => 0,
-            n => CHAR_W * n as u32 + 6,
-        })
-        .max()
-        .unwrap_or(0);
+    let row_w = |p: &GrayPanel| extent(&p.rows);
+    let col_h = panels.iter().map(|p| extent(&p.columns)).max().unwrap_or(0);
     let label_h = 22u32;
     let width: u32 = (panels
         .iter()
