@@ -365,6 +365,26 @@ fn bc_learns_the_expert_and_longer_histories_distil_better() {
     let rho = s["priors"]["apes"]["rho_m"].as_f64().unwrap();
     assert!(rho > 0.0 && rho < 0.5, "APES mask density {rho}: {s}");
     assert!(kl("apes") < kl("h1"), "{s}");
+    // `apes explore --actor pi-greedy` rolls out the π exported with a prior as BC evaluated it
+    let prior = out.join("priors/h1").display().to_string();
+    let explore = |actor: &str| {
+        let a = [
+            "explore",
+            "runs/apes/corridor_bc.toml",
+            "--prior",
+            prior.as_str(),
+            "--episodes",
+            "10",
+            "--actor",
+            actor,
+        ];
+        let o = run_ok(BIN, &a);
+        let line = String::from_utf8_lossy(&o.stdout).trim().to_string();
+        serde_json::from_str::<serde_json::Value>(&line).expect("one JSON line")
+    };
+    let r = explore("pi-greedy");
+    assert_eq!(r["actor"], "pi-greedy", "{r}");
+    assert_eq!(r["return_mean"], s["seeds"][0]["policy_return"], "{r}");
 }
 
 /// A BC run stopped halfway and resumed writes the same metrics and exports priors that

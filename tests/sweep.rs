@@ -298,3 +298,35 @@ fn bad_specs_are_refused_before_anything_runs() {
         }
     }
 }
+
+/// Every shipped spec under `runs/sweeps/` passes its dry run: the spec parses and each run's
+/// binary accepts its config with the cell's and seed's overrides (a cell that names a key the
+/// binary no longer has, or a value it refuses, fails here rather than hours into a sweep).
+/// The clip sweep needs the CMU clips (`$EMBODIED_MOTIONS`, default `../shared/motions/cmu`)
+/// and is skipped with a message when they are absent.
+#[test]
+fn every_shipped_spec_passes_its_dry_run() {
+    let d = tempfile::tempdir().unwrap();
+    let motions = std::env::var_os("EMBODIED_MOTIONS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("../shared/motions/cmu"));
+    let mut specs: Vec<PathBuf> = std::fs::read_dir(root().join("runs/sweeps"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    specs.sort();
+    assert!(specs.len() >= 8, "the shipped specs: {specs:?}");
+    for spec in &specs {
+        let name = spec.file_stem().unwrap().to_string_lossy().into_owned();
+        if name.starts_with("track") && !motions.is_dir() {
+            eprintln!("SKIPPED {name}: no motion clips at {}", motions.display());
+            continue;
+        }
+        let out = d.path().join(&name);
+        let o = sweep(spec, &out, &["--dry-run"]);
+        assert!(o.status.success(), "{name}: {}", text(&o));
+        says(&text(&o), &["dry run:", "runs checked, nothing started"]);
+        assert!(!out.exists(), "{name}: a dry run starts nothing");
+    }
+}

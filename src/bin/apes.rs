@@ -42,6 +42,10 @@ enum Job {
         /// Episodes.
         #[arg(long, default_value_t = 100)]
         episodes: usize,
+        /// What acts: the prior, or BC's π exported with it (sampled, or greedy as `apes bc`
+        /// evaluates it).
+        #[arg(long, value_enum, default_value_t = apes::explore::ExploreActor::Prior)]
+        actor: apes::explore::ExploreActor,
     },
     /// Tables 4.2–4.4 (markdown and CSV) from run folders.
     Report {
@@ -64,7 +68,8 @@ fn main() {
             config,
             prior,
             episodes,
-        } => apes::explore::explore(&config, &prior, episodes),
+            actor,
+        } => apes::explore::explore(&config, &prior, episodes, actor),
         Job::Report { dirs, out } => {
             print!("{}", apes::report::report(&dirs, &out)?);
             println!("tables: {}", out.display());

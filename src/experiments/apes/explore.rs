@@ -2,7 +2,10 @@
 //! explore with (issue 28). Each step samples the latent from πH0 on the gated history and
 //! the action from πL (BC's, or KL-a's own πL0; the flat prior samples its action directly),
 //! so the returns say whether acting from the prior alone ever reaches the task's reward,
-//! which decides whether a transfer run can learn from a sparse one.
+//! which decides whether a transfer run can learn from a sparse one. `--actor pi` /
+//! `pi-greedy` roll out BC's own π = πH πL instead (sampled, or the most likely latent and
+//! the mean action as `apes bc` evaluates it): how π does on another task, and whether its
+//! failures depend on the evaluation's greediness.
 use std::path::Path;
 
 use anyhow::{Context, Result};
@@ -17,6 +20,18 @@ use crate::apes::export::import;
 use crate::apes::model::HierPolicy;
 use crate::tensors::to_vec;
 
+/// What acts in `apes explore`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExploreActor {
+    /// The prior: z from πH0 on the gated history, a from πL (or the flat prior's own a).
+    Prior,
+    /// BC's π: z from πH, a from πL, both sampled.
+    Pi,
+    /// BC's π as `apes bc` evaluates it: the most likely latent and tanh of πL's mean.
+    PiGreedy,
+}
+
 /// One JSON line of `apes explore` (keys are an interface, see the README).
 #[derive(Serialize)]
 pub struct ExploreReport {
@@ -26,6 +41,8 @@ pub struct ExploreReport {
     pub prior: String,
     /// The prior's name (manifest).
     pub name: String,
+    /// What acted (`prior`, `pi`, `pi-greedy`).
+    pub actor: ExploreActor,
     /// Episodes.
     pub episodes: usize,
     /// Mean return of the prior's rollouts.
@@ -40,9 +57,9 @@ pub struct ExploreReport {
     pub max_return: f64,
 }
 
-/// Rolls out the prior in `prior` on `config`'s env for `episodes` episodes and prints an
-/// [`ExploreReport`].
-pub fn explore(config: &Path, prior: &Path, episodes: usize) -> Result<i32> {
+/// Rolls out the prior in `prior` (or, by `actor`, BC's π exported with it) on `config`'s env
+/// for `episodes` episodes and prints an [`ExploreReport`].
+pub fn explore(config: &Path, prior: &Path, episodes: usize, actor: ExploreActor) -> Result<i32> {
     let mut env = env_of_config(config)?;
     let device = Device::flex();
     let obs_dim = env.observation_space().dim();
@@ -50,8 +67,13 @@ pub fn explore(config: &Path, prior: &Path, episodes: usize) -> Result<i32> {
     let imported = import(prior, env.id(), obs_dim, &bx, &device)
         .with_context(|| format!("--prior {}", prior.display()))?;
     let m = &imported.manifest;
-    let (prior_spec, low_spec) = (m.model.inputs.prior.clone(), m.model.inputs.low.clone());
+    let inputs = &m.model.inputs;
+    let (prior_spec, low_spec) = (inputs.prior.clone(), inputs.low.clone());
     let p = &imported.prior;
+    let pi = HierPolicy {
+        high: imported.high.clone(),
+        low: imported.low.clone(),
+    };
     // the latent priors act through BC's πL, KL-a through its own πL0
     let hier = p.high.clone().map(|high| HierPolicy {
         high,
@@ -60,6 +82,12 @@ pub fn explore(config: &Path, prior: &Path, episodes: usize) -> Result<i32> {
     let a_dim = bx.dim();
     let mut rng = StdRng::seed_from_u64(0);
     let rets = returns(env.as_mut(), episodes, 0, |ep, _| {
+        if actor != ExploreActor::Prior {
+            let x = input_now(&inputs.high, ep, obs_dim, a_dim, &device);
+            let s = input_now(&low_spec, ep, obs_dim, a_dim, &device);
+            let greedy = actor == ExploreActor::PiGreedy;
+            return (pi.act(x, s, &bx, &mut rng, greedy).0, None, 0.0);
+        }
         let x = input_now(&prior_spec, ep, obs_dim, a_dim, &device);
         let (gated, _) = p.gate(x, None);
         let a = match (&hier, &p.flat) {
@@ -85,6 +113,7 @@ pub fn explore(config: &Path, prior: &Path, episodes: usize) -> Result<i32> {
         config: config.display().to_string(),
         prior: prior.display().to_string(),
         name: m.name.clone(),
+        actor,
         episodes,
         return_mean: mean,
         return_std: std,

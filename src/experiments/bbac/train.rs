@@ -250,16 +250,17 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
             // checkpoint: at the first episode end after every `checkpoint_every` steps
             if checkpoint_due || step == t.total_steps {
                 metrics.flush()?;
-                save_checkpoint(&ctx.dir, step, t.keep_every, |d| {
-                    learner.save(d)?;
-                    replay.save(&d.join("replay.bin"))?;
-                    write_state(d, &state)
-                })?;
+                // the run's mark first: a SIGKILL right after a seed's checkpoint must find it
                 mark_run_checkpoint(
                     ctx.dir
                         .parent()
                         .expect("seed folders live in the run folder"),
                 )?;
+                save_checkpoint(&ctx.dir, step, t.keep_every, |d| {
+                    learner.save(d)?;
+                    replay.save(&d.join("replay.bin"))?;
+                    write_state(d, &state)
+                })?;
                 checkpoint_due = false;
             }
             let mut episode_rng = step_rng(seed, u64::MAX - state.report.episodes);
