@@ -521,6 +521,32 @@ fn cubestack_bc_exports_priors_that_transfer_loads() {
     assert_eq!(s["env"], "CubeStack");
     assert_eq!(s["max_return"], 4.0);
     assert!(s["return_mean"].as_f64().unwrap().is_finite());
+    // `apes explore` groups its episodes by task: each a pair of distinct cubes, heaviest
+    // (lowest index) first, together every episode, and their means average to the total
+    let prior = bc.join("priors/h1").display().to_string();
+    let a = [
+        "explore",
+        "runs/apes/cubestack_bc.toml",
+        "--prior",
+        prior.as_str(),
+        "--episodes",
+        "12",
+    ];
+    let o = run_ok(BIN, &a);
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON line");
+    let by = r["by_task"].as_object().expect("by_task");
+    let (mut n, mut total) = (0, 0.0);
+    for (task, v) in by {
+        let c: Vec<usize> = task.split('-').map(|c| c.parse().unwrap()).collect();
+        assert!(c.len() == 2 && c[0] < c[1] && c[1] < 4, "task {task}");
+        let k = v["episodes"].as_u64().unwrap();
+        n += k;
+        total += k as f64 * v["return_mean"].as_f64().unwrap();
+    }
+    assert!(by.len() > 1, "12 episodes draw more than one pair: {r}");
+    assert_eq!(n, 12, "{r}");
+    let mean = r["return_mean"].as_f64().unwrap();
+    assert!((total / 12.0 - mean).abs() < 1e-9, "{r}");
 }
 
 /// Figure 4.6's scene: a CubeStack rollout draws the gripper (dotted) and the four cubes

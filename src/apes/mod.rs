@@ -32,6 +32,11 @@ pub trait ExpertEnv: Env + Send {
     fn expert_mean_action(&self) -> Vec<f32>;
     /// The most a policy can earn in one episode.
     fn max_return(&self) -> f64;
+    /// The current episode's task as a short label (CubeStack: the cube order, e.g. `0-2`),
+    /// empty where every episode has the same task: what per-task results group by.
+    fn task(&self) -> String {
+        String::new()
+    }
     /// The MuJoCo scene to draw at each step of a rollout, and the points whose paths the
     /// rollout figure draws (figure 4.6); `None` for envs without a 3D scene.
     fn scene(&self) -> Option<(&envs::Sim, Vec<Track>)> {
@@ -72,6 +77,10 @@ impl ExpertEnv for CubeStack {
     }
     fn max_return(&self) -> f64 {
         CubeStack::max_return(self)
+    }
+    fn task(&self) -> String {
+        let order: Vec<String> = self.order().iter().map(|c| c.to_string()).collect();
+        order.join("-")
     }
     fn scene(&self) -> Option<(&envs::Sim, Vec<Track>)> {
         let gripper = Track {

@@ -6,6 +6,7 @@
 //! `pi-greedy` roll out BC's own π = πH πL instead (sampled, or the most likely latent and
 //! the mean action as `apes bc` evaluates it): how π does on another task, and whether its
 //! failures depend on the evaluation's greediness.
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result};
@@ -55,6 +56,18 @@ pub struct ExploreReport {
     pub success_rate: f64,
     /// The env's maximum return.
     pub max_return: f64,
+    /// Per task (the env's label, e.g. CubeStack's cube order `0-2`): episodes and mean
+    /// return; empty for an env with one task.
+    pub by_task: BTreeMap<String, TaskReturn>,
+}
+
+/// One task's share of an [`ExploreReport`].
+#[derive(Serialize)]
+pub struct TaskReturn {
+    /// Episodes of this task.
+    pub episodes: usize,
+    /// Their mean return.
+    pub return_mean: f64,
 }
 
 /// Rolls out the prior in `prior` (or, by `actor`, BC's π exported with it) on `config`'s env
@@ -81,7 +94,11 @@ pub fn explore(config: &Path, prior: &Path, episodes: usize, actor: ExploreActor
     });
     let a_dim = bx.dim();
     let mut rng = StdRng::seed_from_u64(0);
-    let rets = returns(env.as_mut(), episodes, 0, |ep, _| {
+    let mut tasks = Vec::new();
+    let rets = returns(env.as_mut(), episodes, 0, |ep, env| {
+        if ep.act.is_empty() {
+            tasks.push(env.task());
+        }
         if actor != ExploreActor::Prior {
             let x = input_now(&inputs.high, ep, obs_dim, a_dim, &device);
             let s = input_now(&low_spec, ep, obs_dim, a_dim, &device);
@@ -109,6 +126,15 @@ pub fn explore(config: &Path, prior: &Path, episodes: usize, actor: ExploreActor
     let share = |f: &dyn Fn(f64) -> bool| {
         rets.iter().filter(|r| f(**r)).count() as f64 / episodes.max(1) as f64
     };
+    let mut by_task: BTreeMap<String, TaskReturn> = BTreeMap::new();
+    for (task, r) in tasks.into_iter().zip(&rets).filter(|(t, _)| !t.is_empty()) {
+        let e = by_task.entry(task).or_insert(TaskReturn {
+            episodes: 0,
+            return_mean: 0.0,
+        });
+        e.episodes += 1;
+        e.return_mean += (r - e.return_mean) / e.episodes as f64;
+    }
     let report = ExploreReport {
         config: config.display().to_string(),
         prior: prior.display().to_string(),
@@ -120,6 +146,7 @@ pub fn explore(config: &Path, prior: &Path, episodes: usize, actor: ExploreActor
         rewarded_rate: share(&|r| r > 0.0),
         success_rate: share(&|r| r >= max_return - 1e-9),
         max_return,
+        by_task,
     };
     println!("{}", serde_json::to_string(&report)?);
     Ok(0)
