@@ -53,6 +53,28 @@ fn args(
     a
 }
 
+/// `apes explore CONFIG --prior PRIOR --episodes N --actor ACTOR`'s JSON line.
+fn explore(
+    config: &str,
+    prior: &std::path::Path,
+    episodes: usize,
+    actor: &str,
+) -> serde_json::Value {
+    let (prior, n) = (prior.display().to_string(), episodes.to_string());
+    let a = [
+        "explore",
+        config,
+        "--prior",
+        &prior,
+        "--episodes",
+        &n,
+        "--actor",
+        actor,
+    ];
+    let o = run_ok(BIN, &a);
+    serde_json::from_slice(&o.stdout).expect("one JSON line")
+}
+
 /// Seed 0's `metrics.csv` without its wall-time column (which differs run to run).
 fn metrics(run_dir: &std::path::Path) -> Vec<String> {
     let t = std::fs::read_to_string(run_dir.join("seed_0/metrics.csv")).unwrap();
@@ -366,23 +388,12 @@ fn bc_learns_the_expert_and_longer_histories_distil_better() {
     assert!(rho > 0.0 && rho < 0.5, "APES mask density {rho}: {s}");
     assert!(kl("apes") < kl("h1"), "{s}");
     // `apes explore --actor pi-greedy` rolls out the π exported with a prior as BC evaluated it
-    let prior = out.join("priors/h1").display().to_string();
-    let explore = |actor: &str| {
-        let a = [
-            "explore",
-            "runs/apes/corridor_bc.toml",
-            "--prior",
-            prior.as_str(),
-            "--episodes",
-            "10",
-            "--actor",
-            actor,
-        ];
-        let o = run_ok(BIN, &a);
-        let line = String::from_utf8_lossy(&o.stdout).trim().to_string();
-        serde_json::from_str::<serde_json::Value>(&line).expect("one JSON line")
-    };
-    let r = explore("pi-greedy");
+    let r = explore(
+        "runs/apes/corridor_bc.toml",
+        &out.join("priors/h1"),
+        10,
+        "pi-greedy",
+    );
     assert_eq!(r["actor"], "pi-greedy", "{r}");
     assert_eq!(r["return_mean"], s["seeds"][0]["policy_return"], "{r}");
 }
@@ -523,17 +534,12 @@ fn cubestack_bc_exports_priors_that_transfer_loads() {
     assert!(s["return_mean"].as_f64().unwrap().is_finite());
     // `apes explore` groups its episodes by task: each a pair of distinct cubes, heaviest
     // (lowest index) first, together every episode, and their means average to the total
-    let prior = bc.join("priors/h1").display().to_string();
-    let a = [
-        "explore",
+    let r = explore(
         "runs/apes/cubestack_bc.toml",
-        "--prior",
-        prior.as_str(),
-        "--episodes",
-        "12",
-    ];
-    let o = run_ok(BIN, &a);
-    let r: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON line");
+        &bc.join("priors/h1"),
+        12,
+        "prior",
+    );
     let by = r["by_task"].as_object().expect("by_task");
     let (mut n, mut total) = (0, 0.0);
     for (task, v) in by {
