@@ -330,3 +330,85 @@ fn every_shipped_spec_passes_its_dry_run() {
         assert!(!out.exists(), "{name}: a dry run starts nothing");
     }
 }
+
+/// `scripts/keep_runs.py` (what a session commits of a long sweep): small files of every run,
+/// no recordings or model files outside checkpoints, and for the unfinished run exactly the
+/// checkpoint its `latest` names (run folder and seed folder), replacing one kept before.
+#[test]
+fn keep_runs_keeps_small_files_and_the_latest_checkpoint_of_unfinished_runs() {
+    let d = tempfile::tempdir().unwrap();
+    let (src, dst) = (d.path().join("out"), d.path().join("kept"));
+    let put = |p: &str, text: &str| {
+        let p = src.join(p);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, text).unwrap();
+    };
+    put("sweep.json", "{}");
+    // a finished run: summary.json, its checkpoints not needed
+    put("a/seed_0/config.toml", "");
+    put("a/seed_0/summary.json", "{}");
+    put("a/seed_0/recording.rrd", "rrd");
+    put("a/seed_0/seed_0/metrics.csv", "step\n");
+    put("a/seed_0/seed_0/checkpoints/latest", "step_000000009");
+    put("a/seed_0/seed_0/checkpoints/step_000000009/nets.bpk", "w");
+    put("a/seed_0/priors/h1/prior.bpk", "w");
+    put("a/seed_0/priors/h1/manifest.toml", "");
+    // an unfinished one: the latest checkpoint only
+    put("b/seed_0/config.toml", "");
+    put("b/seed_0/checkpoints/latest", "step_000000002");
+    put("b/seed_0/checkpoints/step_000000002/state.toml", "");
+    put("b/seed_0/seed_0/checkpoints/latest", "step_000000200");
+    put("b/seed_0/seed_0/checkpoints/step_000000100/nets.bpk", "old");
+    put("b/seed_0/seed_0/checkpoints/step_000000200/nets.bpk", "new");
+    // a checkpoint kept by an earlier session, since superseded
+    let stale = dst.join("b/seed_0/seed_0/checkpoints/step_000000050/nets.bpk");
+    std::fs::create_dir_all(stale.parent().unwrap()).unwrap();
+    std::fs::write(&stale, "stale").unwrap();
+    let script = root().join("scripts/keep_runs.py");
+    let o = std::process::Command::new("python3")
+        .arg(&script)
+        .arg(&src)
+        .arg(&dst)
+        .output()
+        .expect("python3 runs");
+    assert!(o.status.success(), "{}", text(&o));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON line");
+    let mut kept: Vec<String> = walkdir(&dst);
+    kept.sort();
+    let want = [
+        "a/seed_0/config.toml",
+        "a/seed_0/priors/h1/manifest.toml",
+        "a/seed_0/seed_0/metrics.csv",
+        "a/seed_0/summary.json",
+        "b/seed_0/checkpoints/latest",
+        "b/seed_0/checkpoints/step_000000002/state.toml",
+        "b/seed_0/config.toml",
+        "b/seed_0/seed_0/checkpoints/latest",
+        "b/seed_0/seed_0/checkpoints/step_000000200/nets.bpk",
+        "sweep.json",
+    ];
+    assert_eq!(kept, want, "{report}");
+    assert_eq!(
+        report["checkpoints_kept"].as_array().unwrap().len(),
+        2,
+        "{report}"
+    );
+}
+
+/// Every file under `dir`, as paths relative to it with `/`.
+fn walkdir(dir: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                todo.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).unwrap();
+                out.push(rel.to_string_lossy().replace('\\', "/"));
+            }
+        }
+    }
+    out
+}
