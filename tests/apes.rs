@@ -512,6 +512,16 @@ fn cubestack_bc_exports_priors_that_transfer_loads() {
     let o = call(&args("bc", "runs/apes/cubestack_bc.toml", &bc, &sets, &[]));
     assert!(o.status.success(), "{}", text(&o));
     let s = summary(&bc);
+    // π's action errors per phase of the expert's plan: phases 1..=6, each with its steps
+    for e in s["seeds"][0]["action_error"].as_array().unwrap() {
+        let by = e["by_phase"].as_object().expect("by_phase");
+        assert!(!by.is_empty(), "{e}");
+        for (k, v) in by {
+            assert!(matches!(k.parse::<u8>(), Ok(1..=6)), "phase {k}");
+            assert!(v["steps"].as_u64().unwrap() > 0, "{e}");
+            assert_eq!(v["greedy"].as_array().unwrap().len(), 4, "{e}");
+        }
+    }
     for (prior, rho) in [("s", 0.025), ("h1", 0.05), ("h10", 0.5), ("h20", 1.0)] {
         let got = s["priors"][prior]["rho_m"].as_f64().unwrap();
         assert!((got - rho).abs() < 1e-9, "{prior}: rho {got}");

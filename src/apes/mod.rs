@@ -37,6 +37,11 @@ pub trait ExpertEnv: Env + Send {
     fn task(&self) -> String {
         String::new()
     }
+    /// The phase of the expert's plan in the current state (CubeStack's 1..=6), `None` for an
+    /// env whose expert has no phases: what per-phase errors group by.
+    fn phase(&self) -> Option<u8> {
+        None
+    }
     /// The MuJoCo scene to draw at each step of a rollout, and the points whose paths the
     /// rollout figure draws (figure 4.6); `None` for envs without a 3D scene.
     fn scene(&self) -> Option<(&envs::Sim, Vec<Track>)> {
@@ -77,6 +82,9 @@ impl ExpertEnv for CubeStack {
     }
     fn max_return(&self) -> f64 {
         CubeStack::max_return(self)
+    }
+    fn phase(&self) -> Option<u8> {
+        self.expert_plan().map(|(phase, _, _)| phase)
     }
     fn task(&self) -> String {
         let order: Vec<String> = self.order().iter().map(|c| c.to_string()).collect();

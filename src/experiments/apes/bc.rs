@@ -24,7 +24,7 @@ use crate::apes::episodes::{EpisodeBatch, EpisodeBuffer};
 use crate::apes::export::{export, Manifest, FORMAT};
 use crate::apes::model::{ModelConfig, PriorKind};
 use crate::apes::transfer::Actor;
-use crate::apes::{action_box, EnvConfig};
+use crate::apes::{action_box, EnvConfig, ExpertEnv};
 use crate::cli::RunArgs;
 use crate::config::{Checks, Validate};
 use crate::device::Backend;
@@ -240,6 +240,23 @@ pub struct ActionError {
     pub p_nearest: f64,
     /// Mean return of the rollouts.
     pub return_mean: f64,
+    /// The same errors per phase of the expert's plan (CubeStack's six phases, module doc of
+    /// `envs::cubestack`), keyed by the phase number; empty for an env without phases.
+    #[serde(default)]
+    pub by_phase: BTreeMap<String, PhaseError>,
+}
+
+/// [`ActionError`] restricted to the steps in one phase of the expert's plan.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct PhaseError {
+    /// Steps in this phase.
+    pub steps: usize,
+    /// Mean |a − a*| of the greedy action, per dimension.
+    pub greedy: Vec<f64>,
+    /// Mean |a − a*| of the nearest latent's action, per dimension.
+    pub nearest_latent: Vec<f64>,
+    /// πH's mean probability of its greedy latent.
+    pub p_greedy: f64,
 }
 
 /// `summary.json` of `apes bc` (keys are an interface: see the README).
@@ -617,7 +634,15 @@ fn finish_seed(
         }
     }
     log_rollout(viz, cfg, dom, &nets_plain, kinds, seed, dir)?;
-    let action_error = action_errors(dom, &nets_plain.pi, seed, sched.eval_episodes.min(20))?;
+    let action_error = action_errors(
+        dom.env.as_mut(),
+        &nets_plain.pi,
+        [&dom.specs[0], &dom.specs[1]],
+        &dom.bx,
+        &dom.plain,
+        seed,
+        sched.eval_episodes.min(20),
+    )?;
     println!(
         "seed {seed}: source return {policy_return:.2}, held-out NLL {:.3}",
         terms.nll
@@ -638,24 +663,28 @@ fn finish_seed(
     }))
 }
 
-/// [`ActionError`] on `episodes` rollouts of greedy π and of the noisy expert.
-fn action_errors(
-    dom: &mut Domain,
+/// [`ActionError`] on `episodes` rollouts of greedy π and of the noisy expert; `specs` are
+/// πH's and πL's inputs.
+pub fn action_errors(
+    env: &mut dyn ExpertEnv,
     pi: &crate::apes::model::HierPolicy,
+    specs: [&crate::apes::inputs::InputSpec; 2],
+    bx: &models::ActionBox,
+    device: &burn::prelude::Device,
     seed: u64,
     episodes: usize,
 ) -> Result<Vec<ActionError>> {
-    let (obs_dim, a_dim) = (dom.obs_dim, dom.bx.dim());
-    let (bx, specs, plain) = (dom.bx.clone(), dom.specs.clone(), dom.plain.clone());
+    let (obs_dim, a_dim) = (env.observation_space().dim(), bx.dim());
     let mut out = Vec::new();
     for on in ["pi", "expert"] {
         let mut rng = episode_rng(seed, u64::MAX - 3);
-        let (mut greedy, mut nearest) = (vec![0.0; a_dim], vec![0.0; a_dim]);
-        let (mut p_greedy, mut p_nearest, mut steps) = (0.0, 0.0, 0usize);
-        let rets = super::returns(dom.env.as_mut(), episodes, seed ^ 0xAC7E, |ep, env| {
+        let mut all = PhaseError::default();
+        let mut by_phase: BTreeMap<String, PhaseError> = BTreeMap::new();
+        let mut p_nearest = 0.0;
+        let rets = super::returns(env, episodes, seed ^ 0xAC7E, |ep, env| {
             let target = env.expert_mean_action();
-            let x = input_now(&specs[0], ep, obs_dim, a_dim, &plain);
-            let s = input_now(&specs[1], ep, obs_dim, a_dim, &plain);
+            let x = input_now(specs[0], ep, obs_dim, a_dim, device);
+            let s = input_now(specs[1], ep, obs_dim, a_dim, device);
             let view = pi.view(x, s);
             let p = crate::tensors::to_vec(view.high.probs());
             let means = crate::tensors::to_vec(bx.to_box(view.low.mean.clone().tanh()));
@@ -669,30 +698,61 @@ fn action_errors(
             let zn = (0..p.len())
                 .min_by(|&a, &b| total(a).total_cmp(&total(b)))
                 .unwrap_or(0);
-            for (acc, z) in [(&mut greedy, zg), (&mut nearest, zn)] {
-                for (a, e) in acc.iter_mut().zip(err(z)) {
-                    *a += e;
-                }
+            let phase = env.phase().map(|k| k.to_string());
+            for acc in
+                std::iter::once(&mut all).chain(phase.map(|k| by_phase.entry(k).or_default()))
+            {
+                acc.add(&err(zg), &err(zn), p[zg] as f64);
             }
-            (p_greedy, p_nearest, steps) =
-                (p_greedy + p[zg] as f64, p_nearest + p[zn] as f64, steps + 1);
+            p_nearest += p[zn] as f64;
             let a = match on {
                 "pi" => means[zg * a_dim..(zg + 1) * a_dim].to_vec(),
                 _ => env.expert_action(&mut rng),
             };
             (a, None, 0.0)
         })?;
-        let n = steps.max(1) as f64;
+        let n = all.steps.max(1) as f64;
+        let all = all.mean();
         out.push(ActionError {
             on: on.to_string(),
-            greedy: greedy.iter().map(|v| v / n).collect(),
-            nearest_latent: nearest.iter().map(|v| v / n).collect(),
-            p_greedy: p_greedy / n,
+            greedy: all.greedy,
+            nearest_latent: all.nearest_latent,
+            p_greedy: all.p_greedy,
             p_nearest: p_nearest / n,
             return_mean: crate::plot::mean_std(&rets).0,
+            by_phase: by_phase.into_iter().map(|(k, v)| (k, v.mean())).collect(),
         });
     }
     Ok(out)
+}
+
+impl PhaseError {
+    /// Adds one step's errors (sums until [`PhaseError::mean`]).
+    fn add(&mut self, greedy: &[f64], nearest: &[f64], p_greedy: f64) {
+        for (acc, e) in [
+            (&mut self.greedy, greedy),
+            (&mut self.nearest_latent, nearest),
+        ] {
+            acc.resize(e.len(), 0.0);
+            for (a, v) in acc.iter_mut().zip(e) {
+                *a += v;
+            }
+        }
+        self.p_greedy += p_greedy;
+        self.steps += 1;
+    }
+
+    /// The sums as means over the steps.
+    fn mean(self) -> Self {
+        let n = self.steps.max(1) as f64;
+        let per = |v: Vec<f64>| v.into_iter().map(|x| x / n).collect();
+        Self {
+            steps: self.steps,
+            greedy: per(self.greedy),
+            nearest_latent: per(self.nearest_latent),
+            p_greedy: self.p_greedy / n,
+        }
+    }
 }
 
 /// Figure 4.4 of one seed's learned mask: in rerun (`bc/mask/seed_<s>`) and as

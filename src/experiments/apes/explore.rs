@@ -59,6 +59,10 @@ pub struct ExploreReport {
     /// Per task (the env's label, e.g. CubeStack's cube order `0-2`): episodes and mean
     /// return; empty for an env with one task.
     pub by_task: BTreeMap<String, TaskReturn>,
+    /// For `pi` and `pi-greedy`: greedy π's action errors on its own and on the expert's
+    /// rollouts, overall and per phase of the expert's plan (`apes bc`'s `action_error`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub action_error: Vec<super::bc::ActionError>,
 }
 
 /// One task's share of an [`ExploreReport`].
@@ -135,6 +139,18 @@ pub fn explore(config: &Path, prior: &Path, episodes: usize, actor: ExploreActor
         e.episodes += 1;
         e.return_mean += (r - e.return_mean) / e.episodes as f64;
     }
+    let action_error = match actor {
+        ExploreActor::Prior => Vec::new(),
+        _ => super::bc::action_errors(
+            env.as_mut(),
+            &pi,
+            [&inputs.high, &low_spec],
+            &bx,
+            &device,
+            0,
+            episodes.min(20),
+        )?,
+    };
     let report = ExploreReport {
         config: config.display().to_string(),
         prior: prior.display().to_string(),
@@ -147,6 +163,7 @@ pub fn explore(config: &Path, prior: &Path, episodes: usize, actor: ExploreActor
         success_rate: share(&|r| r >= max_return - 1e-9),
         max_return,
         by_task,
+        action_error,
     };
     println!("{}", serde_json::to_string(&report)?);
     Ok(0)
