@@ -27,7 +27,11 @@ def dir_bytes(p: Path) -> int:
 
 def unfinished_runs(src: Path):
     """Folders holding a run's config.toml but no summary.json."""
-    return [c.parent for c in src.rglob("config.toml") if not (c.parent / "summary.json").exists()]
+    return [
+        c.parent
+        for c in src.rglob("config.toml")
+        if "checkpoints" not in c.relative_to(src).parts and not (c.parent / "summary.json").exists()
+    ]
 
 
 def main() -> int:

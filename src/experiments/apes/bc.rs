@@ -257,6 +257,8 @@ pub struct PhaseError {
     pub nearest_latent: Vec<f64>,
     /// πH's mean probability of its greedy latent.
     pub p_greedy: f64,
+    /// πH's mean probability of the nearest latent.
+    pub p_nearest: f64,
 }
 
 /// `summary.json` of `apes bc` (keys are an interface: see the README).
@@ -680,7 +682,6 @@ pub fn action_errors(
         let mut rng = episode_rng(seed, u64::MAX - 3);
         let mut all = PhaseError::default();
         let mut by_phase: BTreeMap<String, PhaseError> = BTreeMap::new();
-        let mut p_nearest = 0.0;
         let rets = super::returns(env, episodes, seed ^ 0xAC7E, |ep, env| {
             let target = env.expert_mean_action();
             let x = input_now(specs[0], ep, obs_dim, a_dim, device);
@@ -698,27 +699,26 @@ pub fn action_errors(
             let zn = (0..p.len())
                 .min_by(|&a, &b| total(a).total_cmp(&total(b)))
                 .unwrap_or(0);
+            let (eg, en) = (err(zg), err(zn));
             let phase = env.phase().map(|k| k.to_string());
             for acc in
                 std::iter::once(&mut all).chain(phase.map(|k| by_phase.entry(k).or_default()))
             {
-                acc.add(&err(zg), &err(zn), p[zg] as f64);
+                acc.add(&eg, &en, p[zg] as f64, p[zn] as f64);
             }
-            p_nearest += p[zn] as f64;
             let a = match on {
                 "pi" => means[zg * a_dim..(zg + 1) * a_dim].to_vec(),
                 _ => env.expert_action(&mut rng),
             };
             (a, None, 0.0)
         })?;
-        let n = all.steps.max(1) as f64;
         let all = all.mean();
         out.push(ActionError {
             on: on.to_string(),
             greedy: all.greedy,
             nearest_latent: all.nearest_latent,
             p_greedy: all.p_greedy,
-            p_nearest: p_nearest / n,
+            p_nearest: all.p_nearest,
             return_mean: crate::plot::mean_std(&rets).0,
             by_phase: by_phase.into_iter().map(|(k, v)| (k, v.mean())).collect(),
         });
@@ -728,7 +728,7 @@ pub fn action_errors(
 
 impl PhaseError {
     /// Adds one step's errors (sums until [`PhaseError::mean`]).
-    fn add(&mut self, greedy: &[f64], nearest: &[f64], p_greedy: f64) {
+    fn add(&mut self, greedy: &[f64], nearest: &[f64], p_greedy: f64, p_nearest: f64) {
         for (acc, e) in [
             (&mut self.greedy, greedy),
             (&mut self.nearest_latent, nearest),
@@ -739,6 +739,7 @@ impl PhaseError {
             }
         }
         self.p_greedy += p_greedy;
+        self.p_nearest += p_nearest;
         self.steps += 1;
     }
 
@@ -751,6 +752,7 @@ impl PhaseError {
             greedy: per(self.greedy),
             nearest_latent: per(self.nearest_latent),
             p_greedy: self.p_greedy / n,
+            p_nearest: self.p_nearest / n,
         }
     }
 }
