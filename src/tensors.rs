@@ -46,3 +46,78 @@ pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 pub fn scalar(t: Tensor<1>) -> f64 {
     t.into_scalar::<f32>() as f64
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+
+    /// `Σ_k a[i, k] b[k, j]` in f64 for row-major `a` `[m, k]` and `b` `[k, n]`.
+    fn naive(a: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f64> {
+        let mut c = vec![0.0f64; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                c[i * n + j] = (0..k)
+                    .map(|l| a[i * k + l] as f64 * b[l * n + j] as f64)
+                    .sum();
+            }
+        }
+        c
+    }
+
+    /// vendor/burn-flex.patch hands gemm uninitialised outputs: every element must still be
+    /// written, on the 2-D path (plain, transposed operand, empty inner dimension) and the
+    /// batched one, with and without autodiff. A skipped element shows as garbage (or as the
+    /// previous, freed output of the same size, which the loop makes likely to be reused).
+    #[test]
+    fn matmul_writes_every_output_element() {
+        let mut rng = StdRng::seed_from_u64(1);
+        for device in [Device::flex(), Device::flex().autodiff()] {
+            for &(m, k, n) in &[
+                (1, 1, 1),
+                (3, 0, 4),
+                (7, 5, 3),
+                (64, 33, 129),
+                (256, 10, 256),
+            ] {
+                for _ in 0..2 {
+                    let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    let want = naive(&a, &b, m, k, n);
+                    let check = |got: Vec<f32>, what: &str| {
+                        assert_eq!(got.len(), m * n, "{what}");
+                        for (g, w) in got.iter().zip(&want) {
+                            assert!(
+                                (*g as f64 - w).abs() <= 1e-4 * (1.0 + w.abs()),
+                                "{what} ({m}, {k}, {n}): {g} vs {w}"
+                            );
+                        }
+                    };
+                    // an empty inner dimension: gemm must write the zeros itself
+                    let mat = |v: Vec<f32>, r: usize, c: usize| match v.is_empty() {
+                        true => Tensor::<2>::zeros([r, c], &device),
+                        false => matrix(v, r, c, &device),
+                    };
+                    let ta = mat(a.clone(), m, k);
+                    let tb = mat(b.clone(), k, n);
+                    check(to_vec(ta.clone().matmul(tb.clone())), "2-D");
+                    // the same product with a transposed (strided) left operand
+                    let a_t: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
+                    let at = mat(a_t, k, m).transpose();
+                    check(to_vec(at.matmul(tb.clone())), "strided");
+                    // batched: three copies of the product in one [3, m, n] output (burn's
+                    // reshape reads a 0 as "keep", so no empty operand here)
+                    if k > 0 {
+                        let ba = ta.clone().unsqueeze::<3>().repeat_dim(0, 3);
+                        let bb = tb.clone().unsqueeze::<3>().repeat_dim(0, 3);
+                        let batched = to_vec(ba.matmul(bb));
+                        assert_eq!(batched.len(), 3 * m * n);
+                        for c in batched.chunks(m * n) {
+                            check(c.to_vec(), "batched");
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

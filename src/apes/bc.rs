@@ -25,14 +25,14 @@
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use models::{ActionBox, Categorical};
+use models::{logsumexp, ActionBox, Categorical};
 use rand::{rngs::StdRng, Rng};
 use serde::{Deserialize, Serialize};
 
 use super::episodes::EpisodeBatch;
 use super::model::{
-    censored_mixture_log_prob, masked_mean, HierPolicy, LatentView, ModelConfig, Prior, PriorKind,
-    ON_FACE,
+    censored_per_latent_log_prob, masked_mean, HierPolicy, LatentView, ModelConfig, Prior,
+    PriorKind, ON_FACE,
 };
 use crate::bbac::normal;
 use crate::tensors::{matrix, scalar};
@@ -67,6 +67,10 @@ pub struct BcHyper {
     /// at `atanh(1 − label_margin)`, or censored, as the probability πL puts beyond the face.
     #[serde(default)]
     pub saturated_labels: SaturatedLabels,
+    /// How the expert's label enters π's loss: the latent-marginalised likelihood, or eq.
+    /// B.5 / B.6's bound, each latent's likelihood weighted by πH (see [`ExpertTerm`]).
+    #[serde(default)]
+    pub expert_term: ExpertTerm,
     /// How often `α_m ‖m‖₁` is paid: once per episode (eq. 4.4 / 4.6, the default) or at
     /// every step (the form before issue 28, 24× / 35× the thesis' weight).
     pub mask_penalty: MaskPenalty,
@@ -110,6 +114,20 @@ pub enum SaturatedLabels {
     /// so such a dimension contributes `log P(tanh u ≥ 1 − δ)` (δ = 1e-3), a probability ≤ 1,
     /// instead of a density that grows without bound as the std shrinks.
     Censored,
+}
+
+/// The expert term of eq. B.6, `β_ae D̃(π ‖ πe)` on expert samples, read two ways.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExpertTerm {
+    /// `−log Σ_z πH(z|x) πL(a_e|s, z)`: the mixture's likelihood, πH free to spread a label
+    /// over several latents.
+    #[default]
+    Marginal,
+    /// `−Σ_z πH(z|x) log πL(a_e|s, z)`: eq. B.5's upper bound, its `E_πH` summed exactly
+    /// (B.2.2: "explicitly marginalizing over it"); ≥ the marginal's value (Jensen), equal
+    /// where πH is one-hot, so it rewards πH for naming the one latent that explains a label.
+    Bound,
 }
 
 /// The unit of a BC minibatch (B.3 says "entire episodes", table B.3 "batch size 128").
@@ -186,22 +204,27 @@ pub fn bc_loss(
     let view = nets.pi.view(x_high, s.clone());
     let k = view.k();
     let margin = h.label_margin as f32;
-    let nll_rows = match h.saturated_labels {
+    let per_latent = match h.saturated_labels {
         SaturatedLabels::Density => {
-            view.log_prob_pre_tanh(bx.pre_tanh_within(label.clone(), margin), bx)
+            view.per_latent_log_prob(bx.pre_tanh_within(label.clone(), margin), bx)
         }
         SaturatedLabels::Censored => {
-            censored_mixture_log_prob(&view.high, &view.low, label.clone(), bx, margin)
+            censored_per_latent_log_prob(&view.low, label.clone(), bx, margin, k)
         }
-    }
-    .neg();
+    };
+    let p = view.high.probs();
+    let nll_rows = logsumexp(per_latent.clone() + view.high.log_probs.clone(), 1).neg();
     let nll = mean(nll_rows.clone());
+    let fit = match h.expert_term {
+        ExpertTerm::Marginal => nll.clone(),
+        // eq. B.5 / B.6's bound: the expert's action scored under each latent, πH-weighted
+        ExpertTerm::Bound => mean((p.clone() * per_latent).sum_dim(1).neg()),
+    };
     let kl_zu = mean(view.high.kl_uniform());
     let eps = normal(rng, n * k, a_dim, &device);
     let samples = view.sample(eps, bx);
-    let p = view.high.probs();
     let kl_au = mean((p.clone() * samples.log_low.clone().add_scalar(bx.log_volume())).sum_dim(1));
-    let mut total = nll.clone().mul_scalar(h.beta_ae)
+    let mut total = fit.mul_scalar(h.beta_ae)
         + kl_zu.clone().mul_scalar(h.beta_zu)
         + kl_au.clone().mul_scalar(h.beta_au);
 
@@ -372,6 +395,7 @@ mod tests {
             alpha_m: 0.4,
             label_margin: 1e-6,
             saturated_labels: SaturatedLabels::Density,
+            expert_term: ExpertTerm::Marginal,
             mask_penalty: MaskPenalty::PerEpisode,
             mask_lr: 1e-2,
             dagger_rate: 0.1,
@@ -539,6 +563,7 @@ mod tests {
 
         let (c, half) = (0.5, 1.5);
         let (mut nll, mut kl_zu, mut kl_au, mut kl0, mut kl1) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut bound = 0.0;
         let mut kl_rev0 = 0.0;
         let kl =
             |p: &[f64], q: &[f64]| -> f64 { p.iter().zip(q).map(|(p, q)| p * (p / q).ln()).sum() };
@@ -550,6 +575,9 @@ mod tests {
                 .map(|z| p[z] * log_tanh_normal(u, mu[i * k + z], ls[i * k + z], half).exp())
                 .sum();
             nll -= lik.ln();
+            bound -= (0..k)
+                .map(|z| p[z] * log_tanh_normal(u, mu[i * k + z], ls[i * k + z], half))
+                .sum::<f64>();
             kl_zu += p.iter().map(|p| p * p.ln()).sum::<f64>() + (k as f64).ln();
             kl_au += (0..k)
                 .map(|z| {
@@ -562,8 +590,8 @@ mod tests {
             kl_rev0 += kl(&softmax(&q_h1[i * k..(i + 1) * k]), &p);
             kl1 += kl(&p, &softmax(&q_apes[i * k..(i + 1) * k]));
         }
-        let [nll, kl_zu, kl_au, kl0, kl1, kl_rev0] =
-            [nll, kl_zu, kl_au, kl0, kl1, kl_rev0].map(|x| x / count);
+        let [nll, bound, kl_zu, kl_au, kl0, kl1, kl_rev0] =
+            [nll, bound, kl_zu, kl_au, kl0, kl1, kl_rev0].map(|x| x / count);
         let penalty = h.alpha_m * w as f64 / 2.5;
         let want = h.beta_ae * nll
             + h.beta_zu * kl_zu
@@ -588,6 +616,23 @@ mod tests {
         close(terms.total, want, "total");
         close(scalar(total.inner()), want, "loss tensor");
         assert_eq!(terms.rho, vec![models::density(&h1), 1.0]);
+
+        // eq. B.5's bound in place of the marginal: only the expert term changes, by Jensen
+        // upwards, and the reported NLL stays the marginal's
+        let hb = BcHyper {
+            expert_term: ExpertTerm::Bound,
+            ..hyper()
+        };
+        let mut loss_rng = StdRng::seed_from_u64(5);
+        let (total_b, terms_b) = bc_loss(&nets, &kinds, &batch, &hb, &bx, &mut loss_rng, false);
+        assert!(bound > nll + 1e-3, "bound {bound} not above the NLL {nll}");
+        close(terms_b.nll, nll, "nll under the bound");
+        close(
+            terms_b.total,
+            want + h.beta_ae * (bound - nll),
+            "total with the bound",
+        );
+        close(scalar(total_b.inner()), terms_b.total, "bound loss tensor");
     }
 
     /// The stop-gradient of lines 9170–9172: scaling every prior's term leaves π's gradient

@@ -328,6 +328,15 @@ impl LatentView {
     pub fn log_prob_pre_tanh(&self, u: Tensor<2>, bx: &ActionBox) -> Tensor<2> {
         mixture_log_prob(&self.high, &self.low, u, bx)
     }
+
+    /// Each latent's density `log πL(a | s, z)` of one action per row, given as pre-tanh
+    /// values `u` `[N, act]`, in the box // [N, K]
+    pub fn per_latent_log_prob(&self, u: Tensor<2>, bx: &ActionBox) -> Tensor<2> {
+        let n = u.dims()[0];
+        cross_log_prob(&self.low, u, self.k())
+            .reshape([n, self.k()])
+            .sub_scalar(bx.log_half_width())
+    }
 }
 
 /// `log Σ_z q(z) p_z(a_i)` for a categorical `q` `[N, K]` over components `p` `[N·K, act]`
@@ -352,11 +361,8 @@ pub fn mixture_log_prob(
 /// expert command.
 pub const ON_FACE: f32 = 1e-3;
 
-/// `log Σ_z q(z) Π_i f_zi` for one box-action `label` per row, where `f_zi` is component z's
-/// density at dimension i (pre-tanh target `atanh` of the label within `margin`) for labels
-/// inside the box and, for labels on its face (within [`ON_FACE`]), the probability
-/// `P(±tanh u ≥ 1 − ON_FACE)` = `Φ((±μ − atanh(1 − ON_FACE))/σ)`: the censored likelihood of
-/// a command the expert clamped // [N, 1]
+/// `log Σ_z q(z) Π_i f_zi` for one box-action `label` per row, `f_zi` as in
+/// [`censored_per_latent_log_prob`] // [N, 1]
 pub fn censored_mixture_log_prob(
     q: &Categorical,
     components: &TanhGaussian,
@@ -364,7 +370,22 @@ pub fn censored_mixture_log_prob(
     bx: &ActionBox,
     margin: f32,
 ) -> Tensor<2> {
-    let k = q.categories();
+    let per_latent = censored_per_latent_log_prob(components, label, bx, margin, q.categories());
+    logsumexp(per_latent + q.log_probs.clone(), 1)
+}
+
+/// `log Π_i f_zi` of each of `k` components for one box-action `label` per row, where `f_zi`
+/// is component z's density at dimension i (pre-tanh target `atanh` of the label within
+/// `margin`) for labels inside the box and, for labels on its face (within [`ON_FACE`]), the
+/// probability `P(±tanh u ≥ 1 − ON_FACE)` = `Φ((±μ − atanh(1 − ON_FACE))/σ)`: the censored
+/// likelihood of a command the expert clamped // [N, K]
+pub fn censored_per_latent_log_prob(
+    components: &TanhGaussian,
+    label: Tensor<2>,
+    bx: &ActionBox,
+    margin: f32,
+    k: usize,
+) -> Tensor<2> {
     let [n, a] = label.dims();
     let device = label.device();
     let y = bx.to_unit(label.clone());
@@ -385,10 +406,9 @@ pub fn censored_mixture_log_prob(
     let std = log_std.exp();
     let beyond_up = log_normal_cdf((mean.clone().sub_scalar(face)) / std.clone());
     let beyond_down = log_normal_cdf((mean.neg().sub_scalar(face)) / std);
-    let per_latent = (density * inside + beyond_up * upper + beyond_down * lower)
+    (density * inside + beyond_up * upper + beyond_down * lower)
         .sum_dim(2)
-        .reshape([n, k]);
-    logsumexp(per_latent + q.log_probs.clone(), 1)
+        .reshape([n, k])
 }
 
 /// Repeats every row of `x` `k` times (row `n·k + j` is row `n`) // [N·k, w]
