@@ -64,12 +64,12 @@ def main() -> int:
             step = ck / latest.read_text().strip()
             rel = ck.relative_to(a.src)
             if step.is_dir():
-                mb = dir_bytes(step) / 1e6
-                if mb > a.max_mb:
-                    left_out.append(f"{rel} ({mb:.0f} MB > --max-mb {a.max_mb:.0f})")
+                nbytes = dir_bytes(step)
+                if nbytes / 1e6 > a.max_mb:
+                    left_out.append(f"{rel} ({nbytes / 1e6:.0f} MB > --max-mb {a.max_mb:.0f})")
                     continue
                 shutil.copytree(step, a.dst / rel / step.name)
-                size += dir_bytes(step)
+                size += nbytes
             (a.dst / rel).mkdir(parents=True, exist_ok=True)
             shutil.copy2(latest, a.dst / rel / "latest")
             kept.append(str(rel / step.name))

@@ -361,19 +361,6 @@ pub fn mixture_log_prob(
 /// expert command.
 pub const ON_FACE: f32 = 1e-3;
 
-/// `log Σ_z q(z) Π_i f_zi` for one box-action `label` per row, `f_zi` as in
-/// [`censored_per_latent_log_prob`] // [N, 1]
-pub fn censored_mixture_log_prob(
-    q: &Categorical,
-    components: &TanhGaussian,
-    label: Tensor<2>,
-    bx: &ActionBox,
-    margin: f32,
-) -> Tensor<2> {
-    let per_latent = censored_per_latent_log_prob(components, label, bx, margin, q.categories());
-    logsumexp(per_latent + q.log_probs.clone(), 1)
-}
-
 /// `log Π_i f_zi` of each of `k` components for one box-action `label` per row, where `f_zi`
 /// is component z's density at dimension i (pre-tanh target `atanh` of the label within
 /// `margin`) for labels inside the box and, for labels on its face (within [`ON_FACE`]), the
@@ -450,6 +437,11 @@ mod tests {
     /// quadrature of the Gaussian), mixed by πH; a label wholly inside gives the density.
     #[test]
     fn censored_likelihood_is_density_inside_and_tail_mass_on_the_face() {
+        // mixed by πH as `bc_loss` mixes it
+        let censored = |q: &Categorical, c: &TanhGaussian, label: Tensor<2>, bx: &ActionBox| {
+            let per_latent = censored_per_latent_log_prob(c, label, bx, 1e-6, q.categories());
+            logsumexp(per_latent + q.log_probs.clone(), 1).into_scalar::<f32>()
+        };
         let d = Device::flex();
         let bx = ActionBox::new(vec![-1.0, 0.0], vec![1.0, 4.0]);
         let q = Categorical::from_logits(Tensor::<2>::from_floats([[0.3, -0.2]], &d));
@@ -460,7 +452,7 @@ mod tests {
         };
         // dimension 0 at 0.3 (inside), dimension 1 at the box's top 4.0 (clamped)
         let label = Tensor::<2>::from_floats([[0.3, 4.0]], &d);
-        let got = censored_mixture_log_prob(&q, &comps, label, &bx, 1e-6).into_scalar::<f32>();
+        let got = censored(&q, &comps, label, &bx);
         let p: Vec<f32> = q.probs().into_data().try_into_vec().unwrap();
         let normal = |u: f64, m: f64, s: f64| {
             (-0.5 * ((u - m) / s).powi(2)).exp() / (s * (2.0 * std::f64::consts::PI).sqrt())
@@ -488,8 +480,7 @@ mod tests {
         );
         // wholly inside: the mixture density of the density form
         let inside = Tensor::<2>::from_floats([[0.3, 1.0]], &d);
-        let a =
-            censored_mixture_log_prob(&q, &comps, inside.clone(), &bx, 1e-6).into_scalar::<f32>();
+        let a = censored(&q, &comps, inside.clone(), &bx);
         let b = mixture_log_prob(&q, &comps, bx.pre_tanh(inside), &bx).into_scalar::<f32>();
         assert!((a - b).abs() < 1e-5, "{a} vs {b}");
     }
