@@ -144,15 +144,43 @@ fn forward_row(
     dot(row, w2) + b2
 }
 
-/// σ in place: ReLU or tanh (as `1 − 2/(e^{2z} + 1)`, the burn reference's form).
+/// σ in place: ReLU or tanh (as `1 − 2/(e^{2z} + 1)`, the burn reference's form, with
+/// [`exp_lanes`] in place of libm's scalar `expf`, which `perf` put at 28.5 % of TDC's step).
 #[inline(always)]
 fn sigma(z: &mut [f32], tanh: bool) {
     if tanh {
         z.iter_mut()
-            .for_each(|x| *x = 1.0 - 2.0 / ((2.0 * *x).exp() + 1.0));
+            .for_each(|x| *x = 1.0 - 2.0 / (exp_lanes(2.0 * *x) + 1.0));
     } else {
         z.iter_mut().for_each(|x| *x = x.max(0.0));
     }
+}
+
+/// `e^x` without a call or a branch, so that a loop over it vectorises in the AVX2/AVX-512
+/// clones of its callers (a SIMD crate's lane type picks its instructions from the build's
+/// baseline target instead). Cephes' `expf`: `x = n ln 2 + r`, |r| ≤ ln 2 / 2, with ln 2 split in
+/// two so that `r` is exact, a degree-7 polynomial for `e^r` and `2^n` put into the exponent
+/// bits; within 2 ulp of the correctly rounded value (tested). Arguments are clamped to where
+/// `2^n` is a normal number, `[−87, 88]`: below, `e^x` < 1.7e-38 and the tanh above is −1
+/// either way; above, `2/(e^x + 1)` < 1.2e-38 and tanh is 1. NaN stays NaN.
+#[inline(always)]
+fn exp_lanes(x: f32) -> f32 {
+    // 1.5 · 2^23: adding it rounds to the nearest integer and leaves that integer in the low
+    // mantissa bits.
+    const SHIFT: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let shifted = x * std::f32::consts::LOG2_E + SHIFT;
+    let n = shifted - SHIFT;
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let p = 1.987_569_1e-4;
+    let p = p * r + 1.398_199_9e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 0.166_666_65;
+    let p = p * r + 0.5;
+    let e_r = p * r * r + r + 1.0;
+    let n_int = shifted.to_bits() as i32 - SHIFT.to_bits() as i32;
+    e_r * f32::from_bits(((n_int + 127) as u32) << 23)
 }
 
 /// `Σ a_j b_j` with 16 partial sums (so it vectorises).
@@ -992,6 +1020,37 @@ mod tests {
 
     /// A seed trained among others equals, bit for bit, the same seed trained alone; and a
     /// run stopped, written to a checkpoint and read back continues to the same numbers.
+    #[test]
+    fn exp_lanes_is_within_two_ulp_and_tanh_saturates_exactly() {
+        let ulps = |a: f32, b: f32| (a.to_bits() as i64 - b.to_bits() as i64).abs();
+        let mut worst = 0;
+        for i in 0..=1_750_000 {
+            let x = -87.0 + i as f32 * 1e-4;
+            let exact = (x as f64).exp() as f32;
+            worst = worst.max(ulps(super::exp_lanes(x), exact));
+        }
+        assert!(worst <= 2, "exp_lanes is {worst} ulp from e^x on [-87, 88]");
+        assert!(super::exp_lanes(f32::NAN).is_nan());
+        for x in [
+            -1e4f32, -60.0, -43.6, -9.0, -0.5, 0.0, 1e-3, 0.5, 9.0, 43.6, 60.0, 1e4,
+        ] {
+            let mut z = [x];
+            super::sigma(&mut z, true);
+            let exact = (x as f64).tanh();
+            assert!(
+                (z[0] as f64 - exact).abs() <= 3e-7,
+                "tanh({x}) = {} not {exact}",
+                z[0]
+            );
+        }
+        let mut z = [f32::NAN];
+        super::sigma(&mut z, true);
+        assert!(
+            z[0].is_nan(),
+            "a NaN pre-activation must stay NaN (divergence is detected on it)"
+        );
+    }
+
     #[test]
     fn seed_batched_equals_seed_alone_and_resume_is_exact() {
         let sets: Vec<Transitions> = (0..3).map(|k| puddle(200, 20 + k)).collect();
