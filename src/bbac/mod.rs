@@ -311,23 +311,41 @@ pub fn per_member(q: Tensor<3>) -> PerMember {
 }
 
 /// Runs one update as two autodiff graphs that share no node, on two threads (burn-autodiff
-/// locks each graph on its own): `critic_side` on a scoped thread, `actor_side` on this one.
-/// The actor side samples the target actions a' ~ π(·|s') first and hands them over
-/// ([`SendTargets::send`]); the critic side waits for them ([`TakeTargets::take`]) once it
-/// needs them. All noise is drawn before, so the numbers do not depend on the schedule.
-pub fn two_thread_update<T: Send, C: Send, A>(
+/// locks each graph on its own): `critic_side` and `actor_side` each on its own long-lived
+/// worker ([`SIDE_POOLS`]). The actor side samples the target actions a' ~ π(·|s') first and
+/// hands them over ([`SendTargets::send`]); the critic side waits for them
+/// ([`TakeTargets::take`]) once it needs them. All noise is drawn before, so the numbers do not
+/// depend on the schedule.
+pub fn two_thread_update<T: Send, C: Send, A: Send>(
     critic_side: impl FnOnce(TakeTargets<T>) -> C + Send,
-    actor_side: impl FnOnce(SendTargets<T>) -> A,
+    actor_side: impl FnOnce(SendTargets<T>) -> A + Send,
 ) -> (C, A) {
     let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::scope(|scope| {
-        let critic = scope.spawn(move || critic_side(TakeTargets(rx)));
-        let actor = actor_side(SendTargets(tx));
-        (
-            critic.join().expect("the critic update thread panicked"),
-            actor,
-        )
+    SIDE_POOLS.with(|[critic_pool, actor_pool]| {
+        let mut critic = None;
+        let actor = critic_pool.in_place_scope(|scope| {
+            scope.spawn(|_| critic = Some(critic_side(TakeTargets(rx))));
+            actor_pool.install(|| actor_side(SendTargets(tx)))
+        });
+        (critic.expect("the critic side ran to its end"), actor)
     })
+}
+
+thread_local! {
+    /// The two workers of [`two_thread_update`]: one-thread rayon pools, made once per calling
+    /// thread (so seeds trained side by side keep their own). A thread spawned per update cost
+    /// ~40 µs on a quiet machine and 162 µs beside a build (issue 29), and started with a cold
+    /// allocator heap and gemm scratch. Being one-thread pools, they also keep burn-flex's
+    /// op-level rayon (products above 192³) on the side's own thread: both cores are already
+    /// busy, and splitting an op over the global pool injected it cold and left that pool's
+    /// idle workers spinning against the two sides.
+    static SIDE_POOLS: [rayon::ThreadPool; 2] = ["critic", "actor"].map(|side| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .thread_name(move |_| format!("{side}-update"))
+            .build()
+            .expect("spawning an update worker thread")
+    });
 }
 
 /// The actor side's end of [`two_thread_update`]'s handover.
