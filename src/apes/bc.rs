@@ -329,6 +329,18 @@ pub fn bc_step(
     bx: &ActionBox,
     rng: &mut StdRng,
 ) -> BcTerms {
+    crate::tensors::on_pool_worker(|| bc_step_here(nets, opt, kinds, batch, h, bx, rng))
+}
+
+fn bc_step_here(
+    nets: &mut BcNets,
+    opt: &mut BcOptimizers,
+    kinds: &[PriorKind],
+    batch: &EpisodeBatch,
+    h: &BcHyper,
+    bx: &ActionBox,
+    rng: &mut StdRng,
+) -> BcTerms {
     let (loss, terms) = bc_loss(nets, kinds, batch, h, bx, rng, true);
     let mut grads = loss.backward();
     // the logits' gradients leave `grads` first, so the networks' Adam never sees them

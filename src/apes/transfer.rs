@@ -317,6 +317,10 @@ impl TransferLearner {
 
     /// One update on a batch with inputs `[high, low, prior]` (see the module doc).
     pub fn update(&mut self, batch: &EpisodeBatch, rng: &mut StdRng) -> RlStats {
+        crate::tensors::on_pool_worker(|| self.update_here(batch, rng))
+    }
+
+    fn update_here(&mut self, batch: &EpisodeBatch, rng: &mut StdRng) -> RlStats {
         let device = batch.act.device();
         let (b, t) = (batch.b, batch.t);
         let n = b * t;

@@ -42,11 +42,13 @@ pub fn mlp_step_rate(device: &Device, batch: usize, secs: f64) -> (f64, u64, Mlp
         device,
     );
     let (r, n) = rate(secs, || {
-        let m = slot.take().expect("model");
-        let loss = (m.forward(x.clone()) - y.clone()).square().mean();
-        let grads = GradientsParams::from_grads(loss.backward(), &m);
-        slot = Some(optim.step(3e-4, m, grads));
-        let _ = loss.into_scalar::<f32>();
+        embodied::tensors::on_pool_worker(|| {
+            let m = slot.take().expect("model");
+            let loss = (m.forward(x.clone()) - y.clone()).square().mean();
+            let grads = GradientsParams::from_grads(loss.backward(), &m);
+            slot = Some(optim.step(3e-4, m, grads));
+            let _ = loss.into_scalar::<f32>();
+        })
     });
     (r, n, slot.expect("model"))
 }
