@@ -24,7 +24,7 @@ pub struct Batch<A = Tensor<2>> {
 /// that runs on one thread: burn-flex splits its large products over that pool, and an op
 /// issued from outside it is injected cold and waited on, the caller asleep, once per op; from
 /// a worker the split is pushed to its own deque and the caller works on it too. Measured
-/// (issue 29, 2026-12-24, release, 2-core Zen 5, three interleaved rounds): `mlp_step` 695 →
+/// (issue 29, 2026-12-24, release, 2-core Zen 3, three interleaved rounds): `mlp_step` 695 →
 /// 784 steps/s, `apes_transfer_update` 1.59 → 1.66 updates/s, the same numbers.
 pub fn on_pool_worker<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     rayon::scope(|_| f())

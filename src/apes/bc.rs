@@ -329,34 +329,24 @@ pub fn bc_step(
     bx: &ActionBox,
     rng: &mut StdRng,
 ) -> BcTerms {
-    crate::tensors::on_pool_worker(|| bc_step_here(nets, opt, kinds, batch, h, bx, rng))
-}
-
-fn bc_step_here(
-    nets: &mut BcNets,
-    opt: &mut BcOptimizers,
-    kinds: &[PriorKind],
-    batch: &EpisodeBatch,
-    h: &BcHyper,
-    bx: &ActionBox,
-    rng: &mut StdRng,
-) -> BcTerms {
-    let (loss, terms) = bc_loss(nets, kinds, batch, h, bx, rng, true);
-    let mut grads = loss.backward();
-    // the logits' gradients leave `grads` first, so the networks' Adam never sees them
-    let mut mask_grads = GradientsParams::new();
-    for mask in nets.priors.iter().filter_map(|p| p.learned.as_ref()) {
-        let id = mask.logits.id;
-        if let Some(g) = GradientsParams::from_module(&mut grads, mask).remove::<1>(id) {
-            mask_grads.register(id, g);
+    crate::tensors::on_pool_worker(|| {
+        let (loss, terms) = bc_loss(nets, kinds, batch, h, bx, rng, true);
+        let mut grads = loss.backward();
+        // the logits' gradients leave `grads` first, so the networks' Adam never sees them
+        let mut mask_grads = GradientsParams::new();
+        for mask in nets.priors.iter().filter_map(|p| p.learned.as_ref()) {
+            let id = mask.logits.id;
+            if let Some(g) = GradientsParams::from_module(&mut grads, mask).remove::<1>(id) {
+                mask_grads.register(id, g);
+            }
         }
-    }
-    let net_grads = GradientsParams::from_grads(grads, &*nets);
-    *nets = opt.nets.step(h.lr, nets.clone(), net_grads);
-    if !mask_grads.is_empty() {
-        *nets = opt.mask.step(h.mask_lr, nets.clone(), mask_grads);
-    }
-    terms
+        let net_grads = GradientsParams::from_grads(grads, &*nets);
+        *nets = opt.nets.step(h.lr, nets.clone(), net_grads);
+        if !mask_grads.is_empty() {
+            *nets = opt.mask.step(h.mask_lr, nets.clone(), mask_grads);
+        }
+        terms
+    })
 }
 
 /// Fresh BC networks for `names` (each a [`PriorKind`] name).
