@@ -1018,8 +1018,7 @@ mod tests {
         }
     }
 
-    /// A seed trained among others equals, bit for bit, the same seed trained alone; and a
-    /// run stopped, written to a checkpoint and read back continues to the same numbers.
+    /// The vectorisable `expf` against f64's `exp`, and the tanh built on it at its saturation.
     #[test]
     fn exp_lanes_is_within_two_ulp_and_tanh_saturates_exactly() {
         let ulps = |a: f32, b: f32| (a.to_bits() as i64 - b.to_bits() as i64).abs();
@@ -1051,6 +1050,8 @@ mod tests {
         );
     }
 
+    /// A seed trained among others equals, bit for bit, the same seed trained alone; and a
+    /// run stopped, written to a checkpoint and read back continues to the same numbers.
     #[test]
     fn seed_batched_equals_seed_alone_and_resume_is_exact() {
         let sets: Vec<Transitions> = (0..3).map(|k| puddle(200, 20 + k)).collect();
