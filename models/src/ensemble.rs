@@ -52,7 +52,12 @@ impl EnsembleLinear {
             x.dims(),
             self.weight.dims()
         );
-        x.matmul(self.weight.val()) + self.bias.val()
+        crate::fused::linear(x, self.weight.val(), self.bias.val(), false)
+    }
+
+    /// Weight and bias as [`chain`] takes them.
+    fn params(&self) -> (Tensor<3>, Tensor<3>) {
+        (self.weight.val(), self.bias.val())
     }
 }
 
@@ -84,7 +89,7 @@ impl EnsembleMlp {
     /// # Shapes
     /// - `x`: `[members, batch, d_in]` -> `[members, batch, d_out]`
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        chain(&self.layers, &self.activation, x, |l, h| l.forward(h))
+        chain(&self.layers, &self.activation, x, EnsembleLinear::params)
     }
 
     /// Every member on the same input.
@@ -119,7 +124,12 @@ impl EnsembleMlp {
         let w = first.weight.val();
         let wx = w.clone().slice([0..l, 0..dx, 0..h]);
         let wa = w.slice([0..l, dx..d_in, 0..h]);
-        let px = x.reshape([1, n, dx]).repeat_dim(0, l).matmul(wx) + first.bias.val(); // [l, n, h]
+        let px = crate::fused::linear(
+            x.reshape([1, n, dx]).repeat_dim(0, l),
+            wx,
+            first.bias.val(),
+            false,
+        ); // [l, n, h]
         let pa = a.reshape([1, na, da]).repeat_dim(0, l).matmul(wa); // [l, n·k, h]
         let pre = (pa.reshape([l, n, k, h]) + px.reshape([l, n, 1, h])).reshape([l, na, h]);
         match &self.layers[1..] {
@@ -128,7 +138,7 @@ impl EnsembleMlp {
                 rest,
                 &self.activation,
                 self.activation.forward(pre),
-                |layer, h| layer.forward(h),
+                EnsembleLinear::params,
             ),
         }
     }

@@ -22,6 +22,7 @@
 pub mod categorical;
 pub mod distributions;
 pub mod ensemble;
+pub mod fused;
 pub mod latent;
 pub mod mask;
 pub mod mlp;

@@ -3,6 +3,8 @@ use burn::nn::activation::{Activation, ActivationConfig};
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 
+use crate::fused;
+
 /// Configuration of an [`Mlp`].
 #[derive(Config, Debug)]
 pub struct MlpConfig {
@@ -48,7 +50,15 @@ impl Mlp {
     /// # Shapes
     /// - `x`: `[batch, d_in]` -> `[batch, d_out]`
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        chain(&self.layers, &self.activation, x, |l, h| l.forward(h))
+        chain(&self.layers, &self.activation, x, |l| {
+            let w = l.weight.val();
+            let n = w.dims()[1];
+            let b = match &l.bias {
+                Some(b) => b.val().reshape([1, n]),
+                None => Tensor::zeros([1, n], &w.device()),
+            };
+            (w, b)
+        })
     }
 
     /// An MLP from given layers (tests, weight surgery).
@@ -79,20 +89,23 @@ pub(crate) fn layer_shapes(d_in: usize, hidden: &[usize], d_out: usize) -> Vec<(
     widths.windows(2).map(|w| (w[0], w[1])).collect()
 }
 
-/// Applies `layers` in order (`apply` runs one) with `activation` between them, none after the last.
+/// Applies `layers` in order (`params` gives one's weight and bias, `[.., k, n]` and
+/// `[.., 1, n]`) with `activation` between them, none after the last. Each layer is one
+/// [`fused::linear`]; a ReLU goes into it, any other activation runs after it.
 pub(crate) fn chain<L, const D: usize>(
     layers: &[L],
     activation: &Activation,
     x: Tensor<D>,
-    apply: impl Fn(&L, Tensor<D>) -> Tensor<D>,
+    params: impl Fn(&L) -> (Tensor<D>, Tensor<D>),
 ) -> Tensor<D> {
     let last = layers.len() - 1;
+    let relu = matches!(activation, Activation::Relu(_));
     layers.iter().enumerate().fold(x, |h, (i, layer)| {
-        let h = apply(layer, h);
-        if i < last {
-            activation.forward(h)
-        } else {
-            h
+        let (w, b) = params(layer);
+        match (i < last, relu) {
+            (true, true) => fused::linear(h, w, b, true),
+            (true, false) => activation.forward(fused::linear(h, w, b, false)),
+            (false, _) => fused::linear(h, w, b, false),
         }
     })
 }

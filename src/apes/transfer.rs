@@ -181,7 +181,7 @@ struct StepInputs<'a> {
     batch: &'a EpisodeBatch,
     target: &'a EnsembleMlp,
     online: Option<&'a EnsembleMlp>,
-    mean: &'a dyn Fn(Tensor<2>) -> Tensor<1>,
+    mean: &'a (dyn Fn(Tensor<2>) -> Tensor<1> + Sync),
 }
 
 /// `(V'(x) [N1, 1], log π(a_t|x_t) [N, 1], policy loss, KL to the prior)`.
@@ -230,17 +230,27 @@ fn q_min(net: &EnsembleMlp, x: Tensor<2>) -> Tensor<2> {
 const LATENT_CRITIC_CHUNK: usize = 128;
 
 /// The double-Q minimum `[N·K, 1]` of every state's `K` actions: state `n` with `a[n·K + z]`.
+/// Without autodiff (the value and the frozen-πL policy targets: most of the APES update's
+/// products) the chunks run side by side on rayon's pool (issue 29 item 5), each the same ops
+/// as alone, concatenated in order: the same bits as one after another.
 fn q_min_per_latent(net: &EnsembleMlp, x: Tensor<2>, a: Tensor<2>, k: usize) -> Tensor<2> {
+    use rayon::prelude::*;
     let ([n, dx], da) = (x.dims(), a.dims()[1]);
-    let parts = (0..n).step_by(LATENT_CRITIC_CHUNK).map(|s| {
+    let part = |s: usize| {
         let e = (s + LATENT_CRITIC_CHUNK).min(n);
         let (xs, as_) = (
             x.clone().slice([s..e, 0..dx]),
             a.clone().slice([s * k..e * k, 0..da]),
         );
         min_of_members(net.forward_shared_repeated(xs, as_, k))
-    });
-    Tensor::cat(parts.collect(), 0)
+    };
+    let starts: Vec<usize> = (0..n).step_by(LATENT_CRITIC_CHUNK).collect();
+    // a graph built from two threads would number its nodes in a racy order
+    let parts = match x.is_autodiff() || a.is_autodiff() {
+        true => starts.into_iter().map(part).collect(),
+        false => starts.into_par_iter().map(part).collect(),
+    };
+    Tensor::cat(parts, 0)
 }
 
 fn min_of_members(q: Tensor<3>) -> Tensor<2> {
@@ -330,13 +340,11 @@ impl TransferLearner {
         let count: f32 = batch.valid.iter().sum();
         let mean = |x: Tensor<2>| masked_mean(x, &valid, count);
         let x_steps = batch.steps(x_all.clone(), false);
-        let q_taken = q_min(
-            &target,
-            Tensor::cat(vec![x_steps.clone().inner(), batch.act.clone().inner()], 1),
-        );
 
         // 1. the policy at every state (K samples per state for the hierarchical ones); the
-        // policy step reads the critics before this update's critic step
+        // policy step reads the critics before this update's critic step. Beside it, on the
+        // pool's other thread, the targets' value of the taken steps (no autodiff: the policy
+        // graph is built on one thread, as alone, so the bits are those of the serial order).
         let online = match self.hyper.policy_critic {
             PolicyCritic::Online => Some(self.critic.valid()),
             PolicyCritic::Target => None,
@@ -347,10 +355,17 @@ impl TransferLearner {
             online: online.as_ref(),
             mean: &mean,
         };
-        let (v_all, log_pi_taken, policy_loss, kl_prior) = match self.roles {
-            Roles::FlatScratch => self.flat_terms(step, rng),
-            _ => self.hierarchical_terms(step, rng),
-        };
+        let this = &*self;
+        let (q_taken, (v_all, log_pi_taken, policy_loss, kl_prior)) = rayon::join(
+            || {
+                let taken = vec![x_steps.clone().inner(), batch.act.clone().inner()];
+                q_min(&target, Tensor::cat(taken, 1))
+            },
+            || match this.roles {
+                Roles::FlatScratch => this.flat_terms(step, rng),
+                _ => this.hierarchical_terms(step, rng),
+            },
+        );
 
         // 2. Retrace targets
         let q_taken_v = to_vec(q_taken);
@@ -381,21 +396,30 @@ impl TransferLearner {
             / count.max(1.0);
         let q_target = y.iter().sum::<f32>() / count.max(1.0);
 
-        // 3. the critics (eq. B.9), both on the same target
+        // 3. the critics (eq. B.9), both on the same target, beside 4. the policy step: two
+        // disjoint graphs (the policy read the critics through `valid()`), each built and
+        // differentiated on one thread, so its nodes keep their order: the serial bits
         let y = matrix(y, n, 1, &device);
-        let q = self
-            .critic
-            .forward_shared(Tensor::cat(vec![x_steps, batch.act.clone()], 1)); // [2, N, 1]
-        let err = (q - y.reshape([1, n, 1])).square() * valid.clone().reshape([1, n, 1]);
-        let critic_loss = err.sum().div_scalar(count.max(1.0)).mul_scalar(0.5);
-        let critic_value = scalar(critic_loss.clone().inner());
-        let g = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
-        self.critic = self.opt_q.step(self.hyper.q_lr, self.critic.clone(), g);
-
-        // 4. the policy
-        let policy_value = scalar(policy_loss.clone().inner());
-        let g = GradientsParams::from_grads(policy_loss.backward(), &self.policy);
-        self.policy = self.opt_pi.step(self.hyper.pi_lr, self.policy.clone(), g);
+        let (hyper, valid) = (&self.hyper, &valid);
+        let (critic, opt_q) = (&mut self.critic, &mut self.opt_q);
+        let (policy, opt_pi) = (&mut self.policy, &mut self.opt_pi);
+        let (critic_value, policy_value) = rayon::join(
+            || {
+                let q = critic.forward_shared(Tensor::cat(vec![x_steps, batch.act.clone()], 1)); // [2, N, 1]
+                let err = (q - y.reshape([1, n, 1])).square() * valid.clone().reshape([1, n, 1]);
+                let critic_loss = err.sum().div_scalar(count.max(1.0)).mul_scalar(0.5);
+                let value = scalar(critic_loss.clone().inner());
+                let g = GradientsParams::from_grads(critic_loss.backward(), &*critic);
+                *critic = opt_q.step(hyper.q_lr, critic.clone(), g);
+                value
+            },
+            || {
+                let value = scalar(policy_loss.clone().inner());
+                let g = GradientsParams::from_grads(policy_loss.backward(), &*policy);
+                *policy = opt_pi.step(hyper.pi_lr, policy.clone(), g);
+                value
+            },
+        );
 
         // 5. Polyak
         self.target = polyak(self.target.clone(), &self.critic, self.polyak_rate);
