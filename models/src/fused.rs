@@ -126,7 +126,7 @@ impl<B: Backend> Backward<B, 3> for FusedLinearBackward {
         if let Some(node) = node_b {
             let dims = dz.shape().num_dims();
             let rows = dz.shape()[dims - 2];
-            // what burn's broadcast add does for a bias broadcast over rows (and members)
+            // what burn's broadcast add does for a bias broadcast over the rows
             let db = if rows > 1 {
                 B::float_sum_dim(dz, dims - 2)
             } else {
