@@ -202,9 +202,13 @@ mod tests {
     use super::*;
     use rand::{rngs::StdRng, Rng, SeedableRng};
 
+    /// `len` draws from U(-1, 1).
+    fn uniform(rng: &mut StdRng, len: usize) -> Vec<f32> {
+        (0..len).map(|_| rng.random_range(-1.0..1.0)).collect()
+    }
+
     fn random<const D: usize>(rng: &mut StdRng, dims: [usize; D], device: &Device) -> Tensor<D> {
-        let n: usize = dims.iter().product();
-        let v: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let v = uniform(rng, dims.iter().product());
         Tensor::<1>::from_floats(v.as_slice(), device).reshape(dims)
     }
 
@@ -215,9 +219,9 @@ mod tests {
 
     /// Values and the three gradients of `Σ r ⊙ layer(x)` through the fused op and through
     /// burn's own `relu(x.matmul(w) + b)`, bit for bit, on 2-D and ensemble shapes, with and
-    /// without ReLU, on Flex (fused) and NdArray (composed), untracked and tracked; a quarter
-    /// of the pre-activations negative so the mask matters, and one output row exactly 0
-    /// before the bias.
+    /// without ReLU, on Flex (fused) and NdArray (composed), untracked and tracked; weights and
+    /// inputs drawn from U(-1, 1), so about half the pre-activations are negative and the mask
+    /// matters, and (2-D) one input row zero, so that output row is the bias alone.
     #[test]
     fn fused_layer_equals_the_unfused_graph_to_the_bit() {
         let mut rng = StdRng::seed_from_u64(7);
@@ -297,8 +301,7 @@ mod tests {
         let mut rng = StdRng::seed_from_u64(11);
         let d = Device::flex().autodiff();
         let (rows, k, n) = (4, 3, 5);
-        let mut draw =
-            |len: usize| -> Vec<f32> { (0..len).map(|_| rng.random_range(-1.0..1.0)).collect() };
+        let mut draw = |len: usize| uniform(&mut rng, len);
         let pre = |x: &[f32], w: &[f32], b: &[f32], i: usize, j: usize| -> f64 {
             b[j] as f64
                 + (0..k)
