@@ -636,7 +636,8 @@ mod tests {
 
     /// A module and its Adam state saved as checkpoint parts and loaded into a differently
     /// initialised pair give the same outputs, and the next step is identical too (Adam's
-    /// moments and step count restored), on both backends.
+    /// moments and step count restored), on both backends; saved from burn's Adam and
+    /// restored into [`models::adam`], so checkpoints of either optimiser load into the other.
     #[test]
     fn parts_round_trip_restores_identical_outputs_and_optimizer_state() {
         use crate::tensors::{matrix, to_vec};
@@ -661,7 +662,9 @@ mod tests {
             .unwrap();
 
             device.seed(99);
-            let (mut restored, mut restored_optim) = (cfg.init(&device), AdamConfig::new().init());
+            // restored into the project's one-pass Adam: burn's checkpoints load into it, and
+            // it continues with burn's numbers
+            let (mut restored, mut restored_optim) = (cfg.init(&device), models::adam(1e-5));
             let ck = latest_checkpoint(dir.path()).unwrap().unwrap();
             load_parts(
                 vec![

@@ -268,3 +268,51 @@ fn sync_mode_is_deterministic() {
     assert!(a.len() > 10);
     assert_eq!(a, b);
 }
+
+/// `track` with a humanoid whose numbers are bad (found by mutating
+/// `simple_humanoid.xml`: a NaN bias made the hold controls' clamp panic, an infinite gain
+/// tracked no frame and exited 0) exits 2 naming the actuator and attribute, without a panic;
+/// a reversed range is refused too (by MuJoCo's compiler, naming the actuator).
+#[test]
+fn track_refuses_models_with_bad_numbers() {
+    let Some((walk, tmp)) = walk_and_scratch() else {
+        return;
+    };
+    let clean =
+        std::fs::read_to_string(common::root().join("envs/assets/simple_humanoid.xml")).unwrap();
+    let first = "gainprm=\"141.3716694\" biasprm=\"0 -180 0\"            forcerange=\"-180 180\"";
+    assert!(clean.contains(first), "the mutated line is in the model");
+    for (i, (mutated, says)) in [
+        (
+            "gainprm=\"141.3716694\" biasprm=\"NaN -180 0\" forcerange=\"-180 180\"",
+            "actuator 'abdomen_z' has biasprm = NaN -180 0",
+        ),
+        (
+            "gainprm=\"inf\" biasprm=\"0 -180 0\" forcerange=\"-180 180\"",
+            "actuator 'abdomen_z' has gainprm = inf",
+        ),
+        (
+            "gainprm=\"141.3716694\" biasprm=\"0 -180 0\" forcerange=\"180 -180\"",
+            "invalid force range for actuator",
+        ),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let model = tmp.path().join(format!("bad{i}.xml"));
+        std::fs::write(&model, clean.replacen(first, mutated, 1)).unwrap();
+        // the config's own model key: the same humanoid's site map applies
+        let set = format!("model={:?}", model.to_str().unwrap());
+        let args = [
+            "--motion",
+            walk.to_str().unwrap(),
+            "--seconds",
+            "0.1",
+            "--set",
+            &set,
+        ];
+        let (code, t) = track_fails(&args, &tmp.path().join(format!("out{i}")));
+        assert_eq!(code, 2, "{t}");
+        common::says(&t, &[says, &format!("bad{i}.xml")]);
+    }
+}

@@ -36,6 +36,24 @@ pub enum SimError {
         /// The missing name.
         name: String,
     },
+    /// A number the model holds is not finite, or a range is reversed: MuJoCo compiles some
+    /// of these with warnings only, and the planners' clamps and gains would then panic or
+    /// silently track nothing.
+    #[error("MJCF model {model}: {element} '{name}' has {attribute} = {value} as compiled (expected {expected})")]
+    BadNumber {
+        /// Model name.
+        model: String,
+        /// MJCF element: `joint`, `actuator`, `body`, `option`.
+        element: &'static str,
+        /// The element's name (or `#id` when unnamed).
+        name: String,
+        /// The attribute, e.g. `biasprm`, `ctrlrange`.
+        attribute: &'static str,
+        /// What it holds.
+        value: String,
+        /// The expected form.
+        expected: &'static str,
+    },
     /// MuJoCo raised a warning that means the state is no longer trustworthy
     /// (bad qpos/qvel/qacc: it resets the data when this happens).
     #[error("simulation became unstable at t = {time:.4} s: MuJoCo warning {warning}")]
@@ -55,6 +73,127 @@ const FATAL_WARNINGS: [(usize, &str); 3] = [
     (MjtWarning::mjWARN_BADQVEL as usize, "mjWARN_BADQVEL"),
     (MjtWarning::mjWARN_BADQACC as usize, "mjWARN_BADQACC"),
 ];
+
+/// Refuses a model whose numbers the code relies on are not finite or out of order: the
+/// timestep (> 0), joint ranges where limited (lo ≤ hi), stiffness, damping and armature
+/// (≥ 0), body masses and inertias (≥ 0), actuator gains, biases, dynamics parameters and
+/// gears, and control and force ranges where limited (lo ≤ hi). The first bad one is named.
+pub fn check_numbers(m: &MjModel, model: &str) -> Result<(), SimError> {
+    let bad = |element, kind, id: usize, attribute, value: &[f64], expected| SimError::BadNumber {
+        model: model.to_string(),
+        element,
+        name: m
+            .id_to_name(kind, id)
+            .filter(|n| !n.is_empty())
+            .map_or_else(|| format!("#{id}"), str::to_string),
+        attribute,
+        value: format_numbers(value),
+        expected,
+    };
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    let range = |v: &[f64; 2]| finite(v) && v[0] <= v[1];
+    let nonneg = |v: &[f64]| v.iter().all(|x| x.is_finite() && *x >= 0.0);
+    let dt = m.ffi().opt.timestep;
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(SimError::BadNumber {
+            model: model.to_string(),
+            element: "option",
+            name: "option".into(),
+            attribute: "timestep",
+            value: format_numbers(&[dt]),
+            expected: "a finite number > 0",
+        });
+    }
+    let joint = MjtObjBase::mjOBJ_JOINT;
+    for (j, (r, limited)) in m.jnt_range().iter().zip(m.jnt_limited()).enumerate() {
+        if *limited && !range(r) {
+            return Err(bad("joint", joint, j, "range", r, "finite lo <= hi"));
+        }
+        if !nonneg(&[m.jnt_stiffness()[j]]) {
+            return Err(bad(
+                "joint",
+                joint,
+                j,
+                "stiffness",
+                &[m.jnt_stiffness()[j]],
+                "finite >= 0",
+            ));
+        }
+    }
+    let dof_joint = m.dof_jntid();
+    for (d, (damping, armature)) in m.dof_damping().iter().zip(m.dof_armature()).enumerate() {
+        let j = dof_joint[d] as usize;
+        if !nonneg(&[*damping]) {
+            return Err(bad(
+                "joint",
+                joint,
+                j,
+                "damping",
+                &[*damping],
+                "finite >= 0",
+            ));
+        }
+        if !nonneg(&[*armature]) {
+            return Err(bad(
+                "joint",
+                joint,
+                j,
+                "armature",
+                &[*armature],
+                "finite >= 0",
+            ));
+        }
+    }
+    let body = MjtObjBase::mjOBJ_BODY;
+    for (b, (mass, inertia)) in m.body_mass().iter().zip(m.body_inertia()).enumerate() {
+        if !nonneg(&[*mass]) {
+            return Err(bad("body", body, b, "mass", &[*mass], "finite >= 0"));
+        }
+        if !nonneg(inertia) {
+            return Err(bad("body", body, b, "inertia", inertia, "finite >= 0"));
+        }
+    }
+    let act = MjtObjBase::mjOBJ_ACTUATOR;
+    for a in 0..m.ffi().nu as usize {
+        let params: [(&'static str, &[f64]); 4] = [
+            ("gainprm", &m.actuator_gainprm()[a]),
+            ("biasprm", &m.actuator_biasprm()[a]),
+            ("dynprm", &m.actuator_dynprm()[a]),
+            ("gear", &m.actuator_gear()[a]),
+        ];
+        for (attribute, v) in params {
+            if !finite(v) {
+                return Err(bad("actuator", act, a, attribute, v, "finite numbers"));
+            }
+        }
+        let ranges = [
+            (
+                "ctrlrange",
+                m.actuator_ctrllimited()[a],
+                &m.actuator_ctrlrange()[a],
+            ),
+            (
+                "forcerange",
+                m.actuator_forcelimited()[a],
+                &m.actuator_forcerange()[a],
+            ),
+        ];
+        for (attribute, limited, r) in ranges {
+            if limited && !range(r) {
+                return Err(bad("actuator", act, a, attribute, r, "finite lo <= hi"));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Numbers as MJCF writes them, space-separated.
+fn format_numbers(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| x.to_string())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
 
 /// A MuJoCo model with one data instance.
 pub struct Sim {
@@ -78,6 +217,7 @@ impl Sim {
             path: path.to_path_buf(),
             message: load_message(e),
         })?;
+        check_numbers(&model, &path.display().to_string())?;
         let mut sim = Self::from_model(Arc::new(model));
         sim.name = path.display().to_string();
         Ok(sim)
@@ -89,6 +229,7 @@ impl Sim {
             path: PathBuf::from("<string>"),
             message: load_message(e),
         })?;
+        check_numbers(&model, "<string>")?;
         Ok(Self::from_model(Arc::new(model)))
     }
 
@@ -516,6 +657,79 @@ mod tests {
             .err()
             .expect("must fail");
         assert!(matches!(err, SimError::Unreadable { .. }));
+    }
+
+    /// A model with a NaN, an infinity or a reversed range where the code relies on it is
+    /// refused naming the element, its name and the attribute (MuJoCo compiles the NaN and inf
+    /// ones with warnings only; a reversed range it refuses itself, and its message names
+    /// the element); the unmutated model loads.
+    #[test]
+    fn models_with_bad_numbers_are_refused_naming_element_and_attribute() {
+        let model = |joint: &str, actuator: &str, option: &str| {
+            format!(
+                "<mujoco><compiler angle='radian'/><option {option}/><worldbody><body name='arm'><joint name='elbow' type='hinge' {joint}/>\
+                 <geom size='.1' mass='1'/></body></worldbody><actuator><general name='motor' joint='elbow' \
+                 {actuator}/></actuator></mujoco>"
+            )
+        };
+        let ok = "gainprm='5' biasprm='0 -5 0' ctrllimited='true' ctrlrange='-1 1'";
+        Sim::from_xml_string(&model("range='-1 1'", ok, "")).expect("the clean model loads");
+        let cases = [
+            (
+                model("", "gainprm='5' biasprm='NaN -5 0'", ""),
+                "actuator 'motor' has biasprm = NaN -5 0",
+            ),
+            (
+                model("", "gainprm='inf'", ""),
+                "actuator 'motor' has gainprm = inf",
+            ),
+            (
+                model("", "gainprm='5' dynprm='nan'", ""),
+                "actuator 'motor' has dynprm = NaN",
+            ),
+            (
+                model("limited='true' range='nan 1'", ok, ""),
+                "joint 'elbow' has range = NaN 1",
+            ),
+            (
+                model("limited='true' range='-inf 1'", ok, ""),
+                "joint 'elbow' has range = -inf 1",
+            ),
+            (
+                model("damping='nan'", ok, ""),
+                "joint 'elbow' has damping = NaN",
+            ),
+            (
+                model("", ok, "timestep='nan'"),
+                "option 'option' has timestep = NaN",
+            ),
+        ];
+        for (xml, says) in cases {
+            let err = Sim::from_xml_string(&xml)
+                .err()
+                .unwrap_or_else(|| panic!("{says}: loaded"));
+            let msg = err.to_string();
+            assert!(matches!(err, SimError::BadNumber { .. }), "{msg}");
+            assert!(msg.contains(says), "{msg}");
+        }
+        // reversed ranges: refused, by MuJoCo or by the check, naming the actuator or joint
+        for (xml, names) in [
+            (
+                model("", "gainprm='5' ctrllimited='true' ctrlrange='1 -1'", ""),
+                "motor",
+            ),
+            (
+                model("", "gainprm='5' forcelimited='true' forcerange='1 -1'", ""),
+                "motor",
+            ),
+            (model("limited='true' range='1 -1'", ok, ""), "elbow"),
+        ] {
+            let err = Sim::from_xml_string(&xml)
+                .err()
+                .expect("a reversed range loaded");
+            let msg = err.to_string();
+            assert!(msg.contains(names) && msg.contains("range"), "{msg}");
+        }
     }
 
     /// A NaN position is reported as MuJoCo's BADQPOS warning, by name (the warning indices

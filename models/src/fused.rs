@@ -113,14 +113,26 @@ impl<B: Backend> Backward<B, 3> for FusedLinearBackward {
             Some(y) => B::relu_backward(y, grad),
             None => grad,
         };
-        if let Some(node) = node_x {
-            let w = ck.retrieve_node_output::<FloatTensor<B>>(w.expect("w kept for ∂x"));
-            let dx = B::float_matmul(dz.clone(), B::float_transpose(w));
+        let w = node_x
+            .as_ref()
+            .map(|_| ck.retrieve_node_output::<FloatTensor<B>>(w.expect("w kept for ∂x")));
+        let x = node_w
+            .as_ref()
+            .map(|_| ck.retrieve_node_output::<FloatTensor<B>>(x.expect("x kept for ∂w")));
+        let dx = || w.map(|w| B::float_matmul(dz.clone(), B::float_transpose(w)));
+        let dw = || x.map(|x| B::float_matmul(B::float_transpose(x), dz.clone()));
+        // Two independent products: side by side where the pool has a second thread, since
+        // a transposed operand halves what one split product gains from it (issue 29: a
+        // 256³ ∂x or ∂w 263-284 µs split, 370 µs on one thread; both at once ~370 µs)
+        let (dx, dw) = if rayon::current_num_threads() > 1 {
+            rayon::join(dx, dw)
+        } else {
+            (dx(), dw())
+        };
+        if let (Some(node), Some(dx)) = (node_x, dx) {
             grads.register::<B>(node.id, dx);
         }
-        if let Some(node) = node_w {
-            let x = ck.retrieve_node_output::<FloatTensor<B>>(x.expect("x kept for ∂w"));
-            let dw = B::float_matmul(B::float_transpose(x), dz.clone());
+        if let (Some(node), Some(dw)) = (node_w, dw) {
             grads.register::<B>(node.id, dw);
         }
         if let Some(node) = node_b {

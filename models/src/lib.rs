@@ -15,10 +15,13 @@
 //! - [`categorical`]: [`Categorical`], the latent of hierarchical policies, with closed-form KLs.
 //! - [`latent`]: [`LatentGaussian`], the low level `πL(a | s, z)`, evaluated for all latents at once.
 //! - [`mask`]: [`LearnedMask`], APES's straight-through information-gating mask.
+//! - [`fused`]: linear layers as one op (bias and ReLU in the product's epilogue).
+//! - [`adam`](mod@adam): Adam in one pass per parameter, burn's numbers and state.
 //!
 //! Actions live in `(-1, 1)` until [`ActionBox`] maps them onto an env's box.
 #![warn(missing_docs)]
 
+pub mod adam;
 pub mod categorical;
 pub mod distributions;
 pub mod ensemble;
@@ -28,6 +31,7 @@ pub mod mask;
 pub mod mlp;
 pub mod policy;
 
+pub use adam::adam;
 pub use categorical::{logsumexp, Categorical};
 pub use distributions::{log_normal_cdf, ActionBox, TanhGaussian};
 pub use ensemble::{EnsembleLinear, EnsembleMlp, EnsembleMlpConfig};

@@ -311,7 +311,7 @@ pub struct BcOptimizers {
 impl BcOptimizers {
     /// Fresh Adams with epsilon `eps`.
     pub fn new(eps: f32) -> Self {
-        let adam = || burn::optim::AdamConfig::new().with_epsilon(eps).init();
+        let adam = || models::adam(eps);
         Self {
             nets: adam(),
             mask: adam(),

@@ -21,7 +21,7 @@
 //!    τ per environment step ([`PolyakPer`]).
 use burn::module::Module;
 use burn::nn::activation::ActivationConfig;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use models::{ActionBox, Categorical, EnsembleMlp, GaussianActor, LatentGaussian, Mlp, MlpConfig};
 use rand::rngs::StdRng;
@@ -216,7 +216,7 @@ pub struct TransferLearner {
 }
 
 fn adam(eps: f32) -> ModuleOptimizer {
-    AdamConfig::new().with_epsilon(eps).init()
+    models::adam(eps)
 }
 
 /// The double-Q minimum `[rows, 1]` of an ensemble's two members.

@@ -23,6 +23,7 @@ pub mod rpbbac;
 pub mod sac;
 
 use std::path::Path;
+use std::time::Duration;
 
 use anyhow::Result;
 use burn::prelude::*;
@@ -312,23 +313,155 @@ pub fn per_member(q: Tensor<3>) -> PerMember {
 
 /// Runs one update as two autodiff graphs that share no node, on two threads (burn-autodiff
 /// locks each graph on its own): `critic_side` and `actor_side` each on its own long-lived
-/// worker ([`SIDE_POOLS`]). The actor side samples the target actions a' ~ π(·|s') first and
-/// hands them over ([`SendTargets::send`]); the critic side waits for them
-/// ([`TakeTargets::take`]) once it needs them. All noise is drawn before, so the numbers do not
-/// depend on the schedule.
-pub fn two_thread_update<T: Send, C: Send, A: Send>(
-    critic_side: impl FnOnce(TakeTargets<T>) -> C + Send,
-    actor_side: impl FnOnce(SendTargets<T>) -> A + Send,
+/// worker ([`SIDE_POOLS`]). `targets` (the target actions a' ~ π(·|s'), from the actor of
+/// before this step) is the critic side's input that either side can make: `balance` puts it
+/// on the side that has been the shorter one ([`SideBalance`]); the critic side gets it from
+/// [`TakeTargets::take`], made there or handed over. All noise is drawn before and every op
+/// runs on a one-thread pool wherever it runs, so the numbers do not depend on the schedule.
+pub fn two_thread_update<'a, T: Send + 'a, C: Send, A: Send>(
+    balance: &mut SideBalance,
+    targets: impl FnOnce() -> T + Send + 'a,
+    critic_side: impl FnOnce(&mut TakeTargets<'a, T>) -> C + Send,
+    actor_side: impl FnOnce() -> A + Send,
 ) -> (C, A) {
+    let on_critic = balance.targets_on_critic;
     let (tx, rx) = std::sync::mpsc::channel();
-    SIDE_POOLS.with(|[critic_pool, actor_pool]| {
-        let mut critic = None;
-        let actor = critic_pool.in_place_scope(|scope| {
-            scope.spawn(|_| critic = Some(critic_side(TakeTargets(rx))));
-            actor_pool.install(|| actor_side(SendTargets(tx)))
+    let (mut source, mut make) = if on_critic {
+        (Source::Here(Box::new(targets)), None)
+    } else {
+        (Source::Sent(rx), Some(targets))
+    };
+    let ((critic, critic_busy, made_critic), (actor, actor_busy, made_actor)) =
+        SIDE_POOLS.with(|[critic_pool, actor_pool]| {
+            let mut critic = None;
+            let actor = critic_pool.in_place_scope(|scope| {
+                scope.spawn(|_| {
+                    let start = std::time::Instant::now();
+                    let mut take = TakeTargets {
+                        source: std::mem::replace(&mut source, Source::Taken),
+                        waited: Duration::ZERO,
+                        made: Duration::ZERO,
+                    };
+                    let out = critic_side(&mut take);
+                    critic = Some((out, start.elapsed() - take.waited, take.made));
+                });
+                actor_pool.install(|| {
+                    let start = std::time::Instant::now();
+                    let made = make.take().map(|f| {
+                        let t = std::time::Instant::now();
+                        // the receiver lives until the critic side ends, so this cannot fail
+                        let _ = tx.send(f());
+                        t.elapsed()
+                    });
+                    let out = actor_side();
+                    (out, start.elapsed(), made.unwrap_or_default())
+                })
+            });
+            (critic.expect("the critic side ran to its end"), actor)
         });
-        (critic.expect("the critic side ran to its end"), actor)
-    })
+    balance.record(critic_busy, actor_busy, made_critic + made_actor);
+    (critic, actor)
+}
+
+/// Which of [`two_thread_update`]'s sides makes the target actions: the one that has been
+/// shorter, by exponential averages of both sides' busy time and of the targets' own. Speed
+/// only: they are the same numbers on either side. Measured (issue 29, 2026-12-24, 2-core
+/// Zen 3, `sac_update`): on the critic side ×1.17 at 2×64, where the actor side's many
+/// small elementwise ops make it the longer one, and ×0.88 at 2×256, where it is not.
+#[derive(Clone, Debug)]
+pub struct SideBalance {
+    targets_on_critic: bool,
+    /// actor side minus critic side, seconds
+    lead: Option<f64>,
+    /// the targets' own time, seconds
+    targets: Option<f64>,
+    /// `Some(side)`: always there (tests)
+    fixed: Option<bool>,
+}
+
+impl Default for SideBalance {
+    fn default() -> Self {
+        Self {
+            targets_on_critic: false,
+            lead: None,
+            targets: None,
+            fixed: None,
+        }
+    }
+}
+
+impl SideBalance {
+    /// The weight of the newest update in the averages.
+    const RATE: f64 = 0.1;
+
+    /// Always on the critic side (`true`) or always on the actor side.
+    pub fn fixed(targets_on_critic: bool) -> Self {
+        Self {
+            targets_on_critic,
+            fixed: Some(targets_on_critic),
+            ..Self::default()
+        }
+    }
+
+    fn record(&mut self, critic: Duration, actor: Duration, targets: Duration) {
+        if let Some(side) = self.fixed {
+            self.targets_on_critic = side;
+            return;
+        }
+        let avg = |old: Option<f64>, new: f64| old.map_or(new, |o| o + Self::RATE * (new - o));
+        let t = targets.as_secs_f64();
+        // the lead as it would be with the targets on the actor side
+        let shift = if self.targets_on_critic { 2.0 * t } else { 0.0 };
+        let mut lead = actor.as_secs_f64() - critic.as_secs_f64() + shift;
+        if let (Some(old), Some(old_t)) = (self.lead, self.targets) {
+            // one update descheduled by the machine moves the average by little
+            let bound = 4.0 * old_t.max(t);
+            lead = lead.clamp(old - bound, old + bound);
+        }
+        let (lead, t) = (avg(self.lead, lead), avg(self.targets, t));
+        (self.lead, self.targets) = (Some(lead), Some(t));
+        // moving them shortens the longer side by t and lengthens the other by t: worth it
+        // where the actor side leads by more than t; a quarter of t either way keeps a
+        // near tie from flipping each update
+        let margin = if self.targets_on_critic { 0.75 } else { 1.25 };
+        self.targets_on_critic = lead > margin * t;
+    }
+}
+
+enum Source<'a, T> {
+    Sent(std::sync::mpsc::Receiver<T>),
+    Here(Box<dyn FnOnce() -> T + Send + 'a>),
+    Taken,
+}
+
+/// The critic side's way to the target actions of [`two_thread_update`].
+pub struct TakeTargets<'a, T> {
+    source: Source<'a, T>,
+    waited: Duration,
+    made: Duration,
+}
+
+impl<T> TakeTargets<'_, T> {
+    /// The target actions: made here, or waited for from the actor side.
+    ///
+    /// # Panics
+    /// When called twice.
+    pub fn take(&mut self) -> T {
+        let start = std::time::Instant::now();
+        match std::mem::replace(&mut self.source, Source::Taken) {
+            Source::Sent(rx) => {
+                let t = rx.recv().expect("the actor side sends the target actions");
+                self.waited = start.elapsed();
+                t
+            }
+            Source::Here(make) => {
+                let t = make();
+                self.made = start.elapsed();
+                t
+            }
+            Source::Taken => panic!("the target actions are taken once"),
+        }
+    }
 }
 
 thread_local! {
@@ -348,33 +481,9 @@ thread_local! {
     });
 }
 
-/// The actor side's end of [`two_thread_update`]'s handover.
-pub struct SendTargets<T>(std::sync::mpsc::Sender<T>);
-/// The critic side's end of [`two_thread_update`]'s handover.
-pub struct TakeTargets<T>(std::sync::mpsc::Receiver<T>);
-
-impl<T> SendTargets<T> {
-    /// Hands the target actions over.
-    pub fn send(self, targets: T) {
-        // the receiver lives until the critic thread ends, so this cannot fail
-        let _ = self.0.send(targets);
-    }
-}
-
-impl<T> TakeTargets<T> {
-    /// Waits for the target actions.
-    pub fn take(self) -> T {
-        self.0
-            .recv()
-            .expect("the actor side sends the target actions")
-    }
-}
-
 /// Adam as configured.
 pub fn adam(cfg: &AgentConfig) -> burn::optim::ModuleOptimizer {
-    burn::optim::AdamConfig::new()
-        .with_epsilon(cfg.adam_eps)
-        .init()
+    models::adam(cfg.adam_eps)
 }
 
 #[cfg(test)]
@@ -422,6 +531,59 @@ pub(crate) mod tests {
             );
         }
         r
+    }
+
+    /// The target actions made on the critic side, on the actor side or wherever the balance
+    /// puts them give the same updates to the bit, for SAC and RP-BBAC: the placement is speed
+    /// only. A side that read the actor after its step, or noise drawn inside a side, fails this.
+    #[test]
+    fn target_actions_on_either_side_give_the_same_numbers() {
+        let d = Device::flex().autodiff();
+        let cfg = tiny(vec![16, 16], 3);
+        let run = |algo: Algo, balance: SideBalance| {
+            d.seed(11);
+            let mut rng = StdRng::seed_from_u64(5);
+            let replay = hand_replay();
+            let stats: Vec<u64> = match algo {
+                Algo::Sac => {
+                    let mut a = sac::Sac::new(&cfg, 2, 1, algo, &d);
+                    a.balance = balance;
+                    updates(&mut a, &replay, &mut rng, &d)
+                }
+                _ => {
+                    let mut a = rpbbac::Rpbbac::new(&cfg, 2, 1, true, &d);
+                    a.balance = balance;
+                    updates(&mut a, &replay, &mut rng, &d)
+                }
+            };
+            stats
+        };
+        fn updates(
+            a: &mut dyn Learner,
+            replay: &ReplayBuffer,
+            rng: &mut StdRng,
+            d: &Device,
+        ) -> Vec<u64> {
+            let mut out = vec![];
+            for _ in 0..6 {
+                let b = replay.sample(3, rng, d);
+                let s = a.update(&b, replay, rng);
+                out.extend([s.critic_loss, s.actor_loss, s.q_mean].map(f64::to_bits));
+            }
+            let q = a.q_values(&HAND_OBS, &HAND_ACT, 3);
+            out.extend(q.iter().flatten().map(|v| (*v as f64).to_bits()));
+            out
+        }
+        for algo in [Algo::Sac, Algo::Rpbbac] {
+            let critic = run(algo, SideBalance::fixed(true));
+            let actor = run(algo, SideBalance::fixed(false));
+            assert_eq!(critic, actor, "{algo:?}: critic side vs actor side");
+            assert_eq!(
+                critic,
+                run(algo, SideBalance::default()),
+                "{algo:?}: balanced"
+            );
+        }
     }
 
     /// Every learner learns a one-step bandit with reward −(a − 0.5)²: the greedy action of the

@@ -167,7 +167,7 @@ mod tests {
         let q = |o: Tensor<2>, a: Tensor<2>| (o.sum_dim(1) * a).no_grad();
         let lr = 1e-2;
         let (mut p1, mut p2) = (actor.clone(), actor);
-        let adam = || burn::optim::AdamConfig::new().with_epsilon(1e-8).init();
+        let adam = || models::adam(1e-8);
         let (mut o1, mut o2) = (adam(), adam());
         let mut temperature = Temperature::new(0.3, &d);
         let alpha = temperature.alpha();

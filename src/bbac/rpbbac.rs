@@ -48,7 +48,7 @@ use super::policy_step::{regularised_policy_step, Entropy, Temperature};
 use super::{
     adam, by_member, critic_input, ensemble_q_values, greedy_action, normal, per_member,
     repeat_rows, single, two_thread_update, ActorStates, AgentConfig, Anchor, Batch, Learner,
-    PerMember, ReplayBuffer, UpdateStats,
+    PerMember, ReplayBuffer, SideBalance, UpdateStats,
 };
 use crate::run::{load_parts, Part};
 use crate::tensors::{scalar, to_vec};
@@ -72,6 +72,8 @@ pub struct Rpbbac {
     opt_behaviour: ModuleOptimizer,
     opt_temperature: ModuleOptimizer,
     member: usize,
+    /// where the update makes its target actions (speed only; tests fix it)
+    pub(crate) balance: SideBalance,
 }
 
 impl Rpbbac {
@@ -116,6 +118,7 @@ impl Rpbbac {
             device: device.clone(),
             plain,
             member: 0,
+            balance: SideBalance::default(),
         }
     }
 
@@ -288,16 +291,19 @@ impl Learner for Rpbbac {
             opt_behaviour,
             opt_temperature,
             with_target,
+            balance,
             ..
         } = self;
         let (cfg, with_target) = (&*cfg, *with_target);
         let target_entropy = cfg.target_entropy(self.act_dim);
         // Three autodiff graphs that share no node, on two threads. The critic side steps the
         // behavioural policy and its temperature (eq. 3.26), then the critic (eqs. 3.23-3.24)
-        // once the actor side has sent the target actions; the actor side draws those and
-        // steps the exploration actors (eq. 3.25). This split balances the FLOPs (≈1.8 and 1.6
-        // GFLOP per update at table A.6 sizes, L = 8).
+        // with the target actions; the actor side steps the exploration actors (eq. 3.25).
+        // This split balances the FLOPs (≈1.8 and 1.6 GFLOP per update at table A.6 sizes,
+        // L = 8), and the target actions go to the side that has been the shorter one.
         let ((critic_loss, q_mean, actor_loss), ()) = two_thread_update(
+            balance,
+            || Self::target_actions(&actors_now, batch, eps_next),
             move |targets| {
                 // the ensemble mean plus entropy, eq. 3.26
                 let ensemble_mean = |obs, a| {
@@ -333,8 +339,7 @@ impl Learner for Rpbbac {
                 }
                 stats
             },
-            |targets| {
-                targets.send(Self::target_actions(&actors_now, batch, eps_next));
+            || {
                 // exploration actors, eq. 3.25: each on its own critic
                 let q = Self::exploration_values(
                     actors,

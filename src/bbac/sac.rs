@@ -21,8 +21,8 @@ use super::params::{force_init, polyak};
 use super::policy_step::{regularised_policy_step, Entropy, Temperature};
 use super::{
     adam, critic_input, ensemble_q_values, greedy_action, normal, per_member, repeat_rows, single,
-    two_thread_update, AgentConfig, Algo, Batch, Learner, PerMember, ReplayBuffer, TakeTargets,
-    UpdateStats,
+    two_thread_update, AgentConfig, Algo, Batch, Learner, PerMember, ReplayBuffer, SideBalance,
+    TakeTargets, UpdateStats,
 };
 use crate::run::Part;
 use crate::tensors::{scalar, to_vec};
@@ -42,6 +42,8 @@ pub struct Sac {
     opt_actor: ModuleOptimizer,
     opt_temperature: ModuleOptimizer,
     opt_icm: ModuleOptimizer,
+    /// where the update makes its target actions (speed only; tests fix it)
+    pub(crate) balance: SideBalance,
 }
 
 impl Sac {
@@ -75,6 +77,7 @@ impl Sac {
             opt_actor: adam(cfg),
             opt_temperature: adam(cfg),
             opt_icm: adam(cfg),
+            balance: SideBalance::default(),
             cfg: cfg.clone(),
             act_dim,
             device: device.clone(),
@@ -106,7 +109,7 @@ impl CriticStep<'_> {
         self,
         batch: &Batch,
         alpha: f64,
-        targets: TakeTargets<(Tensor<2>, Tensor<2>)>,
+        targets: &mut TakeTargets<'_, (Tensor<2>, Tensor<2>)>,
     ) -> (f64, f64, f64) {
         let cfg = self.cfg;
         let b = batch.obs.dims()[0];
@@ -185,6 +188,7 @@ impl Learner for Sac {
             opt_actor,
             opt_temperature,
             opt_icm,
+            balance,
             ..
         } = self;
         let critic_side = CriticStep {
@@ -196,12 +200,14 @@ impl Learner for Sac {
             opt_icm,
         };
         // The critic (and ICM) step on one thread; the actor and temperature step on the
-        // other, which also samples the target actions: ≈0.28 GFLOP a side at table A.6 sizes.
+        // other: ≈0.28 GFLOP a side at table A.6 sizes, and the target actions on the side
+        // that has been the shorter one.
+        let next = batch.next_obs.clone().inner();
         let ((critic_loss, q_mean, intrinsic), actor_loss) = two_thread_update(
+            balance,
+            move || actor_now.forward(next).rsample(eps_next),
             move |targets| critic_side.run(batch, alpha, targets),
-            |targets| {
-                let next = batch.next_obs.clone().inner();
-                targets.send(actor_now.forward(next).rsample(eps_next));
+            || {
                 let min_q = |obs, a| min_q(frozen.forward_shared(critic_input(obs, a)));
                 let mut entropy = Entropy::new(temperature, opt_temperature, target_entropy);
                 let obs = batch.obs.clone();

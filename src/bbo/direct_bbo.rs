@@ -9,7 +9,7 @@
 //! This is the update model-free Bayesian methods take when they bootstrap their samples.
 //! Without the prior (`prior_weight = 0`) it is semi-gradient TD(0), which is how this file
 //! also provides the TD(0) baseline.
-use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use serde::{Deserialize, Serialize};
 
 use super::triangle::{normalised_step, transitions_mean, Features};
@@ -79,7 +79,7 @@ impl DirectBbo {
         Self {
             phi0: init.theta().detach(),
             omega: init,
-            optim: AdamConfig::new().with_epsilon(1e-8).init(),
+            optim: models::adam(1e-8),
             s,
             gamma,
         }

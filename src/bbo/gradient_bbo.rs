@@ -21,7 +21,7 @@
 //! takes normalised gradient steps and eq. 3.28 verbatim, or solves its lower level exactly
 //! ([`triangle_step`]).
 use anyhow::{bail, Result};
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use serde::{Deserialize, Deserializer, Serialize};
 
@@ -189,8 +189,8 @@ impl GradientBbo {
             psi: init.clone(),
             omega: init,
             phi0,
-            optim: AdamConfig::new().with_epsilon(1e-8).init(),
-            omega_optim: AdamConfig::new().with_epsilon(1e-8).init(),
+            optim: models::adam(1e-8),
+            omega_optim: models::adam(1e-8),
             upper_lr: s.upper_lr,
             upper_step: s.upper_step,
             prior_weight: s.prior_weight,

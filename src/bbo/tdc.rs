@@ -16,7 +16,7 @@
 //! `∇_θ mean[ sg(δ) V̂(s) − γ sg(φᵀw) V̂(s') − sg(δ − φᵀw) (φᵀw)(θ) ]`.
 //! Both θ and w go through Adam (A.2.2), w stored as a second network of the same shape.
 //! A.2.2: TDC uses tanh (a ReLU network has `∇²V̂ = 0` almost everywhere in the first layer).
-use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use serde::{Deserialize, Serialize};
 
 use super::triangle::{normalised_step, transitions_mean, Features};
@@ -67,7 +67,7 @@ impl Tdc {
     pub fn new(init: ValueNet, kind: GradientTd, s: TdcSettings, gamma: f64) -> Self {
         let zero = init.theta().detach().scale(0.0);
         let w = init.clone().lerp_towards(&zero, 1.0);
-        let adam = || AdamConfig::new().with_epsilon(1e-8).init();
+        let adam = || models::adam(1e-8);
         Self {
             theta: init,
             w,

@@ -11,7 +11,7 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use burn::module::Module;
 use burn::nn::activation::ActivationConfig;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use envs::{Cartpole, CartpoleConfig, Env, MountainCarContinuous};
 use models::{Mlp, MlpConfig};
 use rand::{rngs::StdRng, Rng, SeedableRng};
@@ -472,7 +472,7 @@ fn fit_dynamics(
         .with_hidden(m.hidden.clone())
         .with_activation(ActivationConfig::Relu)
         .init(&device);
-    let mut optim: ModuleOptimizer = AdamConfig::new().with_epsilon(m.adam_eps).init();
+    let mut optim: ModuleOptimizer = models::adam(m.adam_eps);
     let mut start = 0u64;
     let mut last = (f64::NAN, f64::NAN);
     if let Some(ck) = resume {

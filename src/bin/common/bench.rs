@@ -3,7 +3,7 @@
 //! `#[path = "common/bench.rs"] mod bench;` (a folder without `main.rs` is no binary).
 use std::time::Instant;
 
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use models::{Mlp, MlpConfig};
 
@@ -30,7 +30,7 @@ pub fn mlp_step_rate(device: &Device, batch: usize, secs: f64) -> (f64, u64, Mlp
             .with_hidden(vec![256, 256])
             .init(device),
     );
-    let mut optim = AdamConfig::new().init();
+    let mut optim = models::adam(1e-5);
     let x = Tensor::<2>::random(
         [batch, 10],
         burn::tensor::Distribution::Normal(0.0, 1.0),
