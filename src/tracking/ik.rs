@@ -67,7 +67,9 @@ pub fn heading_quat(lhip: [f64; 3], rhip: [f64; 3]) -> [f64; 4] {
 }
 
 /// Solves for `qpos` placing `sites` at `targets`, starting from `init` (`nq`), keeping hinge
-/// and slide joints inside their ranges. Leaves `sim` at the solution (velocities zeroed).
+/// and slide joints inside their ranges as a constrained problem ([`constrained_step`]): a
+/// joint held at a limit it is pushed against leaves the step to the others. Leaves `sim` at
+/// the solution (velocities zeroed).
 pub fn solve(
     sim: &mut Sim,
     sites: &[usize],
@@ -89,6 +91,7 @@ pub fn solve(
     sim.data_mut().qvel_mut().fill(0.0);
     let mut iters = 0;
     let lambda2 = s.damping * s.damping;
+    let limits = dof_limits(sim);
     loop {
         sim.data_mut().kinematics();
         sim.data_mut().com_pos();
@@ -111,17 +114,77 @@ pub fn solve(
             }
         }
         let e = DVector::from_vec(e);
-        let jjt = &jac * jac.transpose()
-            + DMatrix::<f64>::identity(3 * sites.len(), 3 * sites.len()) * lambda2;
-        let Some(y) = jjt.cholesky().map(|c| c.solve(&e)) else {
-            bail!("ik: J Jᵀ + λ² I is not positive definite")
-        };
-        let dq = jac.transpose() * y;
-        let mut qpos = sim.data().qpos().to_vec();
+        let qpos = sim.data().qpos().to_vec();
+        let dq = constrained_step(&jac, &e, lambda2, &qpos, &limits)?;
+        let mut qpos = qpos;
         m.integrate_pos(&mut qpos, dq.as_slice(), 1.0);
         clamp_to_ranges(sim, &mut qpos);
         sim.data_mut().qpos_mut().copy_from_slice(&qpos);
         iters += 1;
+    }
+}
+
+/// Per DoF: `(qpos address, lo, hi)` of a limited hinge or slide joint, `None` for the rest.
+fn dof_limits(sim: &Sim) -> Vec<Option<(usize, f64, f64)>> {
+    let m = sim.model();
+    let mut limits = vec![None; sim.dims().1];
+    for (j, ((ty, limited), range)) in m
+        .jnt_type()
+        .iter()
+        .zip(m.jnt_limited())
+        .zip(m.jnt_range())
+        .enumerate()
+    {
+        let one_dof = matches!(ty, MjtJoint::mjJNT_HINGE | MjtJoint::mjJNT_SLIDE);
+        if one_dof && *limited {
+            let (qadr, dadr) = (m.jnt_qposadr()[j] as usize, m.jnt_dofadr()[j] as usize);
+            limits[dadr] = Some((qadr, range[0], range[1]));
+        }
+    }
+    limits
+}
+
+/// The damped least-squares step `Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e` (Buss 2004) over the free DoFs:
+/// a DoF at a limit whose step points out of its range is held (its column dropped) and the
+/// step solved again for the rest, until no held DoF is pushed outwards (an active set of
+/// bounds; clamping the full step instead, as before, left a pinned joint taking its share of
+/// every step and the others never making up for it).
+fn constrained_step(
+    jac: &DMatrix<f64>,
+    e: &DVector<f64>,
+    lambda2: f64,
+    qpos: &[f64],
+    limits: &[Option<(usize, f64, f64)>],
+) -> Result<DVector<f64>> {
+    const AT_BOUND: f64 = 1e-9;
+    let mut held = vec![false; jac.ncols()];
+    loop {
+        let mut j = jac.clone();
+        for (c, h) in held.iter().enumerate() {
+            if *h {
+                j.column_mut(c).fill(0.0);
+            }
+        }
+        let jjt = &j * j.transpose() + DMatrix::<f64>::identity(j.nrows(), j.nrows()) * lambda2;
+        let Some(y) = jjt.cholesky().map(|c| c.solve(e)) else {
+            bail!("ik: J Jᵀ + λ² I is not positive definite")
+        };
+        let dq = j.transpose() * y;
+        let mut more = false;
+        for (d, limit) in limits.iter().enumerate() {
+            if let (false, Some((adr, lo, hi))) = (held[d], limit) {
+                let q = qpos[*adr];
+                let outwards =
+                    (q <= lo + AT_BOUND && dq[d] < 0.0) || (q >= hi - AT_BOUND && dq[d] > 0.0);
+                if outwards {
+                    held[d] = true;
+                    more = true;
+                }
+            }
+        }
+        if !more {
+            return Ok(dq);
+        }
     }
 }
 
@@ -170,6 +233,51 @@ pub fn initial_state(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A planar 3-link arm (links 0.5 m, hinges about z) whose shoulder may turn only ±0.1 rad
+    /// reaches a tip target that, from the straight pose, pulls hardest on the shoulder: held
+    /// at its limit, the elbow and wrist must do the turning. The solve ends within 1 mm with
+    /// every joint in range, in 10 iterations (25 allowed); clamping the unconstrained step
+    /// instead, as the solver did before, needs 72 to get within 0.1 mm.
+    #[test]
+    fn ik_reaches_a_target_beyond_a_joint_limit_with_the_other_joints() {
+        let link = "<geom type='capsule' fromto='0 0 0 .5 0 0' size='.02'/>";
+        let xml = format!(
+            "<mujoco><compiler angle='radian'/><worldbody>\
+             <body><joint name='shoulder' type='hinge' axis='0 0 1' limited='true' range='-0.1 0.1'/>{link}\
+             <body pos='.5 0 0'><joint name='elbow' type='hinge' axis='0 0 1' limited='true' range='-2.5 2.5'/>{link}\
+             <body pos='.5 0 0'><joint name='wrist' type='hinge' axis='0 0 1' limited='true' range='-2.5 2.5'/>{link}\
+             <site name='tip' pos='.5 0 0'/></body></body></body></worldbody></mujoco>"
+        );
+        let mut sim = Sim::from_xml_string(&xml).unwrap();
+        let tip = sim.id(MjtObjBase::mjOBJ_SITE, "tip").unwrap();
+        let target = [0.6, 0.9, 0.0];
+        let r = solve(
+            &mut sim,
+            &[tip],
+            &[target],
+            &[0.0; 3],
+            &IkSettings {
+                max_iters: 25,
+                ..IkSettings::default()
+            },
+        )
+        .unwrap();
+        assert!(
+            r.max_error < 1e-3,
+            "tip {:.4} m from the target: {r:?}",
+            r.max_error
+        );
+        let ranges = [(-0.1, 0.1), (-2.5, 2.5), (-2.5, 2.5)];
+        for (q, (lo, hi)) in r.qpos.iter().zip(ranges) {
+            assert!((lo..=hi).contains(q), "{:?} outside its range", r.qpos);
+        }
+        assert!(
+            (r.qpos[0] - 0.1).abs() < 1e-9,
+            "the shoulder rests on its limit: {:?}",
+            r.qpos
+        );
+    }
 
     /// Hips along −x (left hip at −x): the pelvis faces +y, a +90° yaw; along +y: no turn.
     #[test]
