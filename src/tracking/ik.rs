@@ -279,6 +279,50 @@ mod tests {
         );
     }
 
+    /// A 2-link arm (links 0.5 m) whose target needs the shoulder at 0.6 rad, beyond its 0.1
+    /// limit: the solve rests the shoulder on the limit and points the elbow at the target,
+    /// the closest reachable tip, `|t − p₁| − 0.5` from it (p₁ the elbow at shoulder 0.1).
+    #[test]
+    fn ik_on_a_two_link_arm_stops_at_the_closest_point_inside_the_limits() {
+        let link = "<geom type='capsule' fromto='0 0 0 .5 0 0' size='.02'/>";
+        let xml = format!(
+            "<mujoco><compiler angle='radian'/><worldbody>\
+             <body><joint type='hinge' axis='0 0 1' limited='true' range='-0.1 0.1'/>{link}\
+             <body pos='.5 0 0'><joint type='hinge' axis='0 0 1' limited='true' range='-2.5 2.5'/>{link}\
+             <site name='tip' pos='.5 0 0'/></body></body></worldbody></mujoco>"
+        );
+        let mut sim = Sim::from_xml_string(&xml).unwrap();
+        let tip = sim.id(MjtObjBase::mjOBJ_SITE, "tip").unwrap();
+        let target = [0.5 * 0.6f64.cos() * 2.0, 0.5 * 0.6f64.sin() * 2.0, 0.0];
+        let r = solve(
+            &mut sim,
+            &[tip],
+            &[target],
+            &[0.0; 2],
+            &IkSettings::default(),
+        )
+        .unwrap();
+        let p1 = [0.5 * 0.1f64.cos(), 0.5 * 0.1f64.sin()];
+        let (dx, dy) = (target[0] - p1[0], target[1] - p1[1]);
+        let closest = dx.hypot(dy) - 0.5;
+        assert!(
+            (r.qpos[0] - 0.1).abs() < 1e-9,
+            "shoulder on its limit: {:?}",
+            r.qpos
+        );
+        let elbow = dy.atan2(dx) - 0.1;
+        assert!(
+            (r.qpos[1] - elbow).abs() < 1e-3,
+            "elbow {elbow} expected: {:?}",
+            r.qpos
+        );
+        assert!(
+            (r.max_error - closest).abs() < 1e-4,
+            "error {} against the closest {closest}",
+            r.max_error
+        );
+    }
+
     /// Hips along −x (left hip at −x): the pelvis faces +y, a +90° yaw; along +y: no turn.
     #[test]
     fn heading_follows_the_hips() {
