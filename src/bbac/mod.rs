@@ -343,7 +343,7 @@ pub fn two_thread_update<'a, T: Send + 'a, C: Send, A: Send>(
                         made: Duration::ZERO,
                     };
                     let out = critic_side(&mut take);
-                    critic = Some((out, start.elapsed() - take.waited, take.made));
+                    critic = Some((out, start.elapsed().saturating_sub(take.waited), take.made));
                 });
                 actor_pool.install(|| {
                     let start = std::time::Instant::now();
@@ -368,8 +368,9 @@ pub fn two_thread_update<'a, T: Send + 'a, C: Send, A: Send>(
 /// only: they are the same numbers on either side. Measured (issue 29, 2026-12-24, 2-core
 /// Zen 3, `sac_update`): on the critic side ×1.17 at 2×64, where the actor side's many
 /// small elementwise ops make it the longer one, and ×0.88 at 2×256, where it is not.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct SideBalance {
+    /// where the next update makes them (the actor side to begin with)
     targets_on_critic: bool,
     /// actor side minus critic side, seconds
     lead: Option<f64>,
@@ -377,17 +378,6 @@ pub struct SideBalance {
     targets: Option<f64>,
     /// `Some(side)`: always there (tests)
     fixed: Option<bool>,
-}
-
-impl Default for SideBalance {
-    fn default() -> Self {
-        Self {
-            targets_on_critic: false,
-            lead: None,
-            targets: None,
-            fixed: None,
-        }
-    }
 }
 
 impl SideBalance {
