@@ -123,25 +123,10 @@ pub fn check_numbers(m: &MjModel, model: &str) -> Result<(), SimError> {
     let dof_joint = m.dof_jntid();
     for (d, (damping, armature)) in m.dof_damping().iter().zip(m.dof_armature()).enumerate() {
         let j = dof_joint[d] as usize;
-        if !nonneg(&[*damping]) {
-            return Err(bad(
-                "joint",
-                joint,
-                j,
-                "damping",
-                &[*damping],
-                "finite >= 0",
-            ));
-        }
-        if !nonneg(&[*armature]) {
-            return Err(bad(
-                "joint",
-                joint,
-                j,
-                "armature",
-                &[*armature],
-                "finite >= 0",
-            ));
+        for (attribute, v) in [("damping", damping), ("armature", armature)] {
+            if !nonneg(&[*v]) {
+                return Err(bad("joint", joint, j, attribute, &[*v], "finite >= 0"));
+            }
         }
     }
     let body = MjtObjBase::mjOBJ_BODY;

@@ -118,7 +118,7 @@ pub fn solve(
         let dq = constrained_step(&jac, &e, lambda2, &qpos, &limits)?;
         let mut qpos = qpos;
         m.integrate_pos(&mut qpos, dq.as_slice(), 1.0);
-        clamp_to_ranges(sim, &mut qpos);
+        clamp_into(&limits, &mut qpos);
         sim.data_mut().qpos_mut().copy_from_slice(&qpos);
         iters += 1;
     }
@@ -190,23 +190,12 @@ fn constrained_step(
 
 /// Clamps limited hinge/slide joints into their ranges.
 pub fn clamp_to_ranges(sim: &Sim, qpos: &mut [f64]) {
-    let m = sim.model().ffi();
-    for j in 0..m.njnt as usize {
-        // SAFETY: per-joint arrays have njnt entries (range: 2·njnt).
-        let (ty, limited, adr, lo, hi) = unsafe {
-            (
-                *m.jnt_type.add(j),
-                *m.jnt_limited.add(j),
-                *m.jnt_qposadr.add(j) as usize,
-                *m.jnt_range.add(2 * j),
-                *m.jnt_range.add(2 * j + 1),
-            )
-        };
-        let hinge_or_slide =
-            ty as u32 == MjtJoint::mjJNT_HINGE as u32 || ty as u32 == MjtJoint::mjJNT_SLIDE as u32;
-        if hinge_or_slide && limited {
-            qpos[adr] = qpos[adr].clamp(lo, hi);
-        }
+    clamp_into(&dof_limits(sim), qpos);
+}
+
+fn clamp_into(limits: &[Option<(usize, f64, f64)>], qpos: &mut [f64]) {
+    for (adr, lo, hi) in limits.iter().flatten() {
+        qpos[*adr] = qpos[*adr].clamp(*lo, *hi);
     }
 }
 
