@@ -4,25 +4,10 @@
 mod common;
 use std::path::{Path, PathBuf};
 
-use common::{run, text};
+use common::{motions, run, text};
 use embodied::experiments::track::{self, TrackConfig};
 use embodied::run::Experiment;
 use envs::motion::{clips_in, Motion};
-
-fn motions() -> Option<PathBuf> {
-    let dir = std::env::var_os("EMBODIED_MOTIONS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| common::root().join("../shared/motions/cmu"));
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "SKIPPED: no motion clips at {} (set EMBODIED_MOTIONS to the CMU keyframe folder)",
-            dir.display()
-        );
-        None
-    }
-}
 
 /// The shared walk clip (CMU 137_40).
 const WALK: &str = "CMU-CMU-137-137_40_poses.xml";

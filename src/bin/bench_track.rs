@@ -110,6 +110,7 @@ fn main() {
             model: None,
             site_map: None,
             eval: None,
+            interactive: false,
         };
         let cfg: TrackConfig = track::load_config(&args.run, &targs)?;
         let PlannerConfig::Ilqg(settings) = &cfg.planner else {

@@ -67,6 +67,10 @@ pub trait Planner: Send {
     fn action_from_policy(&self, action: &mut [f64], state: Option<&[f64]>, time: f64);
     /// A snapshot of the current policy for another thread (asynchronous MPC).
     fn policy(&self) -> Box<dyn Policy>;
+    /// Takes new settings in place, keeping the plan, as MJPC's planners read their GUI's
+    /// values each iteration. `false`: the planner must be rebuilt instead (another planner,
+    /// or a key that sizes its buffers).
+    fn set_settings(&mut self, cfg: &PlannerConfig) -> bool;
 }
 
 /// Which planner, with its settings (run config `[planner]`).

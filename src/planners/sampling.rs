@@ -11,7 +11,7 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use super::rollout::{check_horizon, fill_plan, interpolate, on_workers, rollout, Trajectory};
-use super::{worker_count, IterStats, Planner, Policy};
+use super::{worker_count, IterStats, Planner, PlannerConfig, Policy};
 use crate::config::Checks;
 
 /// How the spline passes through its knots.
@@ -271,6 +271,22 @@ impl Planner for Sampling {
 
     fn policy(&self) -> Box<dyn Policy> {
         Box::new(self.nominal.clone())
+    }
+
+    fn set_settings(&mut self, cfg: &PlannerConfig) -> bool {
+        let PlannerConfig::Sampling(new) = cfg else {
+            return false;
+        };
+        let s = &self.settings;
+        // these size the candidates and the spline, and fix the noise stream
+        if (new.num_samples, new.spline_points, new.workers, new.seed)
+            != (s.num_samples, s.spline_points, s.workers, s.seed)
+            || new.interpolation != s.interpolation
+        {
+            return false;
+        }
+        self.settings = new.clone();
+        true
     }
 }
 

@@ -8,6 +8,23 @@ pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The shared CMU clips (`$EMBODIED_MOTIONS`, default `../shared/motions/cmu`), or `None`
+/// with a SKIPPED line when they are absent.
+pub fn motions() -> Option<PathBuf> {
+    let dir = std::env::var_os("EMBODIED_MOTIONS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("../shared/motions/cmu"));
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!(
+            "SKIPPED: no motion clips at {} (set EMBODIED_MOTIONS to the CMU keyframe folder)",
+            dir.display()
+        );
+        None
+    }
+}
+
 /// `--set` overrides that shrink the demo to a couple of seconds.
 pub const TINY_DEMO: &[&str] = &[
     "rollout.cartpole_steps=50",

@@ -5,6 +5,8 @@
 //! the controls `u` (`nu`), then the activation rates `ȧ` (`na`; absent when the model has no
 //! activations). The thesis writes the site error as `|m − m̂|` element-wise; the norm is the
 //! same either way, and the signed difference keeps the residual smooth.
+use std::collections::BTreeMap;
+
 use mujoco_rs::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +30,17 @@ pub struct TrackingWeights {
     pub act_dot: f64,
     /// `αa`.
     pub alpha_act_dot: f64,
+    /// Per-marker factors on `ws` (a marker not listed: 1). Not in eq. 5.3, which has one
+    /// `ws`; here so a person can drop or stress one site while `track --interactive` runs.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub site_weights: BTreeMap<String, f64>,
+}
+
+impl TrackingWeights {
+    /// `ws` times the marker's factor.
+    pub fn site_weight(&self, marker: &str) -> f64 {
+        self.sites * self.site_weights.get(marker).copied().unwrap_or(1.0)
+    }
 }
 
 /// How an actuator's activation evolves, for `ȧ` and its derivatives.
@@ -40,6 +53,7 @@ enum ActDyn {
 }
 
 /// The tracking task over one reference motion.
+#[derive(Clone)]
 pub struct TrackingTask {
     motion: Motion,
     /// (model site id, motion column) per tracked site.
@@ -77,19 +91,15 @@ impl TrackingTask {
             terms.push(Term {
                 name: format!("site_{marker}"),
                 dim: 3,
-                weight: w.sites,
-                norm: Norm::SmoothL2 {
-                    alpha: w.alpha_sites,
-                },
+                weight: 0.0,
+                norm: Norm::Quadratic,
             });
         }
         terms.push(Term {
             name: "ctrl".into(),
             dim: nu,
-            weight: w.ctrl,
-            norm: Norm::SmoothL2 {
-                alpha: w.alpha_ctrl,
-            },
+            weight: 0.0,
+            norm: Norm::Quadratic,
         });
         let m = sim.model().ffi();
         let mut acts = Vec::new();
@@ -120,20 +130,36 @@ impl TrackingTask {
             terms.push(Term {
                 name: "act_dot".into(),
                 dim: na,
-                weight: w.act_dot,
-                norm: Norm::SmoothL2 {
-                    alpha: w.alpha_act_dot,
-                },
+                weight: 0.0,
+                norm: Norm::Quadratic,
             });
         }
-        Ok(Self {
+        let mut task = Self {
             motion,
             sites,
             terms,
             acts,
             nv,
             nu,
-        })
+        };
+        task.set_weights(w);
+        Ok(task)
+    }
+
+    /// Sets every term's weight and radius from `w` (the residual layout is unchanged, so a
+    /// planner keeps working on the same task while a person retunes it).
+    pub fn set_weights(&mut self, w: &TrackingWeights) {
+        let n_sites = self.sites.len();
+        for (k, t) in self.terms.iter_mut().enumerate() {
+            // the site terms come first (named `site_<marker>`), then ctrl, then act_dot
+            let (weight, alpha) = match (k < n_sites, t.name.as_str()) {
+                (true, name) => (w.site_weight(&name["site_".len()..]), w.alpha_sites),
+                (false, "ctrl") => (w.ctrl, w.alpha_ctrl),
+                _ => (w.act_dot, w.alpha_act_dot),
+            };
+            t.weight = weight;
+            t.norm = Norm::SmoothL2 { alpha };
+        }
     }
 
     /// The reference motion.
@@ -214,31 +240,30 @@ mod tests {
     use super::*;
     use crate::motion::CMU_SITES;
 
+    /// Two frames with every CMU marker at one point, and the SimpleHumanoid's site map.
+    fn still_motion() -> (Motion, Vec<(String, String)>) {
+        let motion = Motion {
+            name: "m".into(),
+            fps: 30.0,
+            sites: CMU_SITES.iter().map(|s| s.to_string()).collect(),
+            frames: vec![CMU_SITES.iter().map(|_| [0.1, -0.2, 0.9]).collect(); 2],
+            qpos0: None,
+            qvel0: None,
+        };
+        let map = CMU_SITES
+            .iter()
+            .map(|s| (s.to_string(), format!("tracking[{s}]")))
+            .collect();
+        (motion, map)
+    }
+
     /// The analytic residual Jacobians (site Jacobians, the ȧ filter terms) match central
     /// finite differences of the residual in MuJoCo's tangent space.
     #[test]
     fn residual_jacobians_match_finite_differences() {
         let mut sim = Sim::from_xml(crate::assets::path("simple_humanoid.xml")).unwrap();
         let (nq, nv, nu, na) = sim.dims();
-        let frames = vec![
-            CMU_SITES
-                .iter()
-                .map(|_| [0.1, -0.2, 0.9])
-                .collect::<Vec<_>>();
-            2
-        ];
-        let motion = Motion {
-            name: "m".into(),
-            fps: 30.0,
-            sites: CMU_SITES.iter().map(|s| s.to_string()).collect(),
-            frames,
-            qpos0: None,
-            qvel0: None,
-        };
-        let map: Vec<(String, String)> = CMU_SITES
-            .iter()
-            .map(|s| (s.to_string(), format!("tracking[{s}]")))
-            .collect();
+        let (motion, map) = still_motion();
         let w = TrackingWeights {
             sites: 1.0,
             alpha_sites: 0.1,
@@ -246,6 +271,7 @@ mod tests {
             alpha_ctrl: 0.3,
             act_dot: 0.01,
             alpha_act_dot: 1.0,
+            site_weights: Default::default(),
         };
         let task = TrackingTask::new(&sim, motion, &map, &w).unwrap();
         let nr = task.residual_dim();
@@ -314,5 +340,46 @@ mod tests {
             );
             agree(&rp, &rm, &|i| ju[i * nu + c], format!("u[{c}]"));
         }
+    }
+
+    /// A marker's factor scales only its own term, and `set_weights` on a built task gives
+    /// the same costs as building it with those weights.
+    #[test]
+    fn site_weights_scale_one_term_and_set_weights_equals_a_fresh_task() {
+        let sim = Sim::from_xml(crate::assets::path("simple_humanoid.xml")).unwrap();
+        let (_, _, nu, na) = sim.dims();
+        let (motion, map) = still_motion();
+        let mut w = TrackingWeights {
+            sites: 2.0,
+            alpha_sites: 0.05,
+            ctrl: 0.1,
+            alpha_ctrl: 0.3,
+            act_dot: 0.01,
+            alpha_act_dot: 1.0,
+            site_weights: Default::default(),
+        };
+        let r: Vec<f64> = (0..48 + nu + na).map(|i| 0.01 * i as f64).collect();
+        let mut task = TrackingTask::new(&sim, motion.clone(), &map, &w).unwrap();
+        let before = task.term_costs(&r);
+        let head = CMU_SITES.iter().position(|s| *s == "head").unwrap();
+        w.site_weights.insert("head".into(), 0.0);
+        w.site_weights.insert("lhand".into(), 3.0);
+        task.set_weights(&w);
+        let after = task.term_costs(&r);
+        let lhand = CMU_SITES.iter().position(|s| *s == "lhand").unwrap();
+        for (i, (a, b)) in after.iter().zip(&before).enumerate() {
+            let want = match i {
+                _ if i == head => 0.0,
+                _ if i == lhand => 3.0 * b,
+                _ => *b,
+            };
+            assert!(
+                (a - want).abs() <= 1e-12 * b.abs(),
+                "term {i}: {a} vs {want}"
+            );
+        }
+        assert!(before[head] > 0.0);
+        let fresh = TrackingTask::new(&sim, motion, &map, &w).unwrap();
+        assert_eq!(fresh.term_costs(&r), after);
     }
 }

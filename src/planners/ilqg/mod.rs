@@ -33,7 +33,7 @@ use super::cost::{knot_cost, residual_gradients, KnotCost};
 use super::rollout::{
     check_horizon, continue_rollout, fill_plan, interpolate, on_workers, rollout, Trajectory,
 };
-use super::{worker_count, IterStats, Planner, Policy};
+use super::{worker_count, IterStats, Planner, PlannerConfig, Policy};
 
 /// The iLQG planner.
 pub struct Ilqg {
@@ -558,6 +558,21 @@ impl Planner for Ilqg {
                 dims: (self.dims.0, self.dims.1, self.dims.3),
             }),
         }
+    }
+
+    fn set_settings(&mut self, cfg: &PlannerConfig) -> bool {
+        let PlannerConfig::Ilqg(new) = cfg else {
+            return false;
+        };
+        let s = &self.settings;
+        // these size the worker sims, the line-search candidates and B's storage
+        if (new.workers, new.linesearch_steps, new.closed_form_b)
+            != (s.workers, s.linesearch_steps, s.closed_form_b)
+        {
+            return false;
+        }
+        self.settings = new.clone();
+        true
     }
 }
 

@@ -7,8 +7,7 @@
 //! `1/slowdown` of real time: for interactive use).
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -29,6 +28,9 @@ use crate::run::{Experiment, Metrics, Run, Started};
 use crate::tracking::ik::{self, IkSettings};
 use crate::tracking::{success_curve, ClipSummary, TrackingErrors};
 use crate::viz::{log_geoms, Viz};
+
+pub mod interactive;
+pub use interactive::InteractiveSettings;
 
 /// MPC loop mode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -72,6 +74,9 @@ pub struct TrackConfig {
     pub ik_damping: f64,
     /// Planner and its settings.
     pub planner: PlannerConfig,
+    /// What the keys of `track --interactive` do (optional: its defaults otherwise).
+    #[serde(default)]
+    pub interactive: InteractiveSettings,
 }
 
 impl Validate for TrackConfig {
@@ -97,6 +102,15 @@ impl Validate for TrackConfig {
             ] {
                 c.non_negative(k, v);
             }
+            for (marker, v) in &self.cost.site_weights {
+                c.require(
+                    self.site_map.contains_key(marker),
+                    &format!("site_weights.{marker}"),
+                    v,
+                    "a marker of site_map",
+                );
+                c.non_negative(&format!("site_weights.{marker}"), *v);
+            }
             for (k, v) in [
                 ("alpha_sites", self.cost.alpha_sites),
                 ("alpha_ctrl", self.cost.alpha_ctrl),
@@ -104,6 +118,10 @@ impl Validate for TrackConfig {
             ] {
                 c.positive(k, v);
             }
+        });
+        c.section("interactive", |c| {
+            c.non_negative("push_impulse", self.interactive.push_impulse);
+            c.range("speed_factor", self.interactive.speed_factor, 1.0, 10.0);
         });
         c.section("planner", |c| match &self.planner {
             PlannerConfig::Ilqg(s) => s.validate(c),
@@ -122,11 +140,7 @@ impl Experiment for TrackConfig {
     /// The scene, and per-site errors, cost terms and planner timing.
     fn blueprint(&self) -> Blueprint {
         Blueprint::new(Horizontal::new([
-            Spatial2DView::new("following the pelvis")
-                .with_origin("world/follow_camera")
-                .with_contents(["/world/**"])
-                .into(),
-            Spatial3DView::new("humanoid").with_origin("world").into(),
+            self.scene_views(),
             Vertical::new([
                 TimeSeriesView::new("site errors (m)")
                     .with_origin("eval/site_error")
@@ -156,9 +170,14 @@ pub struct TrackArgs {
     /// TOML file of `marker = "site name"` pairs for `--model`.
     #[arg(long)]
     pub site_map: Option<PathBuf>,
-    /// Track every clip of this folder and write a results table.
+    /// Track every clip of this folder and write a results table (with `--interactive`: the
+    /// clips `n`/`p` switch between).
     #[arg(long, value_name = "DIR")]
     pub eval: Option<PathBuf>,
+    /// Asynchronous MPC at `slowdown` with live config edits and keyboard control, until `q`
+    /// (README "track --interactive").
+    #[arg(long)]
+    pub interactive: bool,
 }
 
 /// Resolves `--motion`: an existing path, or a name matched against the clips of `dir`
@@ -345,67 +364,30 @@ pub fn track_clip(
 ) -> Result<TrackResult> {
     let mut ep = episode(cfg, motion_path)?;
     let task = ep.task.clone();
-    let horizon = ((cfg.horizon_s / ep.sim.timestep()).round() as usize).max(2);
-    // the track config names no backend yet: the cost derivatives run on flex, as before
-    let mut planner = planners::by_name(&cfg.planner, &crate::Backend::Flex.autodiff())?;
-    planner.allocate(&ep.sim, task.as_ref(), horizon);
+    let horizon = interactive::knots(cfg.horizon_s, ep.sim.timestep());
     let hold = hold_controls(&ep.sim);
-    planner.reset(horizon, Some(&hold));
+    // sync: the planner steps with the agent; async: it plans on its own thread
+    let (planner_thread, mut sync_planner) = match cfg.mode {
+        Mode::Sync => {
+            // the track config names no backend yet: the cost derivatives run on flex
+            let mut p = planners::by_name(&cfg.planner, &crate::Backend::Flex.autodiff())?;
+            p.allocate(&ep.sim, task.as_ref(), horizon);
+            p.reset(horizon, Some(&hold));
+            (None, Some(p))
+        }
+        Mode::Async => (Some(interactive::PlannerThread::start(cfg, &ep)?), None),
+    };
     let mut errors = TrackingErrors::new(ep.root);
     let (_, _, nu, _) = ep.sim.dims();
     let mut ctrl = vec![0.0; nu];
-    let names: Vec<String> = cfg.site_map.keys().cloned().collect();
-    let term_names: Vec<String> = task
-        .terms()
-        .iter()
-        .map(|t| format!("cost/{}", t.name))
-        .collect();
-    let mut residual = vec![0.0; task.residual_dim()];
+    let mut recorder = StepRecorder::new(cfg, &task);
     if let Some(v) = viz {
-        v.rec().log_static(
-            "world/ground",
-            &rerun::Boxes3D::from_centers_and_half_sizes(
-                [[0.0f32, 0.0, -0.01]],
-                [[5.0f32, 5.0, 0.01]],
-            )
-            .with_colors([rerun::Color::from_rgb(60, 70, 90)]),
-        )?;
+        StepRecorder::ground(v)?;
     }
     let pb = bar(ep.steps as u64, &task.motion().name);
     let mut timing = planners::IterStats::default();
     let mut iterations = 0usize;
     let t_start = Instant::now();
-    let (stop, shared_state, shared_policy) = (
-        Arc::new(AtomicBool::new(false)),
-        Arc::new(Mutex::new(ep.sim.state())),
-        Arc::new(Mutex::new(planner.policy())),
-    );
-    let (planner_thread, mut sync_planner) = match cfg.mode {
-        Mode::Sync => (None, Some(planner)),
-        Mode::Async => {
-            let (stop, st, pol, task) = (
-                stop.clone(),
-                shared_state.clone(),
-                shared_policy.clone(),
-                task.clone(),
-            );
-            let mut p = planner;
-            let handle = std::thread::spawn(move || -> Result<(usize, planners::IterStats)> {
-                let mut acc = planners::IterStats::default();
-                let mut n = 0;
-                while !stop.load(Ordering::Relaxed) {
-                    let s = st.lock().expect("state lock").clone();
-                    p.set_state(&s);
-                    let it = p.optimize_policy(task.as_ref(), horizon)?;
-                    accumulate(&mut acc, &it);
-                    n += 1;
-                    *pol.lock().expect("policy lock") = p.policy();
-                }
-                Ok((n, acc))
-            });
-            (Some(handle), None)
-        }
-    };
     let mut visited = Vec::with_capacity(ep.steps);
     for step in 0..ep.steps {
         if stop_requested() {
@@ -435,12 +417,9 @@ pub fn track_clip(
                 if target > el {
                     std::thread::sleep(std::time::Duration::from_secs_f64(target - el));
                 }
-                *shared_state.lock().expect("state lock") = state.clone();
-                shared_policy.lock().expect("policy lock").action(
-                    &mut ctrl,
-                    Some(&state),
-                    state[0],
-                );
+                if let Some(p) = &planner_thread {
+                    p.act(&state, &mut ctrl);
+                }
             }
         }
         visited.push((state.clone(), ctrl.clone()));
@@ -468,99 +447,34 @@ pub fn track_clip(
         let draw = viz.filter(|_| step % cfg.draw_every == 0);
         if metrics.is_none() && draw.is_none() {
             // nothing records this step (a benchmark, or a clip of an --eval folder between
-            // frames): skip the cost terms below
+            // frames): skip the cost terms
             continue;
         }
-        // each term of eq. 5.3 at the state reached, with the control that was applied
-        task.residual(&ep.sim, t, &ctrl, &mut residual);
-        let terms = task.term_costs(&residual);
-        let step_cost: f64 = terms.iter().sum();
-        if let Some(mt) = metrics.as_deref_mut() {
-            let mut row: Vec<(&str, f64)> = vec![
-                (
-                    "eval/site_error_mean",
-                    *errors.step_mean.last().expect("pushed"),
-                ),
-                (
-                    "eval/site_error_max",
-                    *errors.step_max.last().expect("pushed"),
-                ),
-            ];
-            if let Some(it) = &last {
-                row.extend([
-                    ("cost/planner", it.cost_after),
-                    ("charts/planner_iteration_s", it.total_s),
-                ]);
-            }
-            row.push(("cost/total", step_cost));
-            row.extend(
-                term_names
-                    .iter()
-                    .map(String::as_str)
-                    .zip(terms.iter().copied()),
-            );
-            mt.row(
-                step as u64 + 1,
-                wall_offset + t_start.elapsed().as_secs_f64(),
-                &row,
-            )?;
-        }
-        if let Some(v) = draw {
-            v.set_step("global_step", step as i64);
-            log_geoms(v, &ep.sim, "world/humanoid", Some([200, 150, 100, 255]))?;
-            let refs: Vec<[f32; 3]> = m_hat
-                .iter()
-                .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
-                .collect();
-            v.spheres("world/reference", &refs, 0.03, [40, 220, 40, 255])?;
-            // each site's error as a line from the model's site to its reference
-            let pairs: Vec<([f32; 3], [f32; 3])> = m
-                .iter()
-                .zip(&refs)
-                .map(|(a, &b)| ([a[0] as f32, a[1] as f32, a[2] as f32], b))
-                .collect();
-            v.segments("world/site_error", &pairs, &[[230, 40, 40, 255]], None)?;
-            let p = m[ep.root];
-            v.look_at_camera(
-                "world/follow_camera",
-                [p[0] as f32, p[1] as f32, p[2] as f32],
-                [1.2, -3.2, 0.6],
-            )?;
-
-            for (name, e) in names.iter().zip(&errs) {
-                v.scalar(&format!("eval/site_error/{name}"), *e)?;
-            }
-            v.scalar("cost/total", step_cost)?;
-            for (name, c) in term_names.iter().zip(&terms) {
-                v.scalar(name, *c)?;
-            }
-            if let Some(it) = &last {
-                v.scalar("cost/planner", it.cost_after)?;
-                v.scalar("charts/planner_iteration_s", it.total_s)?;
-            }
-        }
+        recorder.record(
+            &Step {
+                sim: &ep.sim,
+                task: &task,
+                ctrl: &ctrl,
+                errors: &errors,
+                site_errors: &errs,
+                sites: &m,
+                reference: &m_hat,
+                root: ep.root,
+                step: step as u64,
+                wall: wall_offset + t_start.elapsed().as_secs_f64(),
+                planner: last.as_ref(),
+            },
+            metrics.as_deref_mut(),
+            draw,
+            &[],
+        )?;
     }
     pb.finish_and_clear();
     let wall = t_start.elapsed().as_secs_f64();
-    stop.store(true, Ordering::Relaxed);
-    if let Some(h) = planner_thread {
-        let (n, acc) = h
-            .join()
-            .map_err(|_| anyhow::anyhow!("planner thread panicked"))??;
-        iterations = n;
-        timing = acc;
+    if let Some(mut p) = planner_thread {
+        (iterations, timing) = p.stop()?;
     }
-    let n = iterations.max(1) as f64;
-    for v in [
-        &mut timing.derivatives_s,
-        &mut timing.cost_derivatives_s,
-        &mut timing.backward_s,
-        &mut timing.rollouts_s,
-        &mut timing.total_s,
-        &mut timing.knots_exact,
-    ] {
-        *v /= n;
-    }
+    let timing = per_iteration(timing, iterations);
     let simulated = errors.step_mean.len() as f64 * ep.sim.timestep();
     let rtf = if wall > 0.0 { simulated / wall } else { 0.0 };
     Ok(TrackResult {
@@ -570,6 +484,156 @@ pub fn track_clip(
         ik_error: ep.ik_error,
         visited,
     })
+}
+
+/// One control step's outcome, as [`StepRecorder::record`] writes it.
+pub(crate) struct Step<'a> {
+    pub sim: &'a Sim,
+    pub task: &'a TrackingTask,
+    /// The control applied.
+    pub ctrl: &'a [f64],
+    pub errors: &'a TrackingErrors,
+    /// Each site's error at the state reached.
+    pub site_errors: &'a [f64],
+    /// Model sites and reference markers at the state reached.
+    pub sites: &'a [[f64; 3]],
+    pub reference: &'a [[f64; 3]],
+    pub root: usize,
+    /// 0-based control step (the metrics row is `step + 1`).
+    pub step: u64,
+    /// Wall time of the run [s].
+    pub wall: f64,
+    /// The planner iteration behind the control, when known.
+    pub planner: Option<&'a planners::IterStats>,
+}
+
+/// Writes a step's metrics row (`eval/site_error_*`, `cost/*`, planner time) and its rerun
+/// frame (bodies, reference markers, error segments, follow camera, the same scalars).
+pub(crate) struct StepRecorder {
+    markers: Vec<String>,
+    term_names: Vec<String>,
+    residual: Vec<f64>,
+}
+
+impl StepRecorder {
+    pub(crate) fn new(cfg: &TrackConfig, task: &TrackingTask) -> Self {
+        Self {
+            markers: cfg.site_map.keys().cloned().collect(),
+            term_names: task
+                .terms()
+                .iter()
+                .map(|t| format!("cost/{}", t.name))
+                .collect(),
+            residual: vec![0.0; task.residual_dim()],
+        }
+    }
+
+    /// The floor, once per recording.
+    pub(crate) fn ground(viz: &Viz) -> Result<()> {
+        viz.rec().log_static(
+            "world/ground",
+            &rerun::Boxes3D::from_centers_and_half_sizes(
+                [[0.0f32, 0.0, -0.01]],
+                [[5.0f32, 5.0, 0.01]],
+            )
+            .with_colors([rerun::Color::from_rgb(60, 70, 90)]),
+        )?;
+        Ok(())
+    }
+
+    /// `extra`: further metrics columns (the interactive loop's clip time and pushes).
+    pub(crate) fn record(
+        &mut self,
+        s: &Step,
+        metrics: Option<&mut Metrics>,
+        viz: Option<&Viz>,
+        extra: &[(&str, f64)],
+    ) -> Result<()> {
+        // each term of eq. 5.3 at the state reached, with the control that was applied
+        let t = s.sim.time();
+        s.task.residual(s.sim, t, s.ctrl, &mut self.residual);
+        let terms = s.task.term_costs(&self.residual);
+        let step_cost: f64 = terms.iter().sum();
+        if let Some(mt) = metrics {
+            let mut row: Vec<(&str, f64)> = vec![
+                (
+                    "eval/site_error_mean",
+                    *s.errors.step_mean.last().expect("pushed"),
+                ),
+                (
+                    "eval/site_error_max",
+                    *s.errors.step_max.last().expect("pushed"),
+                ),
+            ];
+            if let Some(it) = s.planner {
+                row.extend([
+                    ("cost/planner", it.cost_after),
+                    ("charts/planner_iteration_s", it.total_s),
+                ]);
+            }
+            row.push(("cost/total", step_cost));
+            row.extend(
+                self.term_names
+                    .iter()
+                    .map(String::as_str)
+                    .zip(terms.iter().copied()),
+            );
+            row.extend_from_slice(extra);
+            mt.row(s.step + 1, s.wall, &row)?;
+        }
+        let Some(v) = viz else {
+            return Ok(());
+        };
+        v.set_step("global_step", s.step as i64);
+        log_geoms(v, s.sim, "world/humanoid", Some([200, 150, 100, 255]))?;
+        let f32s = |p: &[f64; 3]| [p[0] as f32, p[1] as f32, p[2] as f32];
+        let refs: Vec<[f32; 3]> = s.reference.iter().map(f32s).collect();
+        v.spheres("world/reference", &refs, 0.03, [40, 220, 40, 255])?;
+        // each site's error as a line from the model's site to its reference
+        let pairs: Vec<([f32; 3], [f32; 3])> = s
+            .sites
+            .iter()
+            .zip(&refs)
+            .map(|(a, &b)| (f32s(a), b))
+            .collect();
+        v.segments("world/site_error", &pairs, &[[230, 40, 40, 255]], None)?;
+        v.look_at_camera(
+            "world/follow_camera",
+            f32s(&s.sites[s.root]),
+            [1.2, -3.2, 0.6],
+        )?;
+        for (name, e) in self.markers.iter().zip(s.site_errors) {
+            v.scalar(&format!("eval/site_error/{name}"), *e)?;
+        }
+        v.scalar("cost/total", step_cost)?;
+        for (name, c) in self.term_names.iter().zip(&terms) {
+            v.scalar(name, *c)?;
+        }
+        if let Some(it) = s.planner {
+            v.scalar("cost/planner", it.cost_after)?;
+            v.scalar("charts/planner_iteration_s", it.total_s)?;
+        }
+        for (name, x) in extra {
+            v.scalar(name, *x)?;
+        }
+        Ok(())
+    }
+}
+
+/// Summed timings over `n` iterations as per-iteration means.
+fn per_iteration(mut acc: planners::IterStats, n: usize) -> planners::IterStats {
+    let n = n.max(1) as f64;
+    for v in [
+        &mut acc.derivatives_s,
+        &mut acc.cost_derivatives_s,
+        &mut acc.backward_s,
+        &mut acc.rollouts_s,
+        &mut acc.total_s,
+        &mut acc.knots_exact,
+    ] {
+        *v /= n;
+    }
+    acc
 }
 
 fn accumulate(acc: &mut planners::IterStats, it: &planners::IterStats) {
@@ -582,6 +646,18 @@ fn accumulate(acc: &mut planners::IterStats, it: &planners::IterStats) {
 }
 
 impl TrackConfig {
+    /// The humanoid seen by the follow camera and in 3-D.
+    fn scene_views(&self) -> rerun::blueprint::ContainerLike {
+        Horizontal::new([
+            Spatial2DView::new("following the pelvis")
+                .with_origin("world/follow_camera")
+                .with_contents(["/world/**"])
+                .into(),
+            Spatial3DView::new("humanoid").with_origin("world").into(),
+        ])
+        .into()
+    }
+
     /// The planner's registry name.
     pub fn planner_name(&self) -> &'static str {
         match self.planner {
@@ -714,6 +790,9 @@ pub struct IterationTimes {
 
 /// `track`: one clip (default) or `--eval DIR`. Returns the exit code.
 pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
+    if targs.interactive {
+        return interactive::run(args, targs);
+    }
     let clips = match &targs.eval {
         Some(dir) => {
             let c = clips_in(dir)?;
@@ -755,6 +834,19 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
         }
     }
     metrics.flush()?;
+    write_outputs(&run, cfg, &results)?;
+    let rrd = viz.finish()?;
+    println!("recording: {}", rrd.display());
+    Ok(if stop_requested() {
+        crate::cli::EXIT_INTERRUPTED
+    } else {
+        0
+    })
+}
+
+/// `summary.json`, the tables and their plots of the clips tracked (the first one's planner
+/// timing).
+fn write_outputs(run: &Run, cfg: TrackConfig, results: &[TrackResult]) -> Result<()> {
     let taus: Vec<f64> = (0..=40).map(|i| i as f64 * 0.025).collect();
     let worst_max: Vec<f64> = results.iter().map(|r| r.summary.worst_max_error).collect();
     let worst_mean: Vec<f64> = results.iter().map(|r| r.summary.worst_mean_error).collect();
@@ -762,8 +854,11 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
         success_curve(&worst_max, &taus),
         success_curve(&worst_mean, &taus),
     );
-    write_tables(&run, &results, &taus, &sr_max, &sr_mean)?;
-    let timing = &results[0].timing;
+    write_tables(run, results, &taus, &sr_max, &sr_mean)?;
+    let timing = results
+        .first()
+        .map(|r| r.timing.clone())
+        .unwrap_or_default();
     let summary = Summary {
         experiment: TrackConfig::NAME,
         run: run.name.clone(),
@@ -790,13 +885,7 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
         config: cfg,
     };
     run.write_summary(&summary)?;
-    let rrd = viz.finish()?;
-    println!("recording: {}", rrd.display());
-    Ok(if stop_requested() {
-        crate::cli::EXIT_INTERRUPTED
-    } else {
-        0
-    })
+    Ok(())
 }
 
 /// `results.csv`, `success_vs_tau.csv` and their PNGs (figures 5.4 and 5.5).
