@@ -122,3 +122,57 @@ pub fn control_tick(
     p.action_from_policy(ctrl, Some(state), state[0]);
     Ok(stats)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// New settings are taken in place unless they size the planner's buffers or name the
+    /// other planner (taking `linesearch_steps` or `num_samples` in place would index past the
+    /// candidates allocated for the old value).
+    #[test]
+    fn settings_change_in_place_unless_they_size_buffers_or_name_another_planner() {
+        let ilqg = ilqg::IlqgSettings::default();
+        let mut p = by_name(
+            &PlannerConfig::Ilqg(ilqg.clone()),
+            &crate::Backend::Flex.autodiff(),
+        )
+        .unwrap();
+        let retuned = ilqg::IlqgSettings {
+            regularization_factor: ilqg.regularization_factor + 1.0,
+            derivative_reuse: !ilqg.derivative_reuse,
+            ..ilqg.clone()
+        };
+        assert!(p.set_settings(&PlannerConfig::Ilqg(retuned.clone())));
+        for resized in [
+            ilqg::IlqgSettings {
+                linesearch_steps: ilqg.linesearch_steps + 1,
+                ..retuned.clone()
+            },
+            ilqg::IlqgSettings {
+                workers: ilqg.workers + 1,
+                ..retuned.clone()
+            },
+        ] {
+            assert!(!p.set_settings(&PlannerConfig::Ilqg(resized)));
+        }
+        let sampling = sampling::SamplingSettings::default();
+        assert!(!p.set_settings(&PlannerConfig::Sampling(sampling.clone())));
+        let mut q = by_name(
+            &PlannerConfig::Sampling(sampling.clone()),
+            &crate::Backend::Flex.autodiff(),
+        )
+        .unwrap();
+        let noisier = sampling::SamplingSettings {
+            noise_std: 2.0 * sampling.noise_std,
+            ..sampling.clone()
+        };
+        assert!(q.set_settings(&PlannerConfig::Sampling(noisier.clone())));
+        let more = sampling::SamplingSettings {
+            num_samples: sampling.num_samples + 1,
+            ..noisier
+        };
+        assert!(!q.set_settings(&PlannerConfig::Sampling(more)));
+        assert!(!q.set_settings(&PlannerConfig::Ilqg(ilqg)));
+    }
+}
