@@ -25,7 +25,7 @@ use rerun::blueprint::{Blueprint, Horizontal, TextLogView, TimeSeriesView, Verti
 use serde::{Deserialize, Serialize};
 
 use super::{
-    episode, hold_controls, Episode, Step, StepRecorder, TrackArgs, TrackConfig, TrackResult,
+    episode, hold_controls, knots, Episode, Step, StepRecorder, TrackArgs, TrackConfig, TrackResult,
 };
 use crate::cli::RunArgs;
 use crate::planners::{self, ilqg::IlqgSettings, sampling::SamplingSettings, Planner};
@@ -334,9 +334,10 @@ pub(super) struct PlannerThread {
     handle: Option<std::thread::JoinHandle<Result<(usize, IterStats)>>>,
 }
 
-/// Knots of a horizon in seconds.
-pub(super) fn knots(horizon_s: f64, dt: f64) -> usize {
-    ((horizon_s / dt).round() as usize).max(2)
+/// The knots a planner is allocated for: room for a horizon of up to 1 s typed in later
+/// without a rebuild.
+fn capacity(horizon: usize, dt: f64) -> usize {
+    horizon.max(knots(1.0, dt))
 }
 
 fn build_planner(
@@ -347,8 +348,7 @@ fn build_planner(
     initial: &[f64],
 ) -> Result<Box<dyn Planner>> {
     let mut p = planners::by_name(cfg, &crate::Backend::Flex.autodiff())?;
-    // room for a longer horizon typed in later without a rebuild
-    p.allocate(sim, task, horizon.max(knots(1.0, sim.timestep())));
+    p.allocate(sim, task, capacity(horizon, sim.timestep()));
     p.reset(horizon, Some(initial));
     Ok(p)
 }
@@ -361,7 +361,7 @@ impl PlannerThread {
         let mut horizon = knots(cfg.horizon_s, dt);
         let hold = hold_controls(&sim);
         let mut planner = build_planner(&cfg.planner, &sim, &ep.task, horizon, &hold)?;
-        let mut allocated = horizon.max(knots(1.0, dt));
+        let mut allocated = capacity(horizon, dt);
         let shared = Arc::new(Shared {
             stop: AtomicBool::new(false),
             state: Mutex::new(sim.state()),
@@ -392,7 +392,7 @@ impl PlannerThread {
                     let mut u = hold.clone();
                     lock(&sh.policy).action(&mut u, Some(&state), state[0]);
                     planner = build_planner(&settings, &sim, &task, horizon, &u)?;
-                    allocated = horizon.max(knots(1.0, dt));
+                    allocated = capacity(horizon, dt);
                 }
                 planner.set_state(&state);
                 let it = planner.optimize_policy(task.as_ref(), horizon)?;
@@ -565,8 +565,7 @@ impl Session {
         let ep = episode(&self.cfg, &self.clips[self.clip])?;
         let task = ep.task.clone();
         let pelvis_site = task.sites()[ep.root].0;
-        // SAFETY: site_bodyid has nsite entries and the id came from the model.
-        let pelvis_body = unsafe { *ep.sim.model().ffi().site_bodyid.add(pelvis_site) } as usize;
+        let pelvis_body = ep.sim.model().site_bodyid()[pelvis_site] as usize;
         let (_, _, nu, _) = ep.sim.dims();
         let mut planner = PlannerThread::start(&self.cfg, &ep)?;
         // the humanoid moves once there is a plan (MJPC plans before the agent steps too)
@@ -946,11 +945,11 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
     if !std::io::stdin().is_terminal() && !args.check_config {
         bail!("--interactive reads keys from a terminal, and stdin is not one: run it in a terminal (or without --interactive)");
     }
-    let mut overrides = args.set.clone();
-    overrides.extend(targs.overrides()?);
+    let extra = targs.overrides()?;
+    let overrides = [args.set.clone(), extra.clone()].concat();
     let path = args.config_path(TrackConfig::DEFAULT_CONFIG);
     let Started { cfg, run, viz, .. } =
-        crate::run::start(args, &targs.overrides()?, |cfg: &mut TrackConfig| {
+        crate::run::start(args, &extra, |cfg: &mut TrackConfig| {
             cfg.mode = super::Mode::Async;
             let single = TrackArgs {
                 eval: None,

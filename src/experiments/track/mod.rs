@@ -364,15 +364,14 @@ pub fn track_clip(
 ) -> Result<TrackResult> {
     let mut ep = episode(cfg, motion_path)?;
     let task = ep.task.clone();
-    let horizon = interactive::knots(cfg.horizon_s, ep.sim.timestep());
-    let hold = hold_controls(&ep.sim);
+    let horizon = knots(cfg.horizon_s, ep.sim.timestep());
     // sync: the planner steps with the agent; async: it plans on its own thread
     let (planner_thread, mut sync_planner) = match cfg.mode {
         Mode::Sync => {
             // the track config names no backend yet: the cost derivatives run on flex
             let mut p = planners::by_name(&cfg.planner, &crate::Backend::Flex.autodiff())?;
             p.allocate(&ep.sim, task.as_ref(), horizon);
-            p.reset(horizon, Some(&hold));
+            p.reset(horizon, Some(&hold_controls(&ep.sim)));
             (None, Some(p))
         }
         Mode::Async => (Some(interactive::PlannerThread::start(cfg, &ep)?), None),
@@ -618,6 +617,11 @@ impl StepRecorder {
         }
         Ok(())
     }
+}
+
+/// Knots of a horizon in seconds.
+pub(crate) fn knots(horizon_s: f64, dt: f64) -> usize {
+    ((horizon_s / dt).round() as usize).max(2)
 }
 
 /// Summed timings over `n` iterations as per-iteration means.
