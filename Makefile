@@ -1,6 +1,6 @@
 # The two commands of the README. Both run scripts/setup.sh first (idempotent: MuJoCo's
 # library and the rerun viewer into .deps/), so a fresh machine needs nothing by hand.
-.PHONY: run demo test setup bench bench-track bench-updates bench-jax blueprints
+.PHONY: run demo test setup bench bench-track bench-updates bench-jax blueprints screenshots
 
 setup:
 	bash scripts/setup.sh
@@ -39,3 +39,9 @@ bench-track: setup
 
 blueprints: setup
 	cargo run --release --bin embodied -- blueprints
+
+# A short run of every experiment and a headless screenshot of its recording in its own layout
+# (issue 32): runs/out/screenshots/<experiment>.png. Needs Mesa's Vulkan driver (setup installs it
+# where apt can).
+screenshots: setup
+	bash scripts/screenshots.sh

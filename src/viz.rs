@@ -21,7 +21,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use plotters::style::colors::colormaps::{ColorMap, ViridisRGB};
-use rerun::blueprint::{Blueprint, BlueprintActivation};
+use rerun::blueprint::{
+    Blueprint, BlueprintActivation, BlueprintPanel, ContainerLike, SelectionPanel, TimePanel,
+};
 use rerun::sink::{FileSink, GrpcSink, LogSink};
 
 /// Where to stream besides the file.
@@ -297,6 +299,23 @@ pub fn heatmap_rgb(values: &[f32], width: usize, height: usize) -> Vec<u8> {
     out
 }
 
+/// Every experiment's layout opens the same way: the time cursor follows the newest data on
+/// `timeline` (a finished run opens at its end, where the final results are; a live one keeps
+/// up), and the blueprint and selection panels start folded so that the views get a laptop
+/// screen's width (issue 32).
+pub fn layout(root: impl Into<ContainerLike>, timeline: &str) -> Blueprint {
+    use rerun::blueprint::components::{PanelState, PlayState};
+    Blueprint::new(root)
+        .with_time_panel(
+            TimePanel::new()
+                .with_timeline(timeline)
+                .with_play_state(PlayState::Following)
+                .with_state(PanelState::Collapsed),
+        )
+        .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+        .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+}
+
 /// Writes `bp` as a standalone blueprint file (`.rbl`) for `app_id`, loadable on any
 /// recording of that application in the viewer.
 pub fn write_blueprint_file(app_id: &'static str, bp: &Blueprint, path: &Path) -> Result<()> {
@@ -387,4 +406,116 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: Option<[u8; 4]>) 
         viz.boxes(&format!("{path}/boxes"), &bc, &bh, &bq, &bcc)?;
     }
     Ok(())
+}
+
+/// What a saved recording holds, read back from its `.rrd`: the entity paths logged to the
+/// recording store, and per blueprint view its display name and space origin. Tests use it
+/// to check that every view of a layout shows something the experiment logs.
+#[derive(Debug, Default)]
+pub struct RecordingContents {
+    /// Every entity path with data in the recording (not the blueprint), e.g. `/losses/nll`.
+    pub entities: std::collections::BTreeSet<String>,
+    /// `(view name, space origin)` of every view the recording's blueprint declares.
+    pub views: Vec<(String, String)>,
+}
+
+impl RecordingContents {
+    /// Decodes `rrd`.
+    pub fn read(rrd: &Path) -> Result<Self> {
+        use rerun::external::re_log_encoding::DecoderApp;
+        use rerun::external::re_log_types::{LogMsg, StoreKind};
+        use rerun::log::Chunk;
+        let file =
+            std::fs::File::open(rrd).with_context(|| format!("cannot open {}", rrd.display()))?;
+        let mut out = Self::default();
+        let mut names = std::collections::BTreeMap::<String, (String, String)>::new();
+        for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
+            let msg =
+                msg.with_context(|| format!("{}: not a readable recording", rrd.display()))?;
+            let LogMsg::ArrowMsg(store, arrow) = msg else {
+                continue;
+            };
+            let chunk = Chunk::from_arrow_msg(&arrow)?;
+            let path = chunk.entity_path().to_string();
+            if store.kind() == StoreKind::Recording {
+                out.entities.insert(path);
+                continue;
+            }
+            // a view is the entity `/view/<uuid>`, its name and origin components of ViewBlueprint
+            if path.matches('/').count() != 2 || !path.starts_with("/view/") {
+                continue;
+            }
+            let entry = names.entry(path).or_default();
+            for (descr, slot) in [
+                ("display_name", &mut entry.0),
+                ("space_origin", &mut entry.1),
+            ] {
+                let Some(component) = chunk
+                    .components_identifiers()
+                    .find(|c| c.as_str().ends_with(descr))
+                else {
+                    continue;
+                };
+                if let Some(v) = chunk.iter_slices::<String>(component).flatten().next() {
+                    *slot = v.to_string();
+                }
+            }
+        }
+        out.views = names.into_values().collect();
+        Ok(out)
+    }
+
+    /// The views whose origin has no logged entity at or below it.
+    pub fn empty_views(&self) -> Vec<&(String, String)> {
+        self.views
+            .iter()
+            .filter(|(_, origin)| {
+                let origin = format!("/{}", origin.trim_start_matches('/'));
+                let below = format!("{}/", origin.trim_end_matches('/'));
+                !self
+                    .entities
+                    .iter()
+                    .any(|e| *e == origin || e.starts_with(&below) || origin == "/")
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rerun::blueprint::{Horizontal, TimeSeriesView};
+
+    /// A recording read back names what was logged and the views of its layout, and a view
+    /// whose origin holds nothing (a typo, a renamed path) is found empty.
+    #[test]
+    fn recording_contents_find_a_view_without_data() {
+        let dir = tempfile::tempdir().unwrap();
+        let rrd = dir.path().join("r.rrd");
+        let viz = Viz::create("embodied_test", "t", &rrd, &Live::Off).unwrap();
+        let bp = layout(
+            Horizontal::new([
+                TimeSeriesView::new("losses").with_origin("losses").into(),
+                TimeSeriesView::new("typo").with_origin("loses").into(),
+                TimeSeriesView::new("one series")
+                    .with_origin("eval/return")
+                    .into(),
+            ]),
+            "global_step",
+        );
+        viz.blueprint(&bp).unwrap();
+        viz.set_step("global_step", 0);
+        viz.scalar("losses/critic/seed_0", 1.0).unwrap();
+        viz.scalar("eval/return", 2.0).unwrap();
+        viz.finish().unwrap();
+        let c = RecordingContents::read(&rrd).unwrap();
+        assert!(
+            c.entities.contains("/losses/critic/seed_0"),
+            "{:?}",
+            c.entities
+        );
+        assert_eq!(c.views.len(), 3, "{:?}", c.views);
+        let empty: Vec<&str> = c.empty_views().iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(empty, ["typo"], "{:?}", c.views);
+    }
 }

@@ -69,6 +69,49 @@ fn ik_reproduces_the_first_frame_of_walk() {
     assert!(max < 0.08, "max site error {max} m");
 }
 
+/// `floor_align = "model"` lifts walk (whose first frame puts the SimpleHumanoid's feet
+/// centimetres into the floor) until the lowest geom touches z = 0, moving the task's clip by
+/// the same amount and leaving the IK errors as they were; run starts in flight and is left
+/// as recorded.
+#[test]
+fn floor_align_lifts_a_clip_out_of_the_floor_and_leaves_one_in_flight() {
+    let Some(dir) = motions() else { return };
+    let mut cfg = config();
+    cfg.model = common::root().join(&cfg.model);
+    let start = |cfg: &TrackConfig, clip: &str| {
+        let mut ep = track::episode(cfg, &dir.join(clip)).unwrap();
+        ep.sim.kinematics();
+        let lowest = ep.sim.lowest_point().unwrap();
+        let pelvis_z = ep.task.motion().frames[0][0][2];
+        (ep, lowest, pelvis_z)
+    };
+    cfg.floor_align = track::FloorAlign::None;
+    let (raw, raw_lowest, raw_pelvis) = start(&cfg, WALK);
+    cfg.floor_align = track::FloorAlign::Model;
+    let (lifted, lowest, pelvis) = start(&cfg, WALK);
+    eprintln!(
+        "walk: lowest geom {raw_lowest:+.4} → {lowest:+.4} m, lifted {:.4} m",
+        lifted.floor.0
+    );
+    assert!(
+        raw_lowest < -0.01,
+        "walk's raw first frame is in the floor: {raw_lowest}"
+    );
+    assert!(lowest.abs() < 1e-9, "lowest geom after the lift: {lowest}");
+    assert!((lifted.floor.0 + raw_lowest).abs() < 1e-9);
+    assert!(
+        (pelvis - raw_pelvis - lifted.floor.0).abs() < 1e-12,
+        "the task's clip moved"
+    );
+    assert!((lifted.ik_error.0 - raw.ik_error.0).abs() < 1e-9);
+    assert!((lifted.ik_error.1 - raw.ik_error.1).abs() < 1e-9);
+    let (run, run_lowest, _) = start(&cfg, "CMU-CMU-108-108_13_poses.xml");
+    assert!(
+        run_lowest > 0.01 && run.floor.0 == 0.0,
+        "run starts in flight: {run_lowest}"
+    );
+}
+
 #[test]
 fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
     let Some((walk, tmp)) = walk_and_scratch() else {
@@ -92,6 +135,7 @@ fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
             "plots/success_vs_tau.png",
         ],
     );
+    common::assert_views_have_data(&out);
     let out = tmp.path().join("sampling");
     track_walk(
         Path::new("walk"),

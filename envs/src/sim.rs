@@ -358,6 +358,57 @@ impl Sim {
         self.data.com_pos();
     }
 
+    /// The lowest world z of the bodies' colliding geoms (not the world's own, e.g. the floor)
+    /// at the current positions (call [`Sim::kinematics`] first), or `None` without any:
+    /// spheres, capsules, ellipsoids, cylinders, boxes and meshes (their vertices) exactly,
+    /// other types (height fields, SDFs) by their bounding box. Clips are put on the floor by it (`track`'s `floor_align`).
+    pub fn lowest_point(&self) -> Option<f64> {
+        let m = &*self.model;
+        let (pos, mat) = (self.data.geom_xpos(), self.data.geom_xmat());
+        let mut lowest: Option<f64> = None;
+        for g in 0..m.ffi().ngeom as usize {
+            if m.geom_bodyid()[g] == 0 || (m.geom_contype()[g] | m.geom_conaffinity()[g]) == 0 {
+                continue;
+            }
+            let s = m.geom_size()[g];
+            // row z of the geom's frame: how far each local axis reaches down
+            let rz = [mat[g][6], mat[g][7], mat[g][8]];
+            let z = match m.geom_type()[g] {
+                MjtGeomBase::mjGEOM_SPHERE => pos[g][2] - s[0],
+                MjtGeomBase::mjGEOM_CAPSULE => pos[g][2] - rz[2].abs() * s[1] - s[0],
+                MjtGeomBase::mjGEOM_CYLINDER => {
+                    pos[g][2] - rz[2].abs() * s[1] - s[0] * rz[0].hypot(rz[1])
+                }
+                MjtGeomBase::mjGEOM_ELLIPSOID => {
+                    pos[g][2] - (0..3).map(|i| (rz[i] * s[i]).powi(2)).sum::<f64>().sqrt()
+                }
+                MjtGeomBase::mjGEOM_BOX => {
+                    pos[g][2] - (0..3).map(|i| rz[i].abs() * s[i]).sum::<f64>()
+                }
+                MjtGeomBase::mjGEOM_MESH if m.geom_dataid()[g] >= 0 => {
+                    let mesh = m.geom_dataid()[g] as usize;
+                    let (adr, n) = (
+                        m.mesh_vertadr()[mesh] as usize,
+                        m.mesh_vertnum()[mesh] as usize,
+                    );
+                    let down = |v: &[f32; 3]| (0..3).map(|i| rz[i] * v[i] as f64).sum::<f64>();
+                    pos[g][2]
+                        + m.mesh_vert()[adr..adr + n]
+                            .iter()
+                            .map(down)
+                            .fold(f64::INFINITY, f64::min)
+                }
+                _ => {
+                    let b = m.geom_aabb()[g];
+                    let centre: f64 = (0..3).map(|i| rz[i] * b[i]).sum();
+                    pos[g][2] + centre - (0..3).map(|i| rz[i].abs() * b[3 + i]).sum::<f64>()
+                }
+            };
+            lowest = Some(lowest.map_or(z, |l: f64| l.min(z)));
+        }
+        lowest
+    }
+
     /// Control range `[lo, hi]` of every actuator (`[-inf, inf]` when not limited).
     pub fn ctrl_range(&self) -> Vec<[f64; 2]> {
         let limited = self.model.actuator_ctrllimited();
@@ -789,5 +840,45 @@ mod tests {
         });
         assert_eq!(seq, par);
         assert_ne!(seq[0], seq[1]);
+    }
+
+    /// The lowest point of each geom type against a hand computation: a sphere, a capsule
+    /// turned 60° from vertical, a cylinder and a box each turned 45° about x, an ellipsoid
+    /// turned 90° (its y half-axis pointing down), a mesh by its lowest vertex; the floor plane
+    /// and a non-colliding geom do not count.
+    #[test]
+    fn lowest_point_of_each_geom_type() {
+        let (s45, c45) = (0.5f64.sqrt(), 0.5f64.sqrt());
+        let cases = [
+            ("<geom type='sphere' size='.1'/>", 1.0 - 0.1),
+            ("<geom type='capsule' size='.05 .2' euler='60 0 0'/>", 1.0 - 0.2 * 0.5 - 0.05),
+            (
+                "<geom type='cylinder' size='.05 .2' euler='45 0 0'/>",
+                1.0 - 0.2 * c45 - 0.05 * s45,
+            ),
+            (
+                "<geom type='box' size='.1 .2 .3' euler='45 0 0'/>",
+                1.0 - 0.2 * s45 - 0.3 * c45,
+            ),
+            ("<geom type='ellipsoid' size='.1 .2 .3' euler='90 0 0'/>", 1.0 - 0.2),
+            (
+                "<geom type='mesh' mesh='tet'/><geom type='sphere' size='.5' contype='0' conaffinity='0'/>",
+                1.0 - 0.25,
+            ),
+        ];
+        for (geom, want) in cases {
+            let xml = format!(
+                "<mujoco><asset><mesh name='tet' vertex='0 0 -.25  .3 0 .1  0 .3 .1  -.2 -.2 .1'/></asset>\
+                 <worldbody><geom type='plane' size='5 5 .1' pos='0 0 -3'/>\
+                 <body pos='0 0 1'><freejoint/>{geom}</body></worldbody></mujoco>"
+            );
+            let mut sim = Sim::from_xml_string(&xml).unwrap();
+            sim.kinematics();
+            let got = sim.lowest_point().unwrap();
+            // mesh vertices are f32
+            assert!((got - want).abs() < 1e-6, "{geom}: {got} vs {want}");
+        }
+        let bare = "<mujoco><worldbody><geom type='plane' size='5 5 .1'/></worldbody></mujoco>";
+        assert_eq!(Sim::from_xml_string(bare).unwrap().lowest_point(), None);
     }
 }

@@ -138,6 +138,11 @@ impl Roles {
     pub fn needs_prior(self) -> bool {
         !matches!(self, Self::HierScratch | Self::FlatScratch)
     }
+
+    /// Has a KL to a trained prior (`charts/kl_prior`), not only to the uniform.
+    pub fn kl_to_prior(self) -> bool {
+        matches!(self, Self::LatentPrior | Self::ActionPrior)
+    }
 }
 
 /// The trained policy modules of a variant.

@@ -289,16 +289,19 @@ pub fn blueprint_of(methods: &[MethodConfig]) -> Blueprint {
                 .collect::<Vec<_>>(),
         )
     };
-    Blueprint::new(Vertical::new([
-        TimeSeriesView::new("RMSE(V̂, V^π), mean over seeds")
-            .with_origin("eval/rmse")
-            .with_contents(mean_view)
-            .into(),
-        TimeSeriesView::new("RMSE per method and seed")
-            .with_origin("eval/rmse")
-            .with_contents(seed_view)
-            .into(),
-    ]))
+    crate::viz::layout(
+        Vertical::new([
+            TimeSeriesView::new("RMSE(V̂, V^π), mean over seeds")
+                .with_origin("eval/rmse")
+                .with_contents(mean_view)
+                .into(),
+            TimeSeriesView::new("RMSE per method and seed")
+                .with_origin("eval/rmse")
+                .with_contents(seed_view)
+                .into(),
+        ]),
+        "global_step",
+    )
 }
 
 /// The default viewer layout (`rerun_blueprints/bbo_eval.rbl`), for any config: without the

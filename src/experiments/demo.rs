@@ -126,27 +126,30 @@ impl Experiment for DemoConfig {
     }
     /// The two scenes above, the learning curves below.
     fn blueprint(&self) -> Blueprint {
-        Blueprint::new(Vertical::new([
-            Horizontal::new([
-                Spatial3DView::new("cart-pole")
-                    .with_origin("world/cartpole")
-                    .into(),
-                Spatial3DView::new("mountain car")
-                    .with_origin("world/mountaincar")
-                    .into(),
-            ])
-            .into(),
-            Horizontal::new([
-                TimeSeriesView::new("rollouts").with_origin("charts").into(),
-                TimeSeriesView::new("dynamics model: training loss")
-                    .with_origin("losses")
-                    .into(),
-                TimeSeriesView::new("dynamics model: held-out loss")
-                    .with_origin("eval")
-                    .into(),
-            ])
-            .into(),
-        ]))
+        let series =
+            |title: &str, origin: &str| TimeSeriesView::new(title).with_origin(origin).into();
+        crate::viz::layout(
+            Vertical::new([
+                Horizontal::new([
+                    Spatial3DView::new("cart-pole")
+                        .with_origin("world/cartpole")
+                        .into(),
+                    Spatial3DView::new("mountain car")
+                        .with_origin("world/mountaincar")
+                        .into(),
+                ])
+                .into(),
+                Horizontal::new([
+                    series("cart-pole cos θ", "charts/cartpole_cos_theta"),
+                    series("cart-pole reward", "charts/cartpole_reward"),
+                    series("mountain-car position (m)", "charts/mountaincar_position"),
+                    series("dynamics model: training MSE", "losses"),
+                    series("dynamics model: held-out MSE", "eval"),
+                ])
+                .into(),
+            ]),
+            "global_step",
+        )
     }
 }
 

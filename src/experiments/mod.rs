@@ -26,6 +26,7 @@ pub fn blueprints() -> Result<Vec<(&'static str, &'static str, Blueprint)>> {
         layout::<track::TrackConfig>()?,
         layout::<bbac::BbacConfig>()?,
         layout::<bbo_eval::BboEvalConfig>()?,
-        ("apes", apes::APP_ID, apes::blueprint()),
+        layout::<apes::bc::BcConfig>()?,
+        layout::<apes::transfer::TransferConfig>()?,
     ])
 }

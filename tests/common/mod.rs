@@ -140,3 +140,22 @@ pub fn metrics_without_wall_time(run_dir: &Path) -> Vec<String> {
         })
         .collect()
 }
+
+/// Every view of the layout that `run_dir`'s recording carries has data at open: something
+/// logged at or below its origin (issue 32).
+pub fn assert_views_have_data(run_dir: &Path) {
+    let rrd = run_dir.join("recording.rrd");
+    let c = embodied::viz::RecordingContents::read(&rrd).unwrap();
+    assert!(
+        !c.views.is_empty(),
+        "{}: no layout in the recording",
+        rrd.display()
+    );
+    let empty = c.empty_views();
+    assert!(
+        empty.is_empty(),
+        "{}: views with nothing logged under their origin: {empty:?}\nlogged: {:?}",
+        rrd.display(),
+        c.entities
+    );
+}

@@ -16,8 +16,8 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    act, blueprint, checked_env, each_seed, episode_rng, expert_return, input_now, mean_return,
-    run_episode, Ended, APP_ID,
+    act, checked_env, each_seed, episode_rng, expert_return, input_now, mean_return, run_episode,
+    Ended, APP_ID,
 };
 use crate::apes::bc::{bc_loss, bc_nets, bc_step, BcBatch, BcHyper, BcNets, BcOptimizers, BcTerms};
 use crate::apes::episodes::{EpisodeBatch, EpisodeBuffer};
@@ -170,7 +170,7 @@ impl Experiment for BcConfig {
         Some(&mut self.device)
     }
     fn blueprint(&self) -> rerun::blueprint::Blueprint {
-        blueprint()
+        super::bc_blueprint(&self.priors, matches!(self.env, EnvConfig::Cubestack(_)))
     }
 }
 
@@ -771,16 +771,50 @@ fn mask_figure(
 ) -> Result<()> {
     let (w, h) = (spec.slot_width(a_dim), spec.slots);
     let body = &mask[spec.current_width()..];
-    let rgb: Vec<u8> = body
-        .iter()
-        .flat_map(|&v| {
-            let c = if v > 0.5 { 255 } else { 0 };
-            [c, c, c]
-        })
-        .collect();
-    viz.rec().log(
-        format!("bc/mask/seed_{seed}"),
-        &rerun::Image::from_rgb24(rgb, [w as u32, h as u32]),
+    // cells of CW×CH pixels with a 1-pixel gap, wide enough that each column's label fits
+    // over it, kept white, masked grey (visible on the viewer's black); margins on the left
+    // and on top inside the image hold the labels, so the view's auto-fit shows all of it
+    const CW: usize = 24;
+    const CH: usize = 3;
+    const ML: usize = 14;
+    const MT: usize = 5;
+    let (pw, ph) = (ML + w * CW, MT + h * CH);
+    let mut rgb = vec![16u8; pw * ph * 3];
+    for (i, &v) in body.iter().enumerate() {
+        let (r, c) = (i / w, i % w);
+        let shade = if v > 0.5 { 240 } else { 70 };
+        for y in MT + r * CH..MT + (r + 1) * CH - 1 {
+            for x in ML + c * CW..ML + (c + 1) * CW - 1 {
+                rgb[(y * pw + x) * 3..(y * pw + x) * 3 + 3].fill(shade);
+            }
+        }
+    }
+    // a final result: static, so it shows wherever the time cursor is
+    let path = format!("bc/mask/seed_{seed}");
+    viz.rec().log_static(
+        path.as_str(),
+        &rerun::Image::from_rgb24(rgb, [pw as u32, ph as u32]),
+    )?;
+    let (columns, rows) = super::mask_labels(env_id, spec, a_dim);
+    // every column; the newest slot and every fifth before it (all twenty would overlap)
+    let rows = rows
+        .into_iter()
+        .enumerate()
+        .filter(|(r, _)| (h - 1 - r) % 5 == 0);
+    let (mut at, mut labels): (Vec<[f32; 2]>, Vec<String>) = columns
+        .into_iter()
+        .enumerate()
+        .map(|(c, l)| ([(ML + c * CW) as f32 + 0.5 * CW as f32, 0.5 * MT as f32], l))
+        .unzip();
+    for (r, l) in rows {
+        at.push([0.5 * ML as f32, (MT + r * CH) as f32 + 0.5 * CH as f32]);
+        labels.push(l);
+    }
+    viz.rec().log_static(
+        format!("{path}/labels"),
+        &rerun::Points2D::new(at)
+            .with_labels(labels)
+            .with_radii([0.1]),
     )?;
     let title = format!("{name} mask after BC, seed {seed}");
     super::mask_png(

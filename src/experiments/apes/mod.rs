@@ -5,7 +5,7 @@
 //! folders into tables 4.2–4.4 ([`report`]).
 //!
 //! Runs go to `runs/out/apes_bc/` and `runs/out/apes_transfer/`; both record to the rerun
-//! application `embodied_apes` (layout `rerun_blueprints/apes.rbl`).
+//! application `embodied_apes` (layouts `rerun_blueprints/apes_bc.rbl`, `apes_transfer.rbl`).
 pub mod bc;
 pub mod explore;
 pub mod report;
@@ -30,36 +30,100 @@ use crate::viz::Viz;
 /// The rerun application of both stages.
 pub const APP_ID: &str = "embodied_apes";
 
-/// The layout of both stages: the learned mask (figure 4.4) and the per-step latent
-/// histograms of πH and πH0 along a rollout (figure B.2), above the learning curves.
-pub fn blueprint() -> Blueprint {
-    Blueprint::new(Vertical::new([
-        Horizontal::new([
-            Spatial2DView::new("learned mask (black = masked)")
-                .with_origin("bc/mask")
-                .into(),
-            BarChartView::new("πH(z | x_k) along a rollout")
-                .with_origin("rollout/pi_h")
-                .into(),
-            BarChartView::new("πH0(z | IGF(x)) along a rollout")
-                .with_origin("rollout/pi_h0")
-                .into(),
+/// The BC layout: the learned mask (figure 4.4, its columns labelled), the per-step latent
+/// histograms of πH and of the latent-level priors along a greedy rollout (figure B.2) and,
+/// for a domain with a 3-D scene (CubeStack), that rollout's scene; below, one quantity per
+/// plot: the losses, the KL to each prior, each prior's mask density ρ(m), the KLs of π's own
+/// regularisers, the saturated labels and the update count. Opens at the last episode, where the final results are.
+pub fn bc_blueprint(priors: &[String], scene: bool) -> Blueprint {
+    let mut top = vec![
+        Spatial2DView::new("learned mask (white = kept; figure 4.4)")
+            .with_origin("bc/mask")
+            .into(),
+        BarChartView::new("πH(z | x_k), last rollout step")
+            .with_origin("rollout/pi_h")
+            .into(),
+        BarChartView::new("πH0(z | IGF(x)), last rollout step")
+            .with_origin("rollout/pi_h0")
+            .into(),
+    ];
+    if scene {
+        top.push(
             Spatial3DView::new("rollout scene and paths (figure 4.6)")
                 .with_origin("rollout/scene")
                 .into(),
-        ])
-        .into(),
-        Horizontal::new([
-            TimeSeriesView::new("losses").with_origin("losses").into(),
-            TimeSeriesView::new("evaluation return")
-                .with_origin("eval")
-                .into(),
-            TimeSeriesView::new("KL, ρ(m), traces")
-                .with_origin("charts")
-                .into(),
-        ])
-        .into(),
-    ]))
+        );
+    }
+    let per_prior = |stat: &str| -> Vec<String> {
+        priors
+            .iter()
+            .map(|p| format!("+ $origin/{stat}_{p}/**"))
+            .collect()
+    };
+    crate::viz::layout(
+        Vertical::new([
+            Horizontal::new(top).into(),
+            Horizontal::new([
+                TimeSeriesView::new("BC loss and NLL (nats)")
+                    .with_origin("losses")
+                    .with_contents(["+ $origin/total/**", "+ $origin/nll/**"])
+                    .into(),
+                TimeSeriesView::new("KL(π ‖ prior) per prior (nats)")
+                    .with_origin("charts")
+                    .with_contents(per_prior("kl"))
+                    .into(),
+                TimeSeriesView::new("mask density ρ(m) per prior")
+                    .with_origin("charts")
+                    .with_contents(per_prior("rho"))
+                    .into(),
+            ])
+            .into(),
+            Horizontal::new([
+                TimeSeriesView::new("KL of π's regularisers z_u, a_u (nats)")
+                    .with_origin("charts")
+                    .with_contents(["+ $origin/kl_zu/**", "+ $origin/kl_au/**"])
+                    .into(),
+                TimeSeriesView::new("NLL on saturated labels (nats)")
+                    .with_origin("losses/nll_saturated")
+                    .into(),
+                TimeSeriesView::new("saturated labels (fraction of steps)")
+                    .with_origin("charts/saturated_labels")
+                    .into(),
+                TimeSeriesView::new("gradient updates (count)")
+                    .with_origin("charts/updates")
+                    .into(),
+            ])
+            .into(),
+        ]),
+        "episode",
+    )
+}
+
+/// The transfer layout: returns (and, for a variant with a trained prior, the KL to it)
+/// above, the learner's losses and statistics below, one quantity per plot, at the last
+/// evaluation.
+pub fn transfer_blueprint(kl_to_prior: bool) -> Blueprint {
+    let series = |title: &str, origin: &str| TimeSeriesView::new(title).with_origin(origin).into();
+    let mut top = vec![
+        series("evaluation return", "eval/return"),
+        series("episode return (training)", "charts/episodic_return"),
+    ];
+    if kl_to_prior {
+        top.push(series("KL to the prior (nats)", "charts/kl_prior"));
+    }
+    crate::viz::layout(
+        Vertical::new([
+            Horizontal::new(top).into(),
+            Horizontal::new([
+                series("critic loss", "losses/critic"),
+                series("policy loss", "losses/policy"),
+                series("Retrace target Q", "charts/q_target"),
+                series("Retrace trace c (mean)", "charts/trace"),
+            ])
+            .into(),
+        ]),
+        "global_step",
+    )
 }
 
 /// Figure 4.6 for envs with a 3D scene ([`ExpertEnv::scene`]): the scene at every step of a
@@ -257,6 +321,33 @@ pub fn observation_names(env_id: &str, obs_dim: usize) -> Vec<String> {
         .collect()
 }
 
+/// Figure 4.4's axes for a prior's history mask: a column per input element of a slot (each
+/// observation entry, then the action taken before it) and a row per history slot, oldest
+/// first (`t-19` … `t`).
+pub fn mask_labels(env_id: &str, spec: &InputSpec, a_dim: usize) -> (Vec<String>, Vec<String>) {
+    let obs_dim = spec.slot_obs.iter().map(|&[_, b]| b).max().unwrap_or(0);
+    let names = observation_names(env_id, obs_dim);
+    let mut columns: Vec<String> = spec
+        .slot_obs
+        .iter()
+        .flat_map(|&[a, b]| names[a..b].to_vec())
+        .collect();
+    if spec.slot_action {
+        columns.extend((0..a_dim).map(|j| match a_dim {
+            1 => "a(t-1)".to_string(),
+            _ => format!("a{j}(t-1)"),
+        }));
+    }
+    let h = spec.slots;
+    let rows = (0..h)
+        .map(|r| match h - 1 - r {
+            0 => "t".to_string(),
+            back => format!("t-{back}"),
+        })
+        .collect();
+    (columns, rows)
+}
+
 /// Figure 4.4 as a PNG: the history part of `mask` (over `spec`'s slots) as an image, one row
 /// per slot (oldest on top, labelled `t-19` … `t`), one column per slot entry (labelled with
 /// the observation entry's name or `a<j>(t-1)`), black = masked, `ρ(m)` in the title.
@@ -278,25 +369,7 @@ pub fn mask_png(
         );
     }
     let body = &mask[spec.current_width()..];
-    let obs_dim = spec.slot_obs.iter().map(|&[_, b]| b).max().unwrap_or(0);
-    let names = observation_names(env_id, obs_dim);
-    let mut columns: Vec<String> = spec
-        .slot_obs
-        .iter()
-        .flat_map(|&[a, b]| names[a..b].to_vec())
-        .collect();
-    if spec.slot_action {
-        columns.extend((0..a_dim).map(|j| match a_dim {
-            1 => "a(t-1)".to_string(),
-            _ => format!("a{j}(t-1)"),
-        }));
-    }
-    let rows = (0..h)
-        .map(|r| match h - 1 - r {
-            0 => "t".to_string(),
-            back => format!("t-{back}"),
-        })
-        .collect();
+    let (columns, rows) = mask_labels(env_id, spec, a_dim);
     let panel = crate::plot::GrayPanel::new(env_id, body.to_vec(), w, h).labelled(columns, rows);
     crate::plot::gray_panels(
         path,

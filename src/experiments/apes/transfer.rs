@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use super::bc::validate_model;
 use super::{
-    act, blueprint, checked_env, each_seed, episode_rng, expert_return, mean_return, run_episode,
-    Ended, APP_ID,
+    act, checked_env, each_seed, episode_rng, expert_return, mean_return, run_episode, Ended,
+    APP_ID,
 };
 use crate::apes::episodes::{EpisodeBatch, EpisodeBuffer};
 use crate::apes::export::import;
@@ -131,7 +131,8 @@ impl Experiment for TransferConfig {
         Some(&mut self.device)
     }
     fn blueprint(&self) -> rerun::blueprint::Blueprint {
-        blueprint()
+        let kl = Roles::of(&self.variant).map_or(true, Roles::kl_to_prior);
+        super::transfer_blueprint(kl)
     }
 }
 

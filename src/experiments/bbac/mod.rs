@@ -244,16 +244,20 @@ impl Experiment for BbacConfig {
                 .into(),
         );
         let series = |title: &str, origin: &str| TimeSeriesView::new(title).with_origin(origin);
-        rerun::blueprint::Blueprint::new(Vertical::new([
-            Horizontal::new([
-                series("evaluation return", "eval/return").into(),
-                series("episode return", "charts/episodic_return").into(),
-                series("ensemble disagreement", "charts/disagreement").into(),
-                series("losses", "losses").into(),
-            ])
-            .into(),
-            Horizontal::new(maps).into(),
-        ]))
+        crate::viz::layout(
+            Vertical::new([
+                Horizontal::new([
+                    series("evaluation return", "eval/return").into(),
+                    series("episode return", "charts/episodic_return").into(),
+                    series("ensemble disagreement", "charts/disagreement").into(),
+                    series("critic loss", "losses/critic").into(),
+                    series("actor loss", "losses/actor").into(),
+                ])
+                .into(),
+                Horizontal::new(maps).into(),
+            ]),
+            "global_step",
+        )
     }
 }
 

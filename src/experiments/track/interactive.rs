@@ -881,6 +881,7 @@ impl Session {
             timing: super::per_iteration(acc, n),
             iterations: n,
             ik_error: e.ep.ik_error,
+            floor: e.ep.floor,
             visited: Vec::new(),
         };
         let t = e.ep.sim.time();
@@ -924,19 +925,22 @@ fn clip_list(cfg: &TrackConfig, targs: &TrackArgs) -> Result<(Vec<PathBuf>, usiz
 
 /// The track layout with the run's changes beside the plots.
 fn blueprint(cfg: &TrackConfig) -> Blueprint {
-    Blueprint::new(Horizontal::new([
-        cfg.scene_views(),
-        Vertical::new([
-            TimeSeriesView::new("site errors (m)")
-                .with_origin("eval/site_error")
-                .into(),
-            TimeSeriesView::new("cost terms").with_origin("cost").into(),
-            TextLogView::new("changes, keys and pushes")
-                .with_origin("events")
-                .into(),
-        ])
-        .into(),
-    ]))
+    crate::viz::layout(
+        Horizontal::new([
+            cfg.scene_views(),
+            Vertical::new([
+                TimeSeriesView::new("site errors (m)")
+                    .with_origin("eval/site_error")
+                    .into(),
+                super::cost_terms_view(),
+                TextLogView::new("changes, keys and pushes")
+                    .with_origin("events")
+                    .into(),
+            ])
+            .into(),
+        ]),
+        "global_step",
+    )
 }
 
 /// `track --interactive`. Returns the exit code.

@@ -72,11 +72,29 @@ pub struct TrackConfig {
     pub cost: TrackingWeights,
     /// IK damping λ for the initial state.
     pub ik_damping: f64,
+    /// How the clip is put on the model's floor (not in the thesis; issue 30 item 3).
+    #[serde(default)]
+    pub floor_align: FloorAlign,
     /// Planner and its settings.
     pub planner: PlannerConfig,
     /// What the keys of `track --interactive` do (optional: its defaults otherwise).
     #[serde(default)]
     pub interactive: InteractiveSettings,
+}
+
+/// The shared clips put their subject's lowest toe marker at z = 0, which puts a model whose
+/// feet differ from the subject's into the floor (SMPLHumanoid up to 4.5 cm) or above it.
+#[derive(Deserialize, Serialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FloorAlign {
+    /// The clip as recorded (the thesis; the default).
+    #[default]
+    None,
+    /// The whole clip lifted by as much as the model, posed by IK on the first frame, has its
+    /// lowest geom below z = 0 (never lowered: a clip that starts in flight, run or
+    /// monkey_flip, stays as recorded). The lift is the model's own geometry against the
+    /// subject's, per clip; a model without a free joint `root` is not moved.
+    Model,
 }
 
 impl Validate for TrackConfig {
@@ -139,20 +157,35 @@ impl Experiment for TrackConfig {
     );
     /// The scene, and per-site errors, cost terms and planner timing.
     fn blueprint(&self) -> Blueprint {
-        Blueprint::new(Horizontal::new([
-            self.scene_views(),
-            Vertical::new([
-                TimeSeriesView::new("site errors (m)")
-                    .with_origin("eval/site_error")
-                    .into(),
-                TimeSeriesView::new("cost terms").with_origin("cost").into(),
-                TimeSeriesView::new("planner time (s)")
-                    .with_origin("charts")
-                    .into(),
-            ])
-            .into(),
-        ]))
+        crate::viz::layout(
+            Horizontal::new([
+                self.scene_views(),
+                Vertical::new([
+                    TimeSeriesView::new("site errors (m)")
+                        .with_origin("eval/site_error")
+                        .into(),
+                    cost_terms_view(),
+                    TimeSeriesView::new("planner's cost over the horizon")
+                        .with_origin("cost/planner")
+                        .into(),
+                    TimeSeriesView::new("planner iteration time (s)")
+                        .with_origin("charts")
+                        .into(),
+                ])
+                .into(),
+            ]),
+            "global_step",
+        )
     }
+}
+
+/// Eq. 5.3's terms at the agent's state, per step (the planner's horizon total has its own
+/// plot: it is tens of times larger).
+pub(crate) fn cost_terms_view() -> rerun::blueprint::ContainerLike {
+    TimeSeriesView::new("cost terms of eq. 5.3 per step")
+        .with_origin("cost")
+        .with_contents(["+ $origin/**", "- $origin/planner"])
+        .into()
 }
 
 /// Extra CLI of `track`.
@@ -222,6 +255,9 @@ pub struct Episode {
     pub root: usize,
     /// IK result of the first frame (mean, max error in metres).
     pub ik_error: (f64, f64),
+    /// How far the clip was moved up to meet the model's feet, and the model's lowest geom
+    /// height after IK on the first frame (negative: into the floor), in metres.
+    pub floor: (f64, f64),
     /// Control steps to track.
     pub steps: usize,
 }
@@ -244,13 +280,17 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
         .iter()
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
-    let task = TrackingTask::new(&sim, motion.clone(), &site_map, &cfg.cost)?;
+    let mut task = TrackingTask::new(&sim, motion.clone(), &site_map, &cfg.cost)?;
     let root = site_map
         .iter()
         .position(|(k, _)| k == "pelvis")
         .unwrap_or(0);
     let sites: Vec<usize> = task.sites().iter().map(|s| s.0).collect();
     let cols: Vec<usize> = task.sites().iter().map(|s| s.1).collect();
+    let settings = IkSettings {
+        damping: cfg.ik_damping,
+        ..Default::default()
+    };
     let f0: Vec<[f64; 3]> = cols.iter().map(|&c| motion.frames[0][c]).collect();
     let f1: Vec<[f64; 3]> = cols.iter().map(|&c| motion.frames[1][c]).collect();
     // start from the model's default pose moved to the first frame's pelvis and turned to
@@ -258,20 +298,18 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
     // +x starts right
     sim.reset();
     let mut init = sim.data().qpos().to_vec();
-    if let Ok(root_joint) = sim.id(MjtObjBase::mjOBJ_JOINT, "root") {
-        let adr = unsafe { *sim.model().ffi().jnt_qposadr.add(root_joint) } as usize;
-        let p = f0[root];
-        init[adr..adr + 3].copy_from_slice(&p);
+    let root_adr = sim
+        .id(MjtObjBase::mjOBJ_JOINT, "root")
+        .ok()
+        .map(|j| sim.model().jnt_qposadr()[j] as usize);
+    if let Some(adr) = root_adr {
+        init[adr..adr + 3].copy_from_slice(&f0[root]);
         let at = |name: &str| site_map.iter().position(|(k, _)| k == name).map(|i| f0[i]);
         if let (Some(l), Some(r)) = (at("lhip"), at("rhip")) {
             init[adr + 3..adr + 7].copy_from_slice(&ik::heading_quat(l, r));
         }
     }
-    let settings = IkSettings {
-        damping: cfg.ik_damping,
-        ..Default::default()
-    };
-    let (r0, v0) = ik::initial_state(
+    let (mut r0, v0) = ik::initial_state(
         &mut sim,
         &sites,
         &f0,
@@ -280,6 +318,23 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
         &init,
         &settings,
     )?;
+    let mut floor_offset = 0.0;
+    if let (FloorAlign::Model, Some(adr)) = (cfg.floor_align, root_adr) {
+        sim.data_mut().qpos_mut().copy_from_slice(&r0.qpos);
+        sim.kinematics();
+        if let Some(lowest) = sim.lowest_point().filter(|z| *z < 0.0) {
+            // moving clip and root together leaves every site residual, so the IK solution
+            // moves with the clip, its errors and v0 unchanged
+            floor_offset = -lowest;
+            r0.qpos[adr + 2] += floor_offset;
+            for frame in &mut motion.frames {
+                for p in frame.iter_mut() {
+                    p[2] += floor_offset;
+                }
+            }
+            task = TrackingTask::new(&sim, motion.clone(), &site_map, &cfg.cost)?;
+        }
+    }
     let (_, nv, _, na) = sim.dims();
     let mut state = vec![0.0];
     state.extend(&r0.qpos);
@@ -287,6 +342,8 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
     // activations start at the position targets of the initial pose, so the servos hold it
     state.extend(std::iter::repeat_n(0.0, na));
     sim.set_state(&state);
+    sim.kinematics();
+    let clearance = sim.lowest_point().unwrap_or(0.0);
     let hold = hold_controls(&sim);
     let mut st = sim.state();
     let (nq, _, nu, _) = sim.dims();
@@ -304,6 +361,7 @@ pub fn episode(cfg: &TrackConfig, motion_path: &Path) -> Result<Episode> {
         task: Arc::new(task),
         root,
         ik_error: (r0.mean_error, r0.max_error),
+        floor: (floor_offset, clearance),
         steps,
     })
 }
@@ -349,19 +407,23 @@ pub struct TrackResult {
     pub iterations: usize,
     /// First-frame IK error (mean, max).
     pub ik_error: (f64, f64),
+    /// [`Episode::floor`].
+    pub floor: (f64, f64),
     /// Every state the simulation passed through, with the controls applied there (for
     /// benchmarks that time the planner's work at the states it met).
     pub visited: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
-/// Tracks one clip; logs to `viz` and `metrics` when given.
+/// Tracks one clip; logs to `viz` and `metrics` when given. `viz` carries the `global_step` of
+/// the clip's first step in the recording (`--eval` puts its clips one after another there).
 pub fn track_clip(
     cfg: &TrackConfig,
     motion_path: &Path,
-    viz: Option<&Viz>,
+    viz: Option<(&Viz, i64)>,
     mut metrics: Option<&mut Metrics>,
     wall_offset: f64,
 ) -> Result<TrackResult> {
+    let (viz, viz_step) = (viz.map(|(v, _)| v), viz.map_or(0, |(_, s)| s));
     let mut ep = episode(cfg, motion_path)?;
     let task = ep.task.clone();
     let horizon = knots(cfg.horizon_s, ep.sim.timestep());
@@ -380,6 +442,7 @@ pub fn track_clip(
     let (_, _, nu, _) = ep.sim.dims();
     let mut ctrl = vec![0.0; nu];
     let mut recorder = StepRecorder::new(cfg, &task);
+    recorder.step_offset = viz_step;
     if let Some(v) = viz {
         StepRecorder::ground(v)?;
     }
@@ -481,6 +544,7 @@ pub fn track_clip(
         timing,
         iterations,
         ik_error: ep.ik_error,
+        floor: ep.floor,
         visited,
     })
 }
@@ -509,6 +573,8 @@ pub(crate) struct Step<'a> {
 /// Writes a step's metrics row (`eval/site_error_*`, `cost/*`, planner time) and its rerun
 /// frame (bodies, reference markers, error segments, follow camera, the same scalars).
 pub(crate) struct StepRecorder {
+    /// Added to the step on the recording's `global_step` timeline.
+    pub(crate) step_offset: i64,
     markers: Vec<String>,
     term_names: Vec<String>,
     residual: Vec<f64>,
@@ -517,6 +583,7 @@ pub(crate) struct StepRecorder {
 impl StepRecorder {
     pub(crate) fn new(cfg: &TrackConfig, task: &TrackingTask) -> Self {
         Self {
+            step_offset: 0,
             markers: cfg.site_map.keys().cloned().collect(),
             term_names: task
                 .terms()
@@ -583,7 +650,7 @@ impl StepRecorder {
         let Some(v) = viz else {
             return Ok(());
         };
-        v.set_step("global_step", s.step as i64);
+        v.set_step("global_step", self.step_offset + s.step as i64);
         log_geoms(v, s.sim, "world/humanoid", Some([200, 150, 100, 255]))?;
         let f32s = |p: &[f64; 3]| [p[0] as f32, p[1] as f32, p[2] as f32];
         let refs: Vec<[f32; 3]> = s.reference.iter().map(f32s).collect();
@@ -815,11 +882,12 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
     let clips = clips.unwrap_or_else(|| vec![cfg.motion.clone()]);
     let mut metrics = Metrics::open(&run.dir, None)?;
     let mut results = Vec::new();
+    let mut viz_step = 0i64;
     for clip in &clips {
         let r = track_clip(
             &cfg,
             clip,
-            Some(&viz),
+            Some((&viz, viz_step)),
             if clips.len() == 1 {
                 Some(&mut metrics)
             } else {
@@ -829,9 +897,10 @@ pub fn run(args: &RunArgs, targs: &TrackArgs) -> Result<i32> {
         )?;
         let s = &r.summary;
         println!(
-            "{:<14} frames {:>4}  MPJPE-g {:.4} m  MPJPE-l {:.4} m (PHC {:.4})  success T^max_0.5 {}  T^mean_0.5 {}  real-time factor {:.3}  (IK: mean {:.3} m, max {:.3} m)",
-            s.clip, s.frames, s.mpjpe_g, s.mpjpe_l, s.mpjpe_l_phc, s.success_max_0_5, s.success_mean_0_5, s.realtime_factor, r.ik_error.0, r.ik_error.1
+            "{:<14} frames {:>4}  MPJPE-g {:.4} m  MPJPE-l {:.4} m (PHC {:.4})  success T^max_0.5 {}  T^mean_0.5 {}  real-time factor {:.3}  (IK: mean {:.3} m, max {:.3} m; clip moved up {:+.3} m, lowest geom at {:+.3} m)",
+            s.clip, s.frames, s.mpjpe_g, s.mpjpe_l, s.mpjpe_l_phc, s.success_max_0_5, s.success_mean_0_5, s.realtime_factor, r.ik_error.0, r.ik_error.1, r.floor.0, r.floor.1
         );
+        viz_step += r.summary.frames as i64;
         results.push(r);
         if stop_requested() {
             break;
