@@ -409,14 +409,52 @@ pub fn log_geoms(viz: &Viz, sim: &envs::Sim, path: &str, rgba: Option<[u8; 4]>) 
 }
 
 /// What a saved recording holds, read back from its `.rrd`: the entity paths logged to the
-/// recording store, and per blueprint view its display name and space origin. Tests use it
-/// to check that every view of a layout shows something the experiment logs.
+/// recording store, and the views its blueprint declares. Tests use it to check that every
+/// view of a layout shows something the experiment logs.
 #[derive(Debug, Default)]
 pub struct RecordingContents {
     /// Every entity path with data in the recording (not the blueprint), e.g. `/losses/nll`.
     pub entities: std::collections::BTreeSet<String>,
-    /// `(view name, space origin)` of every view the recording's blueprint declares.
-    pub views: Vec<(String, String)>,
+    /// Every view of the recording's blueprint.
+    pub views: Vec<ViewContents>,
+}
+
+/// One blueprint view as the viewer reads it.
+#[derive(Debug, Default, Clone)]
+pub struct ViewContents {
+    /// Its title.
+    pub name: String,
+    /// Its space origin, e.g. `/charts`.
+    pub origin: String,
+    /// Its entity queries (`+ $origin/**`, `- $origin/planner`; no sign includes).
+    pub queries: Vec<String>,
+}
+
+impl ViewContents {
+    /// Whether the view shows `entity`: some inclusion matches it and no exclusion does
+    /// (`path/**` is the path and everything below it).
+    pub fn shows(&self, entity: &str) -> bool {
+        let origin = self.origin.trim_end_matches('/');
+        let matches = |expr: &str| {
+            let expr = expr.trim().replace("$origin", origin);
+            let expr = format!("/{}", expr.trim_start_matches('/'));
+            match expr.strip_suffix("/**") {
+                Some(base) => {
+                    base.is_empty() || entity == base || entity.starts_with(&format!("{base}/"))
+                }
+                None => entity == expr,
+            }
+        };
+        let (mut inc, mut exc) = (false, false);
+        for q in &self.queries {
+            let q = q.trim();
+            match q.strip_prefix('-') {
+                Some(e) => exc |= matches(e),
+                None => inc |= matches(q.strip_prefix('+').unwrap_or(q)),
+            }
+        }
+        inc && !exc
+    }
 }
 
 impl RecordingContents {
@@ -428,7 +466,7 @@ impl RecordingContents {
         let file =
             std::fs::File::open(rrd).with_context(|| format!("cannot open {}", rrd.display()))?;
         let mut out = Self::default();
-        let mut names = std::collections::BTreeMap::<String, (String, String)>::new();
+        let mut views = std::collections::BTreeMap::<String, ViewContents>::new();
         for msg in DecoderApp::decode_lazy(std::io::BufReader::new(file)) {
             let msg =
                 msg.with_context(|| format!("{}: not a readable recording", rrd.display()))?;
@@ -441,42 +479,47 @@ impl RecordingContents {
                 out.entities.insert(path);
                 continue;
             }
-            // a view is the entity `/view/<uuid>`, its name and origin components of ViewBlueprint
-            if path.matches('/').count() != 2 || !path.starts_with("/view/") {
+            // a view is the entity `/view/<uuid>` (ViewBlueprint: name, origin) and its child
+            // `ViewContents` (the queries)
+            let Some(rest) = path.strip_prefix("/view/") else {
                 continue;
-            }
-            let entry = names.entry(path).or_default();
-            for (descr, slot) in [
-                ("display_name", &mut entry.0),
-                ("space_origin", &mut entry.1),
-            ] {
-                let Some(component) = chunk
+            };
+            let (id, child) = rest.split_once('/').unwrap_or((rest, ""));
+            let view = views.entry(id.to_string()).or_default();
+            let strings = |suffix: &str| -> Vec<String> {
+                chunk
                     .components_identifiers()
-                    .find(|c| c.as_str().ends_with(descr))
-                else {
-                    continue;
-                };
-                if let Some(v) = chunk.iter_slices::<String>(component).flatten().next() {
-                    *slot = v.to_string();
+                    .filter(|c| c.as_str().ends_with(suffix))
+                    .flat_map(|c| {
+                        chunk
+                            .iter_slices::<String>(c)
+                            .flatten()
+                            .map(|v| v.to_string())
+                    })
+                    .collect()
+            };
+            match child {
+                "" => {
+                    if let Some(n) = strings("display_name").pop() {
+                        view.name = n;
+                    }
+                    if let Some(o) = strings("space_origin").pop() {
+                        view.origin = format!("/{}", o.trim_start_matches('/'));
+                    }
                 }
+                "ViewContents" => view.queries.extend(strings("query")),
+                _ => {}
             }
         }
-        out.views = names.into_values().collect();
+        out.views = views.into_values().collect();
         Ok(out)
     }
 
-    /// The views whose origin has no logged entity at or below it.
-    pub fn empty_views(&self) -> Vec<&(String, String)> {
+    /// The views that show no logged entity.
+    pub fn empty_views(&self) -> Vec<&ViewContents> {
         self.views
             .iter()
-            .filter(|(_, origin)| {
-                let origin = format!("/{}", origin.trim_start_matches('/'));
-                let below = format!("{}/", origin.trim_end_matches('/'));
-                !self
-                    .entities
-                    .iter()
-                    .any(|e| *e == origin || e.starts_with(&below) || origin == "/")
-            })
+            .filter(|v| !self.entities.iter().any(|e| v.shows(e)))
             .collect()
     }
 }
@@ -500,6 +543,14 @@ mod tests {
                 TimeSeriesView::new("one series")
                     .with_origin("eval/return")
                     .into(),
+                TimeSeriesView::new("a query naming nothing logged")
+                    .with_origin("losses")
+                    .with_contents(["+ $origin/actor/**"])
+                    .into(),
+                TimeSeriesView::new("all of it excluded")
+                    .with_origin("losses")
+                    .with_contents(["+ $origin/**", "- $origin/critic/**"])
+                    .into(),
             ]),
             "global_step",
         );
@@ -514,8 +565,18 @@ mod tests {
             "{:?}",
             c.entities
         );
-        assert_eq!(c.views.len(), 3, "{:?}", c.views);
-        let empty: Vec<&str> = c.empty_views().iter().map(|(n, _)| n.as_str()).collect();
-        assert_eq!(empty, ["typo"], "{:?}", c.views);
+        assert_eq!(c.views.len(), 5, "{:?}", c.views);
+        let mut empty: Vec<&str> = c.empty_views().iter().map(|v| v.name.as_str()).collect();
+        empty.sort();
+        assert_eq!(
+            empty,
+            [
+                "a query naming nothing logged",
+                "all of it excluded",
+                "typo"
+            ],
+            "{:?}",
+            c.views
+        );
     }
 }

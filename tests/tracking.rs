@@ -245,6 +245,7 @@ fn async_mode_and_a_custom_site_map_run() {
         ],
     );
     assert!(o.status.success(), "{}", text(&o));
+    common::assert_views_have_data(&out);
     let s = common::summary(&out);
     assert_eq!(s["mode"], "async");
     assert_eq!(s["config"]["site_map"].as_object().unwrap().len(), 5);

@@ -155,25 +155,27 @@ impl Experiment for TrackConfig {
     const NO_RESUME: Option<&'static str> = Some(
         "tracking runs keep no checkpoints (MPC has no training state); rerun the clip instead",
     );
-    /// The scene, and per-site errors, cost terms and planner timing.
+    /// The scene, and per-site errors, cost terms and (sync) the planner's cost and timing.
     fn blueprint(&self) -> Blueprint {
-        crate::viz::layout(
-            Horizontal::new([
-                self.scene_views(),
-                Vertical::new([
-                    TimeSeriesView::new("site errors (m)")
-                        .with_origin("eval/site_error")
-                        .into(),
-                    cost_terms_view(),
-                    TimeSeriesView::new("planner's cost over the horizon")
-                        .with_origin("cost/planner")
-                        .into(),
-                    TimeSeriesView::new("planner iteration time (s)")
-                        .with_origin("charts")
-                        .into(),
-                ])
+        let mut plots = vec![
+            TimeSeriesView::new("site errors (m)")
+                .with_origin("eval/site_error")
                 .into(),
-            ]),
+            cost_terms_view(),
+        ];
+        // the async planner's iterations are not the agent's steps: nothing to plot per step
+        if self.mode == Mode::Sync {
+            plots.extend([
+                TimeSeriesView::new("planner's cost over the horizon")
+                    .with_origin("cost/planner")
+                    .into(),
+                TimeSeriesView::new("planner iteration time (s)")
+                    .with_origin("charts")
+                    .into(),
+            ]);
+        }
+        crate::viz::layout(
+            Horizontal::new([self.scene_views(), Vertical::new(plots).into()]),
             "global_step",
         )
     }
