@@ -221,7 +221,7 @@ fn bc_exports_priors_and_transfer_loads_them_or_refuses() {
         (0.04, 0.05, 0.5, 1.0)
     );
     assert!(s["expert_return"].as_f64() == Some(4.0), "{s}");
-    common::assert_views_have_data(&bc);
+    common::assert_views_have_data(&bc, Some("apes_bc"));
 
     let prior = |n: &str| format!("prior={}", bc.join("priors").join(n).display());
     for (variant, p) in [
@@ -234,7 +234,8 @@ fn bc_exports_priors_and_transfer_loads_them_or_refuses() {
         extra.extend(p.map(prior));
         let o = tiny_transfer(&out, &extra);
         assert!(o.status.success(), "{variant}: {}", text(&o));
-        common::assert_views_have_data(&out);
+        // h1 has a trained prior like the default config's `apes`: it shares the shipped layout
+        common::assert_views_have_data(&out, (variant == "h1").then_some("apes_transfer"));
         let s = summary(&out);
         for key in [
             "return_mean",
@@ -513,7 +514,7 @@ fn cubestack_bc_exports_priors_that_transfer_loads() {
     sets.push("schedule.replay_episodes=48");
     let o = call(&args("bc", "runs/apes/cubestack_bc.toml", &bc, &sets, &[]));
     assert!(o.status.success(), "{}", text(&o));
-    common::assert_views_have_data(&bc);
+    common::assert_views_have_data(&bc, None);
     let s = summary(&bc);
     // π's action errors per phase of the expert's plan: phases 1..=6, each with its steps
     for e in s["seeds"][0]["action_error"].as_array().unwrap() {

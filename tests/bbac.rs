@@ -50,7 +50,8 @@ fn bbac_binary_summary_pictures_and_exact_resume() {
     let full = dir.path().join("full");
     let o = tiny_run(&full, "rpbbac", &[]);
     assert!(o.status.success(), "{}", text(&o));
-    common::assert_views_have_data(&full);
+    // (not against the shipped bbac.rbl: that is MountainCar's, with its ensemble's value maps)
+    common::assert_views_have_data(&full, None);
     let s = common::summary(&full);
     for k in [
         "solved_seeds",

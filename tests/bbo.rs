@@ -112,7 +112,7 @@ fn bbo_eval_smoke_run_is_complete_and_deterministic() {
         let o = bbo_eval(&cfg, out, sets);
         assert_eq!(o.status.code(), Some(0), "{}", common::text(&o));
     }
-    common::assert_views_have_data(&a);
+    common::assert_views_have_data(&a, Some("bbo_eval"));
     let summary = common::summary(&a);
     let methods = summary["methods"].as_object().unwrap();
     assert_eq!(methods.len(), 8);

@@ -309,7 +309,7 @@ fn interactive_tracking_takes_keys_and_config_edits_while_it_runs() {
     assert!(gap >= 1.3, "wall gap across the pause {gap:.3} s");
     // q: the summary of the clip tracked
     let summary = common::summary(&run);
-    common::assert_views_have_data(&run);
+    common::assert_views_have_data(&run, None);
     assert_eq!(summary["mode"], "async");
     assert_eq!(summary["planner"], "sampling");
     let walk = &summary["clips"]["walk"];

@@ -135,7 +135,7 @@ fn ilqg_tracks_the_start_of_walk_and_sampling_runs() {
             "plots/success_vs_tau.png",
         ],
     );
-    common::assert_views_have_data(&out);
+    common::assert_views_have_data(&out, Some("track"));
     let out = tmp.path().join("sampling");
     track_walk(
         Path::new("walk"),
@@ -245,7 +245,7 @@ fn async_mode_and_a_custom_site_map_run() {
         ],
     );
     assert!(o.status.success(), "{}", text(&o));
-    common::assert_views_have_data(&out);
+    common::assert_views_have_data(&out, None);
     let s = common::summary(&out);
     assert_eq!(s["mode"], "async");
     assert_eq!(s["config"]["site_map"].as_object().unwrap().len(), 5);

@@ -23,7 +23,7 @@ fn recording_and_blueprint_files_verify() {
     let out = dir.path().join("run");
     let o = tiny_demo(&out, &[]);
     assert!(o.status.success(), "{}", text(&o));
-    common::assert_views_have_data(&out);
+    common::assert_views_have_data(&out, Some("demo"));
     for check in ["verify", "stats"] {
         let v = Command::new(&rerun)
             .args(["rrd", check])

@@ -141,21 +141,28 @@ pub fn metrics_without_wall_time(run_dir: &Path) -> Vec<String> {
         .collect()
 }
 
-/// Every view of the layout that `run_dir`'s recording carries has data at open: something
-/// logged at or below its origin (issue 32).
-pub fn assert_views_have_data(run_dir: &Path) {
+/// Every view of the layout that `run_dir`'s recording carries selects something the run
+/// logged (issue 32); with `shipped`, so does every view of `rerun_blueprints/<shipped>.rbl`
+/// (the layout of the experiment's default config, which this run must share).
+pub fn assert_views_have_data(run_dir: &Path, shipped: Option<&str>) {
+    use embodied::viz::RecordingContents;
     let rrd = run_dir.join("recording.rrd");
-    let c = embodied::viz::RecordingContents::read(&rrd).unwrap();
-    assert!(
-        !c.views.is_empty(),
-        "{}: no layout in the recording",
-        rrd.display()
-    );
-    let empty = c.empty_views();
-    assert!(
-        empty.is_empty(),
-        "{}: views with nothing logged under their origin: {empty:?}\nlogged: {:?}",
-        rrd.display(),
-        c.entities
-    );
+    let mut c = RecordingContents::read(&rrd).unwrap();
+    let mut layouts = vec![(rrd.clone(), std::mem::take(&mut c.views))];
+    if let Some(name) = shipped {
+        let rbl = root().join(format!("rerun_blueprints/{name}.rbl"));
+        layouts.push((rbl.clone(), RecordingContents::read(&rbl).unwrap().views));
+    }
+    for (file, views) in layouts {
+        assert!(!views.is_empty(), "{}: no layout", file.display());
+        c.views = views;
+        let empty = c.empty_views();
+        assert!(
+            empty.is_empty(),
+            "{}: views that select nothing {} logged: {empty:?}\nlogged: {:?}",
+            file.display(),
+            rrd.display(),
+            c.entities
+        );
+    }
 }
