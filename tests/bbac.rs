@@ -157,6 +157,46 @@ fn bbac_resume_after_sigkill_is_exact() {
     }
 }
 
+/// Ctrl-C long before the first scheduled checkpoint still leaves one per seed (at the
+/// episode end the run goes on to), so a session's last minutes are not lost, and the run
+/// resumes from it.
+#[test]
+fn bbac_sigint_checkpoints_at_the_episode_end_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let part = dir.path().join("part");
+    let mut args = tiny_args(&part, "rpbbac");
+    for s in [
+        "train.checkpoint_every=1000000",
+        "train.total_steps=1000000",
+    ] {
+        args.extend(["--set".to_string(), s.to_string()]);
+    }
+    let child = common::spawn(env!("CARGO_BIN_EXE_bbac"), &args);
+    // past learning_starts (100 steps), so the checkpoint holds a trained learner
+    common::wait_for(&[part.join("recording.rrd")], 120);
+    std::thread::sleep(std::time::Duration::from_secs(4));
+    let o = common::interrupt(child);
+    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
+    let mut steps = Vec::new();
+    for s in ["seed0", "seed1"] {
+        let latest = part.join(s).join("checkpoints/latest");
+        let name = std::fs::read_to_string(&latest)
+            .unwrap_or_else(|e| panic!("{s}: no checkpoint after Ctrl-C ({e}): {}", text(&o)));
+        steps.push(
+            name.trim()
+                .trim_start_matches("step_")
+                .parse::<u64>()
+                .unwrap(),
+        );
+    }
+    let until = (steps.iter().max().unwrap() + 60).to_string();
+    args.extend(["--resume".to_string(), "--stop-after".to_string(), until]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let o = common::run(env!("CARGO_BIN_EXE_bbac"), &args);
+    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
+    assert!(text(&o).contains("resum"), "{}", text(&o));
+}
+
 /// Both humanoid configs load and train a few steps: the learner's [-1, 1] actions reach
 /// the motors mapped onto their ±0.4 (unmapped, the env refuses them and the run fails),
 /// and the dense run's episodes end by termination when the humanoid falls.

@@ -155,7 +155,10 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
             }
         }
         pb.inc(1);
-        checkpoint_due |= step % t.checkpoint_every == 0;
+        // Ctrl-C: run on to this episode's end and checkpoint there (checkpoints sit at
+        // episode ends, which keeps a resume exact), then stop
+        let interrupting = stop_requested();
+        checkpoint_due |= step % t.checkpoint_every == 0 || interrupting;
         ctx.viz.set_step("global_step", step as i64);
 
         // evaluate the deterministic test-time policy
@@ -262,6 +265,10 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
                     write_state(d, &state)
                 })?;
                 checkpoint_due = false;
+                if interrupting {
+                    state.report.interrupted = true;
+                    break;
+                }
             }
             let mut episode_rng = step_rng(seed, u64::MAX - state.report.episodes);
             member = learner.begin_episode(&mut episode_rng);
@@ -270,7 +277,7 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
             ep_states.clear();
             ep_actions.clear();
         }
-        if stop_requested() || ctx.stop_after == Some(step) {
+        if ctx.stop_after == Some(step) {
             state.report.interrupted = true;
             break;
         }
