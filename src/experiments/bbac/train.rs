@@ -265,7 +265,7 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
                     write_state(d, &state)
                 })?;
                 checkpoint_due = false;
-                if interrupting {
+                if interrupting && step < t.total_steps {
                     state.report.interrupted = true;
                     break;
                 }
