@@ -156,14 +156,13 @@ fn interactive_tracking_takes_keys_and_config_edits_while_it_runs() {
     );
     let edited = edited.replace("ik_damping = 0.03", "ik_damping = 0.05");
     assert_ne!(edited, cfg);
-    std::fs::write(&cfg_path, &edited).unwrap();
+    save(&cfg_path, &edited);
     s.until(3.6, "the weight change");
     // a file that fails validation: reported, the last good values stay
-    std::fs::write(
+    save(
         &cfg_path,
-        edited.replace("horizon_s = 0.45", "horizon_s = -1.0"),
-    )
-    .unwrap();
+        &edited.replace("horizon_s = 0.45", "horizon_s = -1.0"),
+    );
     s.until(3.9, "the invalid file");
     // pause for 1.5 s of wall time
     s.key(b" ");
@@ -332,4 +331,13 @@ fn interactive_without_a_terminal_says_it_needs_one() {
     assert!(!o.status.success());
     common::says(&common::text(&o), &["--interactive", "terminal"]);
     assert!(!run.exists(), "a run folder was created");
+}
+
+/// Saves `text` as editors do, by writing a temporary file and renaming it over `path`: an
+/// in-place write (truncate, then write) can be read half-written by the watcher, which
+/// then reports one more invalid file than the test made (seen once on a loaded machine).
+fn save(path: &std::path::Path, text: &str) {
+    let tmp = path.with_extension("toml.tmp");
+    std::fs::write(&tmp, text).unwrap();
+    std::fs::rename(&tmp, path).unwrap();
 }
