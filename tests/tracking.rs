@@ -269,6 +269,42 @@ fn async_mode_and_a_custom_site_map_run() {
     common::says(&t, &["no site named 'no_such_site'"]);
 }
 
+/// `plan_every = 3`: the planner iterates at every third control step only (the rows of
+/// `metrics.csv` with a planner time), the agent follows its policy in between and still
+/// tracks the walk.
+#[test]
+fn plan_every_plans_at_every_nth_step_and_still_tracks() {
+    let Some((walk, tmp)) = walk_and_scratch() else {
+        return;
+    };
+    let out = tmp.path().join("pe3");
+    track_walk(&walk, "0.3", &out, &["--set", "plan_every=3"]);
+    let text = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|&h| h == "charts/planner_iteration_s")
+        .expect("a planner time column");
+    let planned: Vec<usize> = text
+        .lines()
+        .skip(1)
+        .enumerate()
+        .filter(|(_, l)| !l.split(',').nth(col).unwrap_or("").is_empty())
+        .map(|(i, _)| i)
+        .collect();
+    let rows = text.lines().count() - 1;
+    assert!(rows >= 12, "{rows} steps");
+    assert_eq!(
+        planned,
+        (0..rows).step_by(3).collect::<Vec<_>>(),
+        "planned rows"
+    );
+    let walk = &common::summary(&out)["clips"]["walk"];
+    let mpjpe = walk["mpjpe_g"].as_f64().unwrap();
+    assert!(mpjpe < 0.08, "MPJPE-g {mpjpe}");
+    assert_eq!(walk["success_max_0_5"], true);
+}
+
 #[test]
 fn sync_mode_is_deterministic() {
     let Some((walk, tmp)) = walk_and_scratch() else {

@@ -184,6 +184,9 @@ fn format_numbers(v: &[f64]) -> String {
 pub struct Sim {
     model: Arc<MjModel>,
     data: MjData<Arc<MjModel>>,
+    /// A copy of `model` with other solver settings that [`Sim::transition_fd`] runs on
+    /// ([`Sim::set_fd_solver_iterations`]); same sizes, so `data` fits it.
+    fd_model: Option<Arc<MjModel>>,
     warnings_seen: [i32; 3],
     name: String,
 }
@@ -224,6 +227,7 @@ impl Sim {
         Self {
             model,
             data,
+            fd_model: None,
             warnings_seen: [0; 3],
             name: "<model>".into(),
         }
@@ -233,6 +237,7 @@ impl Sim {
     pub fn fork(&self) -> Self {
         let mut other = Self::from_model(self.model.clone());
         other.name = self.name.clone();
+        other.fd_model = self.fd_model.clone();
         other.set_state(&self.state());
         other
     }
@@ -453,12 +458,14 @@ impl Sim {
             None => std::ptr::null_mut(),
         };
         self.data.ctrl_mut().copy_from_slice(ctrl);
-        // SAFETY: model and data belong together (data was made from this model); the output
-        // buffers have the sizes MuJoCo writes (checked above) or are null, which MuJoCo
-        // reads as "not requested", as are C and D.
+        let model = self.fd_model.as_deref().unwrap_or(&self.model);
+        // SAFETY: model and data belong together (data was made from this model, or the model
+        // is a copy of it with other solver options: the same sizes); the output buffers have
+        // the sizes MuJoCo writes (checked above) or are null, which MuJoCo reads as "not
+        // requested", as are C and D.
         unsafe {
             mujoco_rs::mujoco_c::mjd_transitionFD(
-                self.model.ffi(),
+                model.ffi(),
                 self.data.ffi_mut(),
                 eps,
                 centered,
@@ -468,6 +475,34 @@ impl Sim {
                 std::ptr::null_mut(),
             );
         }
+    }
+
+    /// Runs [`Sim::transition_fd`]'s solves as MJPC's planners do: `iterations` Newton
+    /// iterations from the warm start with tolerance 0 and warm starts on (MJPC sets 1), so
+    /// that the centre and every perturbed solve stop after the same iterations (a
+    /// tolerance-based exit can stop them after different counts, which the differences then
+    /// read as dynamics) and none iterates to convergence. `None`, or a model whose solver is
+    /// not Newton (MJPC leaves CG and PGS alone too): the model's own settings. Forks keep it.
+    pub fn set_fd_solver_iterations(&mut self, iterations: Option<usize>) {
+        self.fd_model = iterations
+            .filter(|_| self.model.ffi().opt.solver == MjtSolver::mjSOL_NEWTON as i32)
+            .map(|n| {
+                let mut m = (*self.model).clone();
+                // SAFETY: only solver options change; sizes and pointers stay the copy's own.
+                let opt = unsafe { &mut m.ffi_mut().opt };
+                opt.iterations = n.clamp(1, i32::MAX as usize) as i32;
+                opt.tolerance = 0.0;
+                opt.disableflags &= !(MjtDisableBit::mjDSBL_WARMSTART as i32);
+                Arc::new(m)
+            });
+    }
+
+    /// The Newton iterations [`Sim::transition_fd`] runs, where set
+    /// ([`Sim::set_fd_solver_iterations`]).
+    pub fn fd_solver_iterations(&self) -> Option<usize> {
+        self.fd_model
+            .as_ref()
+            .map(|m| m.ffi().opt.iterations as usize)
     }
 
     /// A signature of the current contact set: a hash of the sorted geom pairs in contact
@@ -596,6 +631,17 @@ mod tests {
         (sim, ctrl)
     }
 
+    /// [`humanoid_in_contact`] and the `qacc` of a step from its state (the state kept).
+    fn humanoid_in_contact_with_qacc() -> (Sim, Vec<f64>, Vec<f64>) {
+        let (mut sim, ctrl) = humanoid_in_contact();
+        let state = sim.state();
+        sim.step1(&ctrl);
+        sim.step2().unwrap();
+        let qacc = sim.qacc().to_vec();
+        sim.load_state(&state);
+        (sim, ctrl, qacc)
+    }
+
     /// `(A, B)` at the sim's state with `qacc_warmstart = warm`; the state is left as it was.
     fn jacobians(sim: &mut Sim, ctrl: &[f64], warm: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let (_, nv, nu, na) = sim.dims();
@@ -620,12 +666,7 @@ mod tests {
     /// B only within the solver's tolerance (the forward difference's own error is ~1e-3).
     #[test]
     fn warm_started_jacobians_agree_with_cold_ones() {
-        let (mut sim, ctrl) = humanoid_in_contact();
-        let state = sim.state();
-        sim.step1(&ctrl);
-        sim.step2().unwrap();
-        let qacc = sim.qacc().to_vec();
-        sim.load_state(&state);
+        let (mut sim, ctrl, qacc) = humanoid_in_contact_with_qacc();
         let nv = qacc.len();
         let (a_warm, b_warm) = jacobians(&mut sim, &ctrl, &qacc);
         let (a_cold, b_cold) = jacobians(&mut sim, &ctrl, &vec![0.0; nv]);
@@ -633,6 +674,41 @@ mod tests {
         eprintln!("warm vs cold: |ΔA| {da:.2e}, |ΔB| {db:.2e}");
         assert!(da < 1e-5 && db < 1e-5, "|ΔA| {da}, |ΔB| {db}");
         assert!(a_warm.iter().any(|&v| v.abs() > 1e-3), "A is not all zero");
+    }
+
+    /// MJPC's finite-difference solver (one Newton iteration from the nominal `qacc`,
+    /// tolerance 0) gives the converged solver's A and B within the forward difference's own
+    /// error in a contact state, forks keep it, `None` restores the model's settings, and
+    /// with no warm start one iteration is not enough (so the setting does take effect).
+    #[test]
+    fn one_newton_iteration_jacobians_agree_with_converged_ones() {
+        let (mut sim, ctrl, qacc) = humanoid_in_contact_with_qacc();
+        let nv = qacc.len();
+        let (a_conv, b_conv) = jacobians(&mut sim, &ctrl, &qacc);
+        sim.set_fd_solver_iterations(Some(1));
+        assert_eq!(sim.fd_solver_iterations(), Some(1));
+        let mut fork = sim.fork();
+        assert_eq!(
+            fork.fd_solver_iterations(),
+            Some(1),
+            "forks keep the FD solver"
+        );
+        let (a_one, b_one) = jacobians(&mut fork, &ctrl, &qacc);
+        let (da, db) = (max_diff(&a_one, &a_conv), max_diff(&b_one, &b_conv));
+        let scale = a_conv.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        eprintln!(
+            "one Newton iteration vs converged: |ΔA| {da:.2e} (max |A| {scale:.2e}), |ΔB| {db:.2e}"
+        );
+        assert!(da < 1e-3 * scale && db < 1e-3, "|ΔA| {da}, |ΔB| {db}");
+        let (a_cold, _) = jacobians(&mut fork, &ctrl, &vec![0.0; nv]);
+        assert!(
+            max_diff(&a_cold, &a_conv) > 10.0 * da.max(1e-9),
+            "one iteration from a cold start should not converge"
+        );
+        fork.set_fd_solver_iterations(None);
+        assert_eq!(fork.fd_solver_iterations(), None);
+        let (a_back, _) = jacobians(&mut fork, &ctrl, &qacc);
+        assert_eq!(a_back, a_conv, "None restores the model's own solver");
     }
 
     /// The closed-form B of filter actuators is the finite-difference B, and A's activation

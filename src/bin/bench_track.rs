@@ -1,5 +1,6 @@
 //! Tracking benchmark (not a test): tracks the first `--secs` of walk with the configured
-//! iLQG (sync mode, one iteration per control step) and prints JSON lines
+//! iLQG (sync mode, one iteration per control step; `--model smpl` for
+//! `runs/track/smpl.toml`, `simple` for `runs/track/default.toml`) and prints JSON lines
 //! `{"name", "value", "unit"}`:
 //! - `realtime_factor` (simulated s / wall s), `mpjpe_g` (m);
 //! - `ilqg_<part>_s` (seconds per iteration): derivatives, cost_derivatives, backward,
@@ -29,11 +30,21 @@ struct Args {
     /// Seconds of the walk clip to track.
     #[arg(long, default_value_t = 3.0)]
     secs: f64,
+    /// The humanoid, by its shipped config: `simple` (runs/track/default.toml) or `smpl`
+    /// (runs/track/smpl.toml); not with a config path.
+    #[arg(long, value_enum, conflicts_with = "config")]
+    model: Option<Humanoid>,
     /// Repetitions of each floor measurement.
     #[arg(long, default_value_t = 3)]
     reps: usize,
     #[command(flatten)]
     run: RunArgs,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Humanoid {
+    Simple,
+    Smpl,
 }
 
 fn line(name: &str, value: f64, unit: &str) {
@@ -102,7 +113,16 @@ fn run_lines(r: &TrackResult, suffix: &str) {
 }
 
 fn main() {
-    let args = Args::parse();
+    let mut args = Args::parse();
+    if let Some(h) = args.model {
+        args.run.config = Some(
+            match h {
+                Humanoid::Simple => "runs/track/default.toml",
+                Humanoid::Smpl => "runs/track/smpl.toml",
+            }
+            .into(),
+        );
+    }
     exit_on_error(|| {
         let targs = TrackArgs {
             motion: None,
@@ -116,7 +136,10 @@ fn main() {
         let PlannerConfig::Ilqg(settings) = &cfg.planner else {
             anyhow::bail!("bench_track times iLQG: set planner.name = \"ilqg\"");
         };
-        let ep = track::episode(&cfg, &cfg.motion)?;
+        let mut ep = track::episode(&cfg, &cfg.motion)?;
+        // the floors run the finite differences as the planner does
+        let n = settings.fd_solver_iterations;
+        ep.sim.set_fd_solver_iterations((n > 0).then_some(n));
         let horizon = ((cfg.horizon_s / ep.sim.timestep()).round() as usize).max(2);
         // the older raw floor: H−1 cold calls with B at the initial state
         let zero = vec![0.0; ep.sim.dims().1];

@@ -140,28 +140,22 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
         let th = thesis
             .map(|t| format!("{t:.2}"))
             .unwrap_or_else(|| "-".into());
-        md += &format!(
-            "| {} | {} | max {} | {:.2} ± {:.2} | {} | {} | {th} | {} |\n",
-            s.env,
-            s.variant,
-            s.max_return,
-            s.return_mean,
-            s.return_std,
-            s.n_seeds,
-            s.env_steps,
-            f.display()
-        );
-        csv += &format!(
-            "{},{},{},{},{},{},{},{},{}\n",
-            s.env,
-            s.variant,
-            s.max_return,
-            s.return_mean,
-            s.return_std,
-            s.n_seeds,
-            s.env_steps,
+        // the csv row carries every number as it is; the markdown row rounds two of them
+        let row = [
+            s.env.to_string(),
+            s.variant.to_string(),
+            s.max_return.to_string(),
+            s.return_mean.to_string(),
+            s.return_std.to_string(),
+            s.n_seeds.to_string(),
+            s.env_steps.to_string(),
             th,
-            f.display()
+            f.display().to_string(),
+        ];
+        csv += &(row.join(",") + "\n");
+        md += &format!(
+            "| {} | {} | max {} | {:.2} ± {:.2} | {} | {} | {} | {} |\n",
+            row[0], row[1], row[2], s.return_mean, s.return_std, row[5], row[6], row[7], row[8]
         );
     }
     std::fs::write(out.join("table_4_2.csv"), &csv)?;

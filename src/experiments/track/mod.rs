@@ -62,6 +62,11 @@ pub struct TrackConfig {
     pub horizon_s: f64,
     /// Planner iterations per control step (sync mode).
     pub iterations_per_step: usize,
+    /// Sync mode: the planner runs at every this many control steps; between, the agent
+    /// follows the last policy (its feedback included), as in async mode with a planner that
+    /// takes this many control steps per iteration. 1: every step (the default).
+    #[serde(default = "one")]
+    pub plan_every: usize,
     /// Loop mode.
     pub mode: Mode,
     /// Async mode: wall seconds per simulated second.
@@ -80,6 +85,10 @@ pub struct TrackConfig {
     /// What the keys of `track --interactive` do (optional: its defaults otherwise).
     #[serde(default)]
     pub interactive: InteractiveSettings,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// The shared clips put their subject's lowest toe marker at z = 0, which puts a model whose
@@ -102,6 +111,7 @@ impl Validate for TrackConfig {
         c.non_negative("seconds", self.seconds);
         c.range("horizon_s", self.horizon_s, 0.02, 10.0);
         c.range("iterations_per_step", self.iterations_per_step, 1, 100);
+        c.range("plan_every", self.plan_every, 1, 1000);
         c.range("slowdown", self.slowdown, 0.01, 1000.0);
         c.at_least_one("draw_every", self.draw_every);
         // MPJPE-l measures the other markers against the root marker: one alone measures nothing
@@ -460,6 +470,9 @@ pub fn track_clip(
         let state = ep.sim.state();
         let mut last = None;
         match sync_planner.as_mut() {
+            Some(p) if step % cfg.plan_every != 0 => {
+                p.action_from_policy(&mut ctrl, Some(&state), state[0]);
+            }
             Some(p) => {
                 for it in control_tick(
                     p.as_mut(),

@@ -129,36 +129,53 @@ impl Ilqg {
         }
     }
 
-    /// In sync mode the state one control step later is the nominal's knot 1, up to the
-    /// solver's tolerance; the previous policy's rollout from it is then the nominal itself
-    /// shifted by one knot, and only the new last knot needs simulating. Does that and returns
-    /// true, or returns false (nothing changed) when the state is anywhere else.
-    fn shift_nominal(&mut self, task: &dyn Task, horizon: usize) -> Result<bool> {
+    /// In sync mode the state `d` control steps later (`d` = 1, or more when the planner runs
+    /// every few steps, `plan_every`) is the nominal's knot `d`, up to the solver's tolerance;
+    /// the previous policy's rollout from it is then the nominal itself shifted by `d` knots,
+    /// and only the `d` new knots at the end need simulating. Does that and returns true, or
+    /// returns false (nothing changed) when the state is anywhere else.
+    fn shift_nominal(
+        &mut self,
+        task: &dyn Task,
+        horizon: usize,
+        previous: Option<&IlqgPolicy>,
+    ) -> Result<bool> {
         const TOL: f64 = 1e-6;
+        let (t_now, dt) = (self.state[0], self.dt);
         let n = &mut self.nominal;
-        let fits = self.policy.is_some()
+        let d = ((t_now - n.states[0][0]) / dt).round();
+        let fits = previous.is_some()
             && !n.failed
             && n.horizon == horizon
+            && d >= 1.0
+            && d + 2.0 <= horizon as f64
             && horizon >= 3
-            && n.states[1]
+            && n.states[d as usize]
                 .iter()
                 .zip(&self.state)
                 .all(|(a, b)| (a - b).abs() <= TOL);
-        if !fits {
+        let (true, Some(previous)) = (fits, previous) else {
             return Ok(false);
-        }
+        };
+        let d = d as usize;
         for v in [&mut n.states, &mut n.actions, &mut n.residuals, &mut n.qacc] {
-            v[..horizon].rotate_left(1);
+            v[..horizon].rotate_left(d);
         }
-        n.costs[..horizon].rotate_left(1);
-        n.contacts[..horizon].rotate_left(1);
+        n.costs[..horizon].rotate_left(d);
+        n.contacts[..horizon].rotate_left(d);
         n.states[0].copy_from_slice(&self.state);
-        // the old terminal knot (now H−2) keeps its repeated action; simulate from it
+        // the old terminal knot (now H−1−d) keeps its repeated action; simulate from it, the
+        // knots past it with the previous policy as a fresh rollout would
+        let k0 = horizon - 1 - d;
         let sim = &mut self.workers[0];
-        sim.load_state(&n.states[horizon - 2]);
+        sim.load_state(&n.states[k0]);
         // the warm start a fresh rollout would bring to this knot: the previous knot's qacc
-        sim.set_warmstart(&n.qacc[horizon - 3]);
-        continue_rollout(sim, task, &self.ctrl_range, n, horizon - 2, |_, _, _| {})?;
+        sim.set_warmstart(&n.qacc[k0 - 1]);
+        continue_rollout(sim, task, &self.ctrl_range, n, k0, |k, x, u| {
+            if k > k0 {
+                previous.action(u, Some(x), t_now + k as f64 * dt);
+            }
+        })?;
         Ok(!n.failed)
     }
 
@@ -178,6 +195,37 @@ impl Ilqg {
             .collect();
         a.push(0.0);
         a
+    }
+
+    fn apply_fd_solver(&mut self) {
+        let n = self.settings.fd_solver_iterations;
+        for w in &mut self.workers {
+            w.set_fd_solver_iterations((n > 0).then_some(n));
+        }
+    }
+
+    /// MJPC's derivative skip: the knots whose A, B are computed (every `skip + 1`-th from
+    /// 0, and the last), the rest interpolated by [`Ilqg::interpolate_derivatives`].
+    fn skip_schedule(knots: usize, skip: usize) -> Vec<bool> {
+        (0..knots)
+            .map(|t| t % (skip + 1) == 0 || t + 1 == knots)
+            .collect()
+    }
+
+    /// A, B of the knots not marked `exact`, linear in time between the computed knots on
+    /// either side (MJPC's `ModelDerivatives::Compute` with `skip`).
+    fn interpolate_derivatives(&mut self, exact: &[bool]) {
+        let computed: Vec<usize> = (0..exact.len()).filter(|&t| exact[t]).collect();
+        for w in computed.windows(2) {
+            let (t0, t1) = (w[0], w[1]);
+            for t in t0 + 1..t1 {
+                let s = (t - t0) as f64 / (t1 - t0) as f64;
+                self.a[t] = &self.a[t0] * (1.0 - s) + &self.a[t1] * s;
+                if self.control_jacobian.is_none() {
+                    self.b[t] = &self.b[t0] * (1.0 - s) + &self.b[t1] * s;
+                }
+            }
+        }
     }
 
     /// Which knots get exact dynamics derivatives this iteration; shifts the stored ones to
@@ -346,6 +394,7 @@ impl Planner for Ilqg {
         self.workers = (0..worker_count(self.settings.workers))
             .map(|_| sim.fork())
             .collect();
+        self.apply_fd_solver();
         let sd = 1 + nq + nv + na;
         self.state = vec![0.0; sd];
         self.nominal = Trajectory::allocate(max_horizon, sd, nu, nr, nv);
@@ -404,7 +453,8 @@ impl Planner for Ilqg {
         let range = self.ctrl_range.clone();
         self.nominal.horizon = horizon;
         let state = self.state.clone();
-        let shifted = self.settings.shift_nominal && self.shift_nominal(task, horizon)?;
+        let shifted =
+            self.settings.shift_nominal && self.shift_nominal(task, horizon, previous.as_ref())?;
         stats.nominal_shifted = shifted;
         // the warm start; if it is unstable, hold its first action instead
         for hold in [false, true] {
@@ -432,9 +482,19 @@ impl Planner for Ilqg {
 
         // 2. derivatives
         let t1 = Instant::now();
-        let exact = self.schedule_derivatives(horizon);
+        let skip = self.settings.derivative_skip;
+        let exact = if skip > 0 {
+            // nothing computed under the skip is kept for reuse
+            self.reuse.start = None;
+            Self::skip_schedule(horizon - 1, skip)
+        } else {
+            self.schedule_derivatives(horizon)
+        };
         stats.knots_exact = exact.iter().filter(|&&e| e).count() as f64 / exact.len() as f64;
         let jac = self.derivatives(task, horizon, &exact)?;
+        if skip > 0 {
+            self.interpolate_derivatives(&exact);
+        }
         stats.derivatives_s = t1.elapsed().as_secs_f64();
         let t2 = Instant::now();
         let grads = residual_gradients(
@@ -571,7 +631,11 @@ impl Planner for Ilqg {
         {
             return false;
         }
+        let fd_solver_changed = new.fd_solver_iterations != s.fd_solver_iterations;
         self.settings = new.clone();
+        if fd_solver_changed {
+            self.apply_fd_solver();
+        }
         true
     }
 }
@@ -676,57 +740,71 @@ mod tests {
     /// reached, and a state elsewhere is refused.
     #[test]
     fn shifted_nominal_equals_a_fresh_rollout_and_needs_the_predicted_state() {
-        let mut real = pendulum();
-        let mut sim_state = real.state();
-        sim_state[1] = 0.4;
-        real.set_state(&sim_state);
-        let task = Hold;
-        let h = 12;
-        let mut p = Ilqg::new(
-            IlqgSettings::default(),
-            crate::device::Backend::Flex.autodiff(),
-        )
-        .unwrap();
-        p.allocate(&real, &task, h);
-        p.reset(h, None);
-        p.set_state(&real.state());
-        p.optimize_policy(&task, h).unwrap();
-        let mut u = vec![0.0];
-        let s0 = real.state();
-        p.action_from_policy(&mut u, Some(&s0), s0[0]);
-        real.step(&u, 1).unwrap();
-        let s1 = real.state();
-        // a fresh rollout of the previous policy from s1
-        let previous = p.policy.clone().unwrap();
-        let mut fresh = Trajectory::allocate(h, s1.len(), 1, 1, 1);
-        let range = p.ctrl_range.clone();
-        rollout(
-            &mut p.workers[0],
-            &task,
-            &s1,
-            &range,
-            &mut fresh,
-            |t, x, u| previous.action(u, Some(x), s1[0] + t as f64 * p.dt),
-        )
-        .unwrap();
-        let mut far = s1.clone();
-        far[1] += 0.01;
-        p.set_state(&far);
-        assert!(
-            !p.shift_nominal(&task, h).unwrap(),
-            "a state off the plan is refused"
-        );
-        p.set_state(&s1);
-        assert!(p.shift_nominal(&task, h).unwrap());
-        for t in 0..h {
-            let d = p.nominal.states[t]
-                .iter()
-                .zip(&fresh.states[t])
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
-            assert!(d < 1e-6, "knot {t}: {d}");
+        // one control step between iterations, and three (`plan_every = 3`)
+        for d in [1usize, 3] {
+            let mut real = pendulum();
+            let mut sim_state = real.state();
+            sim_state[1] = 0.4;
+            real.set_state(&sim_state);
+            let task = Hold;
+            let h = 12;
+            let mut p = Ilqg::new(
+                IlqgSettings::default(),
+                crate::device::Backend::Flex.autodiff(),
+            )
+            .unwrap();
+            p.allocate(&real, &task, h);
+            p.reset(h, None);
+            p.set_state(&real.state());
+            p.optimize_policy(&task, h).unwrap();
+            let mut u = vec![0.0];
+            for _ in 0..d {
+                let s = real.state();
+                p.action_from_policy(&mut u, Some(&s), s[0]);
+                real.step(&u, 1).unwrap();
+            }
+            let s1 = real.state();
+            // a fresh rollout of the previous policy from s1
+            let previous = p.policy.clone().unwrap();
+            let mut fresh = Trajectory::allocate(h, s1.len(), 1, 1, 1);
+            let range = p.ctrl_range.clone();
+            rollout(
+                &mut p.workers[0],
+                &task,
+                &s1,
+                &range,
+                &mut fresh,
+                |t, x, u| previous.action(u, Some(x), s1[0] + t as f64 * p.dt),
+            )
+            .unwrap();
+            let mut far = s1.clone();
+            far[1] += 0.01;
+            p.set_state(&far);
+            assert!(
+                !p.shift_nominal(&task, h, Some(&previous)).unwrap(),
+                "d = {d}: a state off the plan is refused"
+            );
+            p.set_state(&s1);
+            assert!(
+                !p.shift_nominal(&task, h, None).unwrap(),
+                "d = {d}: no policy, no shift"
+            );
+            assert!(
+                p.shift_nominal(&task, h, Some(&previous)).unwrap(),
+                "d = {d}"
+            );
+            for t in 0..h {
+                let e = p.nominal.states[t]
+                    .iter()
+                    .zip(&fresh.states[t])
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                assert!(e < 1e-6, "d = {d}, knot {t}: {e}");
+                let du = (p.nominal.actions[t][0] - fresh.actions[t][0]).abs();
+                assert!(du < 1e-6, "d = {d}, knot {t}: action off by {du}");
+            }
+            assert!((p.nominal.total - fresh.total).abs() < 1e-6 * fresh.total.max(1.0));
         }
-        assert!((p.nominal.total - fresh.total).abs() < 1e-6 * fresh.total.max(1.0));
     }
 
     /// A planner whose schedule can be driven by hand: 10 knots of 0.1 s, A_t tagged by the
@@ -821,6 +899,45 @@ mod tests {
         assert!(
             iterate(&mut q, 0.1).iter().all(|&e| e),
             "no reuse: all exact"
+        );
+    }
+    /// Derivative skip: every third knot and the last are computed, the others are the
+    /// straight line between their neighbours (a derivative linear in time comes back
+    /// exactly); B in closed form is left alone.
+    #[test]
+    fn derivative_skip_computes_every_nth_knot_and_interpolates_the_rest() {
+        let exact = Ilqg::skip_schedule(9, 2);
+        let at: Vec<usize> = (0..9).filter(|&t| exact[t]).collect();
+        assert_eq!(at, [0, 3, 6, 8]);
+        assert!(
+            Ilqg::skip_schedule(9, 0).iter().all(|&e| e),
+            "skip 0: every knot"
+        );
+        let mut p = planner(false);
+        let time = |t: usize| 0.5 + 0.1 * t as f64;
+        for &t in &at {
+            p.a[t][(0, 0)] = time(t);
+            p.b[t][(0, 0)] = -time(t);
+        }
+        p.interpolate_derivatives(&exact);
+        for t in 0..9 {
+            assert!(
+                (p.a[t][(0, 0)] - time(t)).abs() < 1e-12,
+                "A at knot {t}: {}",
+                p.a[t]
+            );
+            assert!(
+                (p.b[t][(0, 0)] + time(t)).abs() < 1e-12,
+                "B at knot {t}: {}",
+                p.b[t]
+            );
+        }
+        p.control_jacobian = Some(vec![(0, 0.25)]);
+        p.b.iter_mut().for_each(|b| b[(0, 0)] = 0.25);
+        p.interpolate_derivatives(&exact);
+        assert!(
+            p.b.iter().all(|b| b[(0, 0)] == 0.25),
+            "closed-form B untouched"
         );
     }
 }

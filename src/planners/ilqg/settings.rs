@@ -38,6 +38,13 @@ pub struct IlqgSettings {
     pub fd_eps: f64,
     /// Centred (true) or forward (false) differences for the dynamics derivatives.
     pub fd_centered: bool,
+    /// Newton iterations of each finite-difference solve, as MJPC runs them: from the knot's
+    /// warm start with tolerance 0, so the centre and every perturbed solve stop alike (MJPC:
+    /// 1). 0: the model's own solver settings, each solve to its tolerance.
+    pub fd_solver_iterations: usize,
+    /// MJPC's derivative skip: A, B computed at every `derivative_skip + 1`-th knot (and the
+    /// last), linearly interpolated in between. 0: every knot. Not with `derivative_reuse`.
+    pub derivative_skip: usize,
     /// Reuse the previous iteration's dynamics derivatives, time-aligned (its knot t+1 for
     /// this knot t in sync mode), where the dynamics cannot have changed much: never at the
     /// first `exact_knots`, nor where the nominal's contact set differs from the one they
@@ -79,6 +86,8 @@ impl Default for IlqgSettings {
             regularization_retries: 5,
             fd_eps: 1e-6,
             fd_centered: false,
+            fd_solver_iterations: 0,
+            derivative_skip: 0,
             derivative_reuse: true,
             exact_knots: 9,
             max_reuse_age: 3,
@@ -121,6 +130,14 @@ impl IlqgSettings {
             "a number > 1",
         );
         c.range("fd_eps", self.fd_eps, 1e-12, 1e-1);
+        c.range("fd_solver_iterations", self.fd_solver_iterations, 0, 1000);
+        c.range("derivative_skip", self.derivative_skip, 0, 10_000);
+        c.require(
+            !(self.derivative_reuse && self.derivative_skip > 0),
+            "derivative_skip",
+            self.derivative_skip,
+            "0 while derivative_reuse = true (one derivative schedule at a time)",
+        );
         c.range("exact_knots", self.exact_knots, 1, 10_000);
         c.range("max_reuse_age", self.max_reuse_age, 1, 10_000);
         c.range("workers", self.workers, 0, 256);
