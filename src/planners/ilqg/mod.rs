@@ -1,9 +1,10 @@
 //! iLQG (iLQR) planner (thesis eq. 5.2; Tassa et al. 2012; MJPC's `ilqg` planner):
 //! 1. nominal rollout from the current state with the previous policy (warm start: the plan
-//!    shifted to the new time; in sync mode the last nominal itself, shifted one knot, when
-//!    the state is where it predicted);
+//!    shifted to the new time; in sync mode the last nominal itself, shifted by the knots
+//!    since, when the state is where it predicted);
 //! 2. dynamics derivatives `A_t, B_t` by MuJoCo's `mjd_transitionFD`, the scheduled knots in
-//!    parallel (one `MjData` per worker; the others reused from the last iteration), each
+//!    parallel (one `MjData` per worker; the others reused from the last iteration or
+//!    interpolated, MJPC's derivative skip), each
 //!    solve warm-started from its knot's `qacc` and B in closed form for filter actuators;
 //!    the cost model by burn autodiff ([`crate::planners::cost`]);
 //! 3. backward pass with state-control or control regularisation and, within control
