@@ -22,6 +22,7 @@ use clap::Parser;
 use embodied::cli::{exit_on_error, RunArgs};
 use embodied::experiments::track::{self, TrackArgs, TrackConfig, TrackResult};
 use embodied::planners::PlannerConfig;
+use embodied::run::Experiment;
 use envs::Sim;
 
 #[derive(Parser)]
@@ -117,7 +118,7 @@ fn main() {
     if let Some(h) = args.model {
         args.run.config = Some(
             match h {
-                Humanoid::Simple => "runs/track/default.toml",
+                Humanoid::Simple => TrackConfig::DEFAULT_CONFIG,
                 Humanoid::Smpl => "runs/track/smpl.toml",
             }
             .into(),
@@ -138,8 +139,7 @@ fn main() {
         };
         let mut ep = track::episode(&cfg, &cfg.motion)?;
         // the floors run the finite differences as the planner does
-        let n = settings.fd_solver_iterations;
-        ep.sim.set_fd_solver_iterations((n > 0).then_some(n));
+        ep.sim.set_fd_solver_iterations(settings.fd_solver());
         let horizon = ((cfg.horizon_s / ep.sim.timestep()).round() as usize).max(2);
         // the older raw floor: H−1 cold calls with B at the initial state
         let zero = vec![0.0; ep.sim.dims().1];

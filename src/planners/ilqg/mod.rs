@@ -199,9 +199,8 @@ impl Ilqg {
     }
 
     fn apply_fd_solver(&mut self) {
-        let n = self.settings.fd_solver_iterations;
         for w in &mut self.workers {
-            w.set_fd_solver_iterations((n > 0).then_some(n));
+            w.set_fd_solver_iterations(self.settings.fd_solver());
         }
     }
 

@@ -101,6 +101,11 @@ impl Default for IlqgSettings {
 }
 
 impl IlqgSettings {
+    /// `fd_solver_iterations` as [`envs::Sim::set_fd_solver_iterations`] takes it (0: none).
+    pub fn fd_solver(&self) -> Option<usize> {
+        (self.fd_solver_iterations > 0).then_some(self.fd_solver_iterations)
+    }
+
     /// Range checks (keys under `section`).
     pub fn validate(&self, c: &mut Checks) {
         c.range("linesearch_steps", self.linesearch_steps, 2, 64);
