@@ -9,6 +9,14 @@ Checks: model sizes and joint/actuator/site order; actuator gain/bias/forcerange
 stiffness/damping/range against the csv; for each clip, first-frame qpos -> tracking sites vs the
 first key's mpos; first-frame hinge angles vs joint ranges; a 2 s hold simulation (position targets
 = first-frame angles) and a random-control run for numerical stability. Exits 1 on failure.
+
+Also prints, per clip, a lower bound on the largest first-frame site error that ANY pose of the
+model can reach (issue 30 item 3): two sites whose distance the model cannot make equal to the
+clip's distance d_clip, whatever the joints, leave at least (gap)/2 on one of the two. The range
+of each pair's distance is exact for pairs on one rigid chain (no hinge between them) and a
+41-point-per-hinge grid over the hinges between them for pairs up to 3 hinges apart (the grid
+can only under-state the range's ends by its resolution, so the bound is good to ~1 mm).
+Pairs more than 3 hinges apart are left out (they only weaken the bound).
 """
 import argparse
 import csv
@@ -61,6 +69,56 @@ def first_key(path):
     key = ET.parse(path).getroot().find("keyframe").find("key")
     arr = lambda a: np.array(key.get(a).split(), dtype=float)
     return key.get("name"), arr("qpos"), arr("qvel"), arr("mpos").reshape(-1, 3)
+
+
+def pair_distance_ranges(m, sid, max_hinges=3, grid=41):
+    """{(i, j): (min, max)} of the distance between sites sid[i], sid[j] over the joint ranges,
+    for pairs at most `max_hinges` hinges apart (the free joint moves both sites alike)."""
+    def chain(body):
+        out = []
+        while body > 0:
+            out.append(body)
+            body = m.body_parentid[body]
+        return set(out)
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    hinge_all = [k for k in range(m.njnt) if m.jnt_type[k] == mujoco.mjtJoint.mjJNT_HINGE]
+
+    def on_axis(k, pair):
+        # a hinge whose axis runs through one of the two sites (e.g. a shoulder site at the
+        # shoulder's own joints) cannot change their distance
+        for s in pair:
+            hit = True
+            for _ in range(5):
+                d.qpos[:] = m.qpos0
+                for h in hinge_all:
+                    d.qpos[m.jnt_qposadr[h]] = rng.uniform(*m.jnt_range[h])
+                mujoco.mj_kinematics(m, d)
+                r = d.site_xpos[s] - d.xanchor[k]
+                hit &= np.linalg.norm(np.cross(r, d.xaxis[k])) < 1e-9
+            if hit:
+                return True
+        return False
+
+    out = {}
+    for i in range(len(sid)):
+        for j in range(i + 1, len(sid)):
+            ca, cb = chain(m.site_bodyid[sid[i]]), chain(m.site_bodyid[sid[j]])
+            hinges = [k for k in range(m.njnt) if m.jnt_bodyid[k] in (ca ^ cb)
+                      and m.jnt_type[k] == mujoco.mjtJoint.mjJNT_HINGE
+                      and not on_axis(k, (sid[i], sid[j]))]
+            if len(hinges) > max_hinges:
+                continue
+            axes = np.meshgrid(*[np.linspace(*m.jnt_range[k], grid) for k in hinges], indexing="ij")
+            points = np.stack([a.ravel() for a in axes], axis=1) if hinges else np.zeros((1, 0))
+            dist = np.empty(len(points))
+            for n, q in enumerate(points):
+                d.qpos[:] = m.qpos0
+                d.qpos[[m.jnt_qposadr[k] for k in hinges]] = q
+                mujoco.mj_kinematics(m, d)
+                dist[n] = np.linalg.norm(d.site_xpos[sid[i]] - d.site_xpos[sid[j]])
+            out[(i, j)] = (dist.min(), dist.max())
+    return out
 
 
 def hold_ctrl(m, q_hinge):
@@ -208,6 +266,19 @@ def main():
                 nviol += out > RANGE_TOL
                 print(f"  {kname:26s} {jn:16s} q={q:+.4f}  range [{lo:+.4f}, {hi:+.4f}]  by {out:.4f}  {tag}")
     print(f"  {nviol} violation(s)")
+
+    # ---- lower bound on the first-frame max site error of any pose ----
+    print("\nlower bound on the first-frame max site error of any pose (pairs whose distance the model cannot match):")
+    ranges = pair_distance_ranges(m, sid)
+    for fname, kname, _, _ in frames:
+        mpos = first_key(os.path.join(args.clips, fname))[3][:len(SITES)]
+        worst = (0.0, None)
+        for (a, b), (lo_d, hi_d) in ranges.items():
+            dc = np.linalg.norm(mpos[a] - mpos[b])
+            gap = max(lo_d - dc, dc - hi_d, 0.0)
+            if gap > worst[0]:
+                worst = (gap, f"{SITES[a]}-{SITES[b]}: clip {dc:.3f} m, model [{lo_d:.3f}, {hi_d:.3f}]")
+        print(f"  {kname:26s} >= {worst[0] / 2:.4f}  ({worst[1]})")
 
     # ---- simulation ----
     # The servos hold the angles but nothing balances the body, so it topples like a statue;

@@ -1,7 +1,7 @@
 //! Whole-episode replay for APES (B.3: "we sample batch size number of entire episodes"):
 //! both stages store episodes, BC for its expert labels, transfer RL for Retrace, which
 //! needs each step's successors and behaviour log-probabilities.
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
@@ -160,10 +160,8 @@ impl EpisodeBuffer {
 
     /// Reads what [`EpisodeBuffer::save`] wrote; the dimensions must match.
     pub fn load(path: &Path, obs_dim: usize, act_dim: usize) -> Result<Self> {
-        let mut bytes = Vec::new();
-        std::fs::File::open(path)
-            .and_then(|mut f| f.read_to_end(&mut bytes))
-            .with_context(|| format!("cannot read {}", path.display()))?;
+        let bytes =
+            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
         let mut r = Reader {
             bytes: &bytes,
             at: 0,

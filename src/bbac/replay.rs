@@ -1,6 +1,6 @@
 //! A uniform replay buffer D of (s, a, r, s', terminated), flat `f32` rows, saved with
 //! checkpoints so a resumed run samples the same minibatches.
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
@@ -145,10 +145,8 @@ impl ReplayBuffer {
 
     /// Reads what [`ReplayBuffer::save`] wrote; the dimensions must match.
     pub fn load(path: &Path, obs_dim: usize, act_dim: usize) -> Result<Self> {
-        let mut bytes = Vec::new();
-        std::fs::File::open(path)
-            .and_then(|mut f| f.read_to_end(&mut bytes))
-            .with_context(|| format!("cannot read {}", path.display()))?;
+        let bytes =
+            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
         if bytes.len() < 40 {
             bail!("{}: truncated replay buffer file", path.display());
         }

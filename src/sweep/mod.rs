@@ -51,6 +51,11 @@ pub struct Spec {
     /// Cells added after the crossed grid, each its own set of overrides.
     #[serde(default)]
     pub cells: Vec<CellSpec>,
+    /// Which runs go first: every seed of a cell before the next cell (`"cell"`), or every
+    /// cell at a seed before the next seed (`"seed"`), so that a sweep carried across
+    /// sessions has a whole row of its table, one seed of each cell, early.
+    #[serde(default)]
+    pub order: RunOrder,
     /// Extra arguments after the overrides (e.g. `["--eval"]` for track).
     #[serde(default)]
     pub args: Vec<String>,
@@ -84,6 +89,15 @@ impl crate::config::Validate for Spec {
             c.require(s.contains('='), &format!("set[{i}]"), s, "KEY=VALUE");
         }
     }
+}
+
+/// [`Spec::order`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunOrder {
+    #[default]
+    Cell,
+    Seed,
 }
 
 /// One explicit cell.
@@ -257,7 +271,7 @@ pub struct Sweep {
     pub dir: PathBuf,
     /// The experiment binary.
     pub binary: PathBuf,
-    /// Every run, cells in order, seeds inside.
+    /// Every run, in the spec's `order` (default: cells in order, seeds inside).
     pub runs: Vec<RunPlan>,
     /// The grid's keys.
     pub keys: Vec<String>,
@@ -332,6 +346,10 @@ pub fn load(path: &Path, out: Option<&Path>, extra_set: &[String]) -> Result<Swe
                 args,
             });
         }
+    }
+    if spec.order == RunOrder::Seed {
+        // stable: the cells keep their order within a seed
+        runs.sort_by_key(|r| spec.seeds.iter().position(|&s| s == r.seed));
     }
     let group_by = if spec.cells.is_empty() {
         keys.clone()
@@ -716,6 +734,44 @@ mod tests {
         );
         assert!(r.dir.ends_with("algo-sac__model.lr-0.003/seed_1"));
         assert_eq!(s.runs.len(), 10);
+    }
+
+    #[test]
+    fn seed_order_runs_every_cell_at_a_seed_before_the_next_seed() {
+        let text = "binary = \"BIN\"\nconfig = \"runs/demo/default.toml\"\nseeds = [4, 2]\n\
+                    [grid]\nalgo = [\"sac\", \"bac\"]\n";
+        let order = |s: &Sweep| -> Vec<(String, u64)> {
+            s.runs.iter().map(|r| (r.cell.clone(), r.seed)).collect()
+        };
+        let pairs = |v: &[(&str, u64)]| -> Vec<(String, u64)> {
+            v.iter().map(|&(c, s)| (c.to_string(), s)).collect()
+        };
+        assert_eq!(
+            order(&spec(text).unwrap()),
+            pairs(&[
+                ("algo-sac", 4),
+                ("algo-sac", 2),
+                ("algo-bac", 4),
+                ("algo-bac", 2)
+            ])
+        );
+        let seed_major = spec(&format!("order = \"seed\"\n{text}")).unwrap();
+        assert_eq!(
+            order(&seed_major),
+            pairs(&[
+                ("algo-sac", 4),
+                ("algo-bac", 4),
+                ("algo-sac", 2),
+                ("algo-bac", 2)
+            ])
+        );
+        // each run keeps its own folder and arguments
+        assert!(seed_major.runs[1].dir.ends_with("algo-bac/seed_4"));
+        assert!(seed_major.runs[1]
+            .args
+            .join(" ")
+            .contains("algo=\"bac\" --set seed=4"));
+        assert!(spec(&format!("order = \"seeds\"\n{text}")).is_err());
     }
 
     #[test]
