@@ -19,6 +19,7 @@ can only under-state the range's ends by its resolution, so the bound is good to
 Pairs more than 3 hinges apart are left out (they only weaken the bound).
 """
 import argparse
+import functools
 import csv
 import glob
 import math
@@ -84,21 +85,23 @@ def pair_distance_ranges(m, sid, max_hinges=3, grid=41):
     rng = np.random.default_rng(0)
     hinge_all = [k for k in range(m.njnt) if m.jnt_type[k] == mujoco.mjtJoint.mjJNT_HINGE]
 
+    @functools.lru_cache(maxsize=None)
+    def site_on_axis(k, site):
+        # the site lies on hinge k's axis in every one of a few random poses
+        for _ in range(5):
+            d.qpos[:] = m.qpos0
+            for h in hinge_all:
+                d.qpos[m.jnt_qposadr[h]] = rng.uniform(*m.jnt_range[h])
+            mujoco.mj_kinematics(m, d)
+            r = d.site_xpos[site] - d.xanchor[k]
+            if np.linalg.norm(np.cross(r, d.xaxis[k])) >= 1e-9:
+                return False
+        return True
+
     def on_axis(k, pair):
         # a hinge whose axis runs through one of the two sites (e.g. a shoulder site at the
         # shoulder's own joints) cannot change their distance
-        for s in pair:
-            hit = True
-            for _ in range(5):
-                d.qpos[:] = m.qpos0
-                for h in hinge_all:
-                    d.qpos[m.jnt_qposadr[h]] = rng.uniform(*m.jnt_range[h])
-                mujoco.mj_kinematics(m, d)
-                r = d.site_xpos[s] - d.xanchor[k]
-                hit &= np.linalg.norm(np.cross(r, d.xaxis[k])) < 1e-9
-            if hit:
-                return True
-        return False
+        return any(site_on_axis(k, s) for s in pair)
 
     out = {}
     for i in range(len(sid)):
@@ -233,11 +236,12 @@ def main():
     if not clips:
         fail(f"no clips in {args.clips}")
     d = mujoco.MjData(m)
-    per_site, frames = [], []
+    per_site, frames, first_mpos = [], [], {}
     print(f"\nsite error, first frame (m)  {'mean':>7s} {'max':>7s}  worst site")
     for path in clips:
         kname, qpos, qvel, mpos = first_key(path)
         frames.append((os.path.basename(path), kname, qpos, qvel))
+        first_mpos[kname] = mpos[:len(SITES)]
         d.qpos[:] = qpos
         d.qvel[:] = 0
         mujoco.mj_forward(m, d)
@@ -270,8 +274,7 @@ def main():
     # ---- lower bound on the first-frame max site error of any pose ----
     print("\nlower bound on the first-frame max site error of any pose (pairs whose distance the model cannot match):")
     ranges = pair_distance_ranges(m, sid)
-    for fname, kname, _, _ in frames:
-        mpos = first_key(os.path.join(args.clips, fname))[3][:len(SITES)]
+    for kname, mpos in first_mpos.items():
         worst = (0.0, None)
         for (a, b), (lo_d, hi_d) in ranges.items():
             dc = np.linalg.norm(mpos[a] - mpos[b])

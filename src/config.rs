@@ -140,6 +140,11 @@ pub struct Loaded<T> {
     pub path: PathBuf,
 }
 
+/// serde default of a count that is 1 unless a config says otherwise.
+pub(crate) fn one() -> usize {
+    1
+}
+
 /// Reads `path`, applies `overrides` (`a.b=value`, the value parsed as TOML and taken as a
 /// string when it is not valid TOML), deserialises into `T` and range-checks it.
 pub fn load<T: DeserializeOwned + Validate>(

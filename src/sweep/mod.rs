@@ -60,7 +60,7 @@ pub struct Spec {
     #[serde(default)]
     pub args: Vec<String>,
     /// Cores one run uses: the local backend runs `cores / threads` at once by default.
-    #[serde(default = "one")]
+    #[serde(default = "crate::config::one")]
     pub threads: usize,
     /// Sweep folder (default `runs/out/sweeps/<spec file name>`).
     #[serde(default)]
@@ -143,9 +143,6 @@ pub struct SlurmSpec {
 
 fn default_seed_set() -> String {
     "seed={seed}".into()
-}
-fn one() -> usize {
-    1
 }
 
 /// One cell of the expanded grid.

@@ -65,7 +65,7 @@ pub struct TrackConfig {
     /// Sync mode: the planner runs at every this many control steps; between, the agent
     /// follows the last policy (its feedback included), as in async mode with a planner that
     /// takes this many control steps per iteration. 1: every step (the default).
-    #[serde(default = "one")]
+    #[serde(default = "crate::config::one")]
     pub plan_every: usize,
     /// Loop mode.
     pub mode: Mode,
@@ -85,10 +85,6 @@ pub struct TrackConfig {
     /// What the keys of `track --interactive` do (optional: its defaults otherwise).
     #[serde(default)]
     pub interactive: InteractiveSettings,
-}
-
-fn one() -> usize {
-    1
 }
 
 /// The shared clips put their subject's lowest toe marker at z = 0, which puts a model whose

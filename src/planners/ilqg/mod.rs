@@ -145,12 +145,11 @@ impl Ilqg {
         let (t_now, dt) = (self.state[0], self.dt);
         let n = &mut self.nominal;
         let d = ((t_now - n.states[0][0]) / dt).round();
-        let fits = previous.is_some()
-            && !n.failed
+        // d + 2 <= horizon leaves the old terminal knot a predecessor (its warm start)
+        let fits = !n.failed
             && n.horizon == horizon
             && d >= 1.0
             && d + 2.0 <= horizon as f64
-            && horizon >= 3
             && n.states[d as usize]
                 .iter()
                 .zip(&self.state)
@@ -901,6 +900,7 @@ mod tests {
             "no reuse: all exact"
         );
     }
+
     /// Derivative skip: every third knot and the last are computed, the others are the
     /// straight line between their neighbours (a derivative linear in time comes back
     /// exactly); B in closed form is left alone.
