@@ -90,6 +90,23 @@ fn bbac_binary_summary_pictures_and_exact_resume() {
             "{seed}"
         );
     }
+    // the training time goes on across the resume: wall_time never falls, and the summary's
+    // time covers the whole of it
+    let wall: Vec<f64> = std::fs::read_to_string(part.join("seed0/metrics.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(wall.windows(2).all(|w| w[0] <= w[1]), "wall_time {wall:?}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(part.join("summary.json")).unwrap()).unwrap();
+    let train_time = summary["seeds"][0]["train_time_s"].as_f64().unwrap();
+    assert!(
+        train_time >= *wall.last().unwrap(),
+        "{train_time} vs {wall:?}"
+    );
+    assert!(summary["train_time_s"].as_f64().unwrap() >= train_time);
     // the comparison table reads the summaries of several runs
     let sac = dir.path().join("sac");
     let o = tiny_run(&sac, "sac_icm", &[]);

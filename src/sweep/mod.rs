@@ -95,8 +95,10 @@ impl crate::config::Validate for Spec {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RunOrder {
+    /// Every seed of a cell before the next cell.
     #[default]
     Cell,
+    /// Every cell at a seed before the next seed (a session fills whole rows of a table).
     Seed,
 }
 

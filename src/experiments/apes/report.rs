@@ -135,7 +135,21 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
     let mut csv = String::from(
         "env,variant,max_return,return_mean,return_std,n_seeds,env_steps,thesis,run\n",
     );
-    for (f, s) in &rl {
+    let mut groups = seed_groups(&rl);
+    // table 4.2 / 4.4's row order within each env and task
+    groups.sort_by_key(|g| {
+        let row = TABLE_4_2_4_4
+            .iter()
+            .position(|(v, ..)| *v == g.summary.variant);
+        let s = g.summary;
+        (
+            s.env.clone(),
+            s.max_return.to_bits(),
+            row.unwrap_or(usize::MAX),
+        )
+    });
+    for g in groups {
+        let s = g.summary;
         let thesis = thesis_4_2(&s.env, s.max_return, &s.variant);
         let th = thesis
             .map(|t| format!("{t:.2}"))
@@ -145,22 +159,90 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
             s.env.to_string(),
             s.variant.to_string(),
             s.max_return.to_string(),
-            s.return_mean.to_string(),
-            s.return_std.to_string(),
-            s.n_seeds.to_string(),
+            g.mean.to_string(),
+            g.std.to_string(),
+            g.n_seeds.to_string(),
             s.env_steps.to_string(),
             th,
-            f.display().to_string(),
+            g.run.display().to_string(),
         ];
         csv += &(row.join(",") + "\n");
         md += &format!(
             "| {} | {} | max {} | {:.2} ± {:.2} | {} | {} | {} | {} |\n",
-            row[0], row[1], row[2], s.return_mean, s.return_std, row[5], row[6], row[7], row[8]
+            row[0], row[1], row[2], g.mean, g.std, row[5], row[6], row[7], row[8]
         );
     }
     std::fs::write(out.join("table_4_2.csv"), &csv)?;
     std::fs::write(out.join("tables.md"), &md)?;
     Ok(md)
+}
+
+/// One row of tables 4.2/4.4: the transfer runs of one variant on one task at one budget,
+/// pooled over their seeds (a sweep writes one run folder per seed).
+struct SeedGroup<'a> {
+    summary: &'a TransferSummary,
+    mean: f64,
+    std: f64,
+    n_seeds: usize,
+    /// The one run's `summary.json`, or the folder that holds all of the group's.
+    run: PathBuf,
+}
+
+/// Pools the one-seed runs of a sweep cell (`<cell>/seed_<k>/summary.json`) that agree on env,
+/// variant, task (its maximum return), prior and env steps: mean ± std over every seed's final
+/// return, as one multi-seed run reports them. Runs outside such folders stay rows of their
+/// own, since nothing in a summary tells two configurations of a variant apart.
+fn seed_groups(rl: &[(PathBuf, TransferSummary)]) -> Vec<SeedGroup<'_>> {
+    let key = |(f, s): &(PathBuf, TransferSummary)| {
+        let run = f.parent().unwrap_or(Path::new(""));
+        let in_cell = run
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().starts_with("seed_"));
+        // the cell folder, or the run's own summary (a group of one)
+        let scope = match (in_cell, run.parent()) {
+            (true, Some(cell)) => cell.to_path_buf(),
+            _ => f.clone(),
+        };
+        (
+            scope,
+            s.env.clone(),
+            s.variant.clone(),
+            s.max_return.to_bits(),
+            s.prior.clone(),
+            s.env_steps,
+        )
+    };
+    let mut groups: Vec<(_, Vec<&(PathBuf, TransferSummary)>)> = Vec::new();
+    for r in rl {
+        let k = key(r);
+        match groups.iter_mut().find(|(g, _)| *g == k) {
+            Some((_, members)) => members.push(r),
+            None => groups.push((k, vec![r])),
+        }
+    }
+    groups
+        .into_iter()
+        .map(|(_, members)| {
+            let returns: Vec<f64> = members
+                .iter()
+                .flat_map(|(_, s)| s.returns.clone())
+                .collect();
+            let (mean, std) = crate::plot::mean_std(&returns);
+            let mut run = members[0].0.clone();
+            if members.len() > 1 {
+                while !members.iter().all(|(f, _)| f.starts_with(&run)) {
+                    run.pop();
+                }
+            }
+            SeedGroup {
+                summary: &members[0].1,
+                mean,
+                std,
+                n_seeds: returns.len(),
+                run,
+            }
+        })
+        .collect()
 }
 
 fn collect(d: &Path, files: &mut Vec<PathBuf>) -> Result<()> {
@@ -193,6 +275,75 @@ fn collect(d: &Path, files: &mut Vec<PathBuf>) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn transfer(variant: &str, returns: &[f64]) -> TransferSummary {
+        let (return_mean, return_std) = crate::plot::mean_std(returns);
+        TransferSummary {
+            experiment: "apes_transfer".into(),
+            variant: variant.into(),
+            env: "CorridorMaze".into(),
+            prior: "priors/apes".into(),
+            return_mean,
+            return_std,
+            n_seeds: returns.len(),
+            returns: returns.to_vec(),
+            env_steps: 30_000,
+            updates: 373,
+            expert_return: 8.0,
+            max_return: 8.0,
+            wall_time_s: 1.0,
+        }
+    }
+
+    /// A sweep cell's one-seed folders make one row whose mean and std are over all their
+    /// seeds (std over {0, 4, 8} is √(32/3)); another variant, another cell of the same variant
+    /// and runs outside cells stay rows of their own, a lone run with its own numbers and path.
+    #[test]
+    fn sweep_seed_folders_pool_into_one_row_per_variant() {
+        let sweep = Path::new("out/sweeps/c4");
+        let rl = vec![
+            (
+                sweep.join("apes/seed_0/summary.json"),
+                transfer("apes", &[0.0]),
+            ),
+            (
+                sweep.join("h1/seed_0/summary.json"),
+                transfer("h1", &[2.0, 2.0]),
+            ),
+            (
+                sweep.join("apes/seed_1/summary.json"),
+                transfer("apes", &[4.0]),
+            ),
+            (
+                sweep.join("apes/seed_2/summary.json"),
+                transfer("apes", &[8.0]),
+            ),
+            // an ablation cell of the same variant, and two single runs: rows of their own
+            (
+                Path::new("out/abl/u4/seed_0/summary.json").into(),
+                transfer("apes", &[1.0]),
+            ),
+            (
+                Path::new("out/t/a/summary.json").into(),
+                transfer("apes", &[3.0]),
+            ),
+            (
+                Path::new("out/t/b/summary.json").into(),
+                transfer("apes", &[5.0]),
+            ),
+        ];
+        let g = seed_groups(&rl);
+        assert_eq!(g.len(), 5);
+        assert_eq!(g.iter().map(|g| g.n_seeds).sum::<usize>(), 8);
+        assert_eq!(g[0].summary.variant, "apes");
+        assert_eq!(g[0].n_seeds, 3);
+        assert!((g[0].mean - 4.0).abs() < 1e-12);
+        assert!((g[0].std - (32.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!(g[0].run, sweep.join("apes"));
+        assert_eq!(g[1].n_seeds, 2);
+        assert!((g[1].mean - 2.0).abs() < 1e-12 && g[1].std.abs() < 1e-12);
+        assert_eq!(g[1].run, sweep.join("h1/seed_0/summary.json"));
+    }
 
     /// Each env's runs sit beside that env's column of the thesis' tables (CubeStack's Nc = 4
     /// has a maximum of 4 like no CorridorMaze task, and no KL-a or flat row).

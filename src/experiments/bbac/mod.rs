@@ -356,6 +356,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         env_steps: cfg.train.total_steps,
         seeds: reports.clone(),
         wall_time_s: run.wall_time(),
+        train_time_s: reports.iter().map(|r| r.train_time_s).fold(0.0, f64::max),
     };
     run.write_summary(&summary)?;
     let seed_dirs: Vec<PathBuf> = cfg

@@ -36,6 +36,10 @@ pub struct SeedReport {
     pub episodes: u64,
     /// First update with a non-finite loss (the seed stopped there).
     pub diverged_at_step: Option<u64>,
+    /// Seconds of wall time spent training the seed, including every invocation before a
+    /// `--resume` (carried in its checkpoints; 0 in checkpoints written before it was kept).
+    #[serde(default)]
+    pub train_time_s: f64,
     /// Stopped by SIGINT or `--stop-after`.
     #[serde(skip)]
     pub interrupted: bool,
@@ -78,6 +82,10 @@ pub struct Summary {
     pub seeds: Vec<SeedReport>,
     /// Wall time of the run (this invocation), seconds.
     pub wall_time_s: f64,
+    /// The longest of the seeds' `train_time_s`: the run's training time over all its
+    /// invocations (seeds train side by side).
+    #[serde(default)]
+    pub train_time_s: f64,
 }
 
 /// Figure 3.5: mean ± std over seeds of the evaluation return, one curve per algorithm.
