@@ -276,7 +276,21 @@ fn bc_exports_priors_and_transfer_loads_them_or_refuses() {
     );
     let csv = std::fs::read_to_string(rep.join("table_4_2.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4, "{csv}");
-    assert!(rep.join("table_4_3.csv").is_file() && rep.join("tables.md").is_file());
+    assert!(rep.join("tables.md").is_file());
+    // table 4.3 over the BC run's seeds: every fixed mask's ρ is the same in each seed, so its
+    // mean is the best seed's and its std 0; n_seeds is the run's
+    let t43 = std::fs::read_to_string(rep.join("table_4_3.csv")).unwrap();
+    let header: Vec<&str> = t43.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
+    let n_seeds = s["seeds"].as_array().unwrap().len().to_string();
+    for line in t43.lines().skip(1) {
+        let row: Vec<&str> = line.split(',').collect();
+        assert_eq!(row[col("n_seeds")], n_seeds, "{line}");
+        if ["s", "h1", "h10", "h20"].contains(&row[col("prior")]) {
+            assert_eq!(row[col("rho_m_mean")], row[col("rho_m")], "{line}");
+            assert_eq!(row[col("rho_m_std")], "0", "{line}");
+        }
+    }
     // figure 4.4 from the BC run's APES prior, and the BC run's own per-seed one
     let fig = rep.join("figure_4_4_CorridorMaze_0.png");
     assert_eq!(

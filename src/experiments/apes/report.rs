@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use super::bc::BcSummary;
+use super::bc::{BcSummary, PriorSummary};
 use super::transfer::TransferSummary;
 
 /// Table 4.3 of the thesis: (prior, CorridorMaze ρ(m) and KL(πH ‖ πH0), CubeStack's).
@@ -78,9 +78,12 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
     }
     std::fs::create_dir_all(out)?;
     let mut md = String::from("# APES\n\n## Table 4.3: priors after BC\n\n");
-    md +=
-        "| env | prior | ρ(m) | KL(πH‖πH0) | thesis ρ / KL | BC run |\n|---|---|---|---|---|---|\n";
-    let mut csv = String::from("env,prior,rho_m,kl_h_h0,thesis_rho_m,thesis_kl,run\n");
+    md += "ρ(m) and KL(πH‖πH0) of the best seed's exported prior, then mean ± std over every \
+           BC seed of the run.\n\n";
+    md += "| env | prior | ρ(m) | KL(πH‖πH0) | ρ(m) over seeds | KL over seeds | seeds | thesis ρ / KL | BC run |\n|---|---|---|---|---|---|---|---|---|\n";
+    let mut csv = String::from(
+        "env,prior,rho_m,kl_h_h0,thesis_rho_m,thesis_kl,run,rho_m_mean,rho_m_std,kl_mean,kl_std,n_seeds\n",
+    );
     for (f, s) in &bc {
         // table 4.3's priors first, then the action-level ones (their KL is over actions)
         let mut names: Vec<&String> = s.priors.keys().collect();
@@ -96,21 +99,46 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<String> {
                 Some([rho, kl]) => (format!("{rho:.2} / {kl:.2}"), format!("{rho},{kl}")),
                 None => ("- (KL over actions)".to_string(), ",".to_string()),
             };
+            let over_seeds = |get: fn(&PriorSummary) -> f64| {
+                let v: Vec<f64> = s
+                    .seeds
+                    .iter()
+                    .filter_map(|seed| seed.priors.get(name).map(get))
+                    .collect();
+                (crate::plot::mean_std(&v), v.len())
+            };
+            let (((rho_mean, rho_std), n), ((kl_mean, kl_std), _)) =
+                (over_seeds(|p| p.rho_m), over_seeds(|p| p.kl_h_h0));
             md += &format!(
-                "| {} | {name} | {:.2} | {:.3} | {th_md} | {} |\n",
+                "| {} | {name} | {:.2} | {:.3} | {rho_mean:.3} ± {rho_std:.3} | {kl_mean:.3} ± {kl_std:.3} | {n} | {th_md} | {} |\n",
                 s.env,
                 p.rho_m,
                 p.kl_h_h0,
                 f.display()
             );
             csv += &format!(
-                "{},{name},{},{},{th_csv},{}\n",
+                "{},{name},{},{},{th_csv},{},{rho_mean},{rho_std},{kl_mean},{kl_std},{n}\n",
                 s.env,
                 p.rho_m,
                 p.kl_h_h0,
                 f.display()
             );
         }
+    }
+    for (f, s) in &bc {
+        // the BC targets: π at the source task's maximum (CorridorMaze), ≥ 0.8× the expert
+        let returns: Vec<f64> = s.seeds.iter().map(|seed| seed.policy_return).collect();
+        let listed: Vec<String> = returns.iter().map(|r| format!("{r:.2}")).collect();
+        let (mean, _) = crate::plot::mean_std(&returns);
+        md += &format!(
+            "\nπ's greedy return on {}'s source task, per seed: {} (mean {mean:.2}, {:.2}× the \
+             expert's {:.2}; {})\n",
+            s.env,
+            listed.join(", "),
+            mean / s.expert_return,
+            s.expert_return,
+            f.display()
+        );
     }
     std::fs::write(out.join("table_4_3.csv"), &csv)?;
     let mut figures = String::new();
@@ -184,7 +212,7 @@ struct SeedGroup<'a> {
     mean: f64,
     std: f64,
     n_seeds: usize,
-    /// The one run's `summary.json`, or the folder that holds all of the group's.
+    /// The one run's `summary.json`, or the cell folder that holds the group's.
     run: PathBuf,
 }
 
@@ -222,18 +250,16 @@ fn seed_groups(rl: &[(PathBuf, TransferSummary)]) -> Vec<SeedGroup<'_>> {
     }
     groups
         .into_iter()
-        .map(|(_, members)| {
+        .map(|((scope, ..), members)| {
             let returns: Vec<f64> = members
                 .iter()
                 .flat_map(|(_, s)| s.returns.clone())
                 .collect();
             let (mean, std) = crate::plot::mean_std(&returns);
-            let mut run = members[0].0.clone();
-            if members.len() > 1 {
-                while !members.iter().all(|(f, _)| f.starts_with(&run)) {
-                    run.pop();
-                }
-            }
+            let run = match members.len() {
+                1 => members[0].0.clone(),
+                _ => scope,
+            };
             SeedGroup {
                 summary: &members[0].1,
                 mean,
