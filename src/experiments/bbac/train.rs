@@ -93,19 +93,19 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
         last_disagreement: f64::NAN,
     };
     let mut start = 0u64;
-    // training seconds of the invocations before this one: metrics' wall_time goes on from it
-    let mut time_before = 0.0;
-    let train_time = |before: f64| before + started.elapsed().as_secs_f64();
     if ctx.resume {
         if let Some(ck) = latest_checkpoint(&ctx.dir)? {
             learner.load(&ck)?;
             replay = ReplayBuffer::load(&ck.join("replay.bin"), obs_dim, act_dim)?;
             state = read_state(&ck)?;
             start = state.report.env_steps;
-            time_before = state.report.train_time_s;
             println!("seed {seed}: resuming from {} (step {start})", ck.display());
         }
     }
+    // training seconds of the invocations before this one (0 on a fresh start): metrics'
+    // wall_time goes on from it
+    let time_before = state.report.train_time_s;
+    let train_time = || time_before + started.elapsed().as_secs_f64();
     let mut metrics = Metrics::open(&ctx.dir, ctx.resume.then_some(start))?;
     let scale = ObsScale::new(env.observation_space(), cfg.normalize_obs);
     // learners act in [-1, 1]^n; the env's box may be narrower (the humanoid's ±0.4)
@@ -189,7 +189,7 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
             let last = &state.last;
             metrics.row(
                 step,
-                train_time(time_before),
+                train_time(),
                 &[
                     ("eval/return", ret),
                     ("eval/solved", report.solved as u8 as f64),
@@ -263,7 +263,7 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
                         .parent()
                         .expect("seed folders live in the run folder"),
                 )?;
-                state.report.train_time_s = train_time(time_before);
+                state.report.train_time_s = train_time();
                 save_checkpoint(&ctx.dir, step, t.keep_every, |d| {
                     learner.save(d)?;
                     replay.save(&d.join("replay.bin"))?;
@@ -289,7 +289,7 @@ pub fn train_seed(ctx: &SeedCtx, k: usize, bars: &MultiProgress) -> Result<SeedO
     }
     pb.finish();
     metrics.flush()?;
-    state.report.train_time_s = train_time(time_before);
+    state.report.train_time_s = train_time();
     Ok((state.report, state.maps))
 }
 
