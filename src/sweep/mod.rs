@@ -111,6 +111,10 @@ pub struct CellSpec {
     pub name: Option<String>,
     /// Its overrides, `key = value` (dotted keys quoted or as nested tables).
     pub set: toml::Table,
+    /// Runs after every cell without it, at every seed (in either `order`): the cells a
+    /// table can do without while a sweep carried across sessions is still filling it in.
+    #[serde(default)]
+    pub later: bool,
 }
 
 /// `[slurm]`: what goes into the `#SBATCH` lines. Nothing cluster-specific is assumed.
@@ -154,6 +158,9 @@ pub struct Cell {
     pub name: String,
     /// `(key, value as TOML)`, in grid order.
     pub overrides: Vec<(String, String)>,
+    /// [`CellSpec::later`].
+    #[serde(default)]
+    pub later: bool,
 }
 
 /// One run of the sweep: a cell at a seed.
@@ -320,6 +327,7 @@ pub fn load(path: &Path, out: Option<&Path>, extra_set: &[String]) -> Result<Swe
     }
     let binary = find_binary(&spec.binary).map_err(|e| field(path, "binary", e.to_string()))?;
     let mut runs = Vec::new();
+    let mut later = Vec::new();
     for cell in &cells {
         for &seed in &spec.seeds {
             let run_dir = dir.join(&cell.name).join(format!("seed_{seed}"));
@@ -336,6 +344,7 @@ pub fn load(path: &Path, out: Option<&Path>, extra_set: &[String]) -> Result<Swe
             }
             args.extend(["--out".into(), run_dir.display().to_string()]);
             args.extend(spec.args.iter().cloned());
+            later.push(cell.later);
             runs.push(RunPlan {
                 cell: cell.name.clone(),
                 overrides: cell.overrides.iter().cloned().collect(),
@@ -346,10 +355,14 @@ pub fn load(path: &Path, out: Option<&Path>, extra_set: &[String]) -> Result<Swe
             });
         }
     }
-    if spec.order == RunOrder::Seed {
-        // stable: the cells keep their order within a seed
-        runs.sort_by_key(|r| spec.seeds.iter().position(|&s| s == r.seed));
-    }
+    // stable: the cells keep their order within a seed (and the seeds within a cell)
+    let seed_major = spec.order == RunOrder::Seed;
+    let mut keyed: Vec<_> = later.into_iter().zip(runs).collect();
+    keyed.sort_by_key(|(later, r)| {
+        let seed = spec.seeds.iter().position(|&s| s == r.seed);
+        (*later, if seed_major { seed } else { None })
+    });
+    let runs: Vec<RunPlan> = keyed.into_iter().map(|(_, r)| r).collect();
     let group_by = if spec.cells.is_empty() {
         keys.clone()
     } else {
@@ -391,6 +404,7 @@ fn expand(spec: &Spec, path: &Path) -> Result<(Vec<Cell>, Vec<String>)> {
         .map(|o| Cell {
             name: cell_name(&o),
             overrides: o,
+            later: false,
         })
         .collect();
     for (i, c) in spec.cells.iter().enumerate() {
@@ -423,13 +437,18 @@ fn expand(spec: &Spec, path: &Path) -> Result<(Vec<Cell>, Vec<String>)> {
             Some(n) => n.clone(),
             None => cell_name(&o),
         };
-        named.push(Cell { name, overrides: o });
+        named.push(Cell {
+            name,
+            overrides: o,
+            later: c.later,
+        });
     }
     if named.is_empty() {
         // seeds alone (no grid, no cells): one cell without overrides
         named.push(Cell {
             name: "base".into(),
             overrides: Vec::new(),
+            later: false,
         });
     }
     let mut seen = std::collections::HashSet::new();
@@ -771,6 +790,36 @@ mod tests {
             .join(" ")
             .contains("algo=\"bac\" --set seed=4"));
         assert!(spec(&format!("order = \"seeds\"\n{text}")).is_err());
+        // a `later` cell waits for every seed of the others, in either order
+        let extra = "[[cells]]\nname = \"icm\"\nset = { algo = \"sac_icm\" }\nlater = true\n\
+                     [[cells]]\nname = \"star\"\nset = { algo = \"sac_star\" }\n";
+        let with_later = |o: &str| order(&spec(&format!("{o}{text}{extra}")).unwrap());
+        assert_eq!(
+            with_later("order = \"seed\"\n"),
+            pairs(&[
+                ("algo-sac", 4),
+                ("algo-bac", 4),
+                ("star", 4),
+                ("algo-sac", 2),
+                ("algo-bac", 2),
+                ("star", 2),
+                ("icm", 4),
+                ("icm", 2)
+            ])
+        );
+        assert_eq!(
+            with_later(""),
+            pairs(&[
+                ("algo-sac", 4),
+                ("algo-sac", 2),
+                ("algo-bac", 4),
+                ("algo-bac", 2),
+                ("star", 4),
+                ("star", 2),
+                ("icm", 4),
+                ("icm", 2)
+            ])
+        );
     }
 
     #[test]
