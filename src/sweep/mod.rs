@@ -327,7 +327,6 @@ pub fn load(path: &Path, out: Option<&Path>, extra_set: &[String]) -> Result<Swe
     }
     let binary = find_binary(&spec.binary).map_err(|e| field(path, "binary", e.to_string()))?;
     let mut runs = Vec::new();
-    let mut later = Vec::new();
     for cell in &cells {
         for &seed in &spec.seeds {
             let run_dir = dir.join(&cell.name).join(format!("seed_{seed}"));
@@ -344,7 +343,6 @@ pub fn load(path: &Path, out: Option<&Path>, extra_set: &[String]) -> Result<Swe
             }
             args.extend(["--out".into(), run_dir.display().to_string()]);
             args.extend(spec.args.iter().cloned());
-            later.push(cell.later);
             runs.push(RunPlan {
                 cell: cell.name.clone(),
                 overrides: cell.overrides.iter().cloned().collect(),
@@ -356,13 +354,12 @@ pub fn load(path: &Path, out: Option<&Path>, extra_set: &[String]) -> Result<Swe
         }
     }
     // stable: the cells keep their order within a seed (and the seeds within a cell)
+    let later = |r: &RunPlan| cells.iter().any(|c| c.later && c.name == r.cell);
     let seed_major = spec.order == RunOrder::Seed;
-    let mut keyed: Vec<_> = later.into_iter().zip(runs).collect();
-    keyed.sort_by_key(|(later, r)| {
-        let seed = spec.seeds.iter().position(|&s| s == r.seed);
-        (*later, if seed_major { seed } else { None })
+    runs.sort_by_key(|r| {
+        let seed = seed_major.then(|| spec.seeds.iter().position(|&s| s == r.seed));
+        (later(r), seed)
     });
-    let runs: Vec<RunPlan> = keyed.into_iter().map(|(_, r)| r).collect();
     let group_by = if spec.cells.is_empty() {
         keys.clone()
     } else {
