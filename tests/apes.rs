@@ -436,6 +436,80 @@ fn bc_resume_is_exact() {
     );
 }
 
+/// Validation rollouts during BC draw on no training stream, and `keep = "best"` measures and
+/// exports the networks of the best validation: with validation every 8 episodes the training
+/// columns equal those of a run without it; the kept episode is the validation column's first
+/// maximum; the kept networks measure exactly as a run that stopped at that episode; and a
+/// run stopped after the snapshot and resumed (the snapshot in its checkpoint) ends the same.
+#[test]
+fn bc_validation_leaves_training_alone_and_keep_best_restores_that_snapshot() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = "runs/apes/corridor_bc.toml";
+    let with = |extra: &[&str]| -> Vec<String> {
+        TINY_BC.iter().chain(extra).map(|s| s.to_string()).collect()
+    };
+    let bc = |name: &str, sets: &[String]| {
+        let out = tmp.path().join(name);
+        let refs: Vec<&str> = sets.iter().map(String::as_str).collect();
+        let o = call(&args("bc", config, &out, &refs, &[]));
+        assert!(o.status.success(), "{}", text(&o));
+        out
+    };
+    let best_sets = with(&[
+        "schedule.validation_every=8",
+        "schedule.validation_episodes=2",
+        "schedule.keep=\"best\"",
+    ]);
+    let plain = bc("plain", &with(&["schedule.validation_every=0"]));
+    let best = bc("best", &best_sets);
+
+    // the validation column, dropped, leaves the plain run's rows
+    let rows = metrics(&best);
+    let header: Vec<&str> = rows[0].split(',').collect();
+    let col = header
+        .iter()
+        .position(|c| *c == "eval/validation_return")
+        .expect("an eval/validation_return column");
+    let drop_col = |l: &String| {
+        let mut c: Vec<&str> = l.split(',').collect();
+        c.remove(col);
+        c.join(",")
+    };
+    assert_eq!(
+        rows.iter().map(drop_col).collect::<Vec<_>>(),
+        metrics(&plain)
+    );
+    let mut first_max = (f64::NEG_INFINITY, 0u64);
+    for l in &rows[1..] {
+        let c: Vec<&str> = l.split(',').collect();
+        let v: f64 = c[col].parse().unwrap();
+        if v > first_max.0 {
+            first_max = (v, c[0].parse().unwrap());
+        }
+    }
+    let s = summary(&best);
+    let kept = s["seeds"][0]["kept_episode"].as_u64().unwrap();
+    assert_eq!(kept, first_max.1, "{s}");
+    assert_eq!(summary(&plain)["seeds"][0]["kept_episode"], 48);
+
+    // the kept networks are the networks after episode `kept`
+    let stopped = bc("stopped", &with(&[&format!("bc.episodes={kept}")]));
+    let measured = |dir: &std::path::Path| {
+        let v = summary(dir);
+        let p = v["priors"].to_string().replace(dir.to_str().unwrap(), "");
+        (p, v["seeds"][0]["bc_loss"].clone())
+    };
+    assert_eq!(measured(&best), measured(&stopped));
+
+    // resume restores the snapshot too
+    let sets: Vec<&str> = best_sets.iter().map(String::as_str).collect();
+    let resumed = tmp.path().join("resumed");
+    std::fs::create_dir_all(&resumed).unwrap();
+    let (full, cut) = full_and_resumed(&resumed, "bc", config, &sets);
+    assert_eq!(measured(&full), measured(&cut));
+    assert_eq!(measured(&full), measured(&best));
+}
+
 /// Bad config values stop before any work with exit 2 and a message naming the file, the
 /// key and what is expected.
 #[test]

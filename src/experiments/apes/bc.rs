@@ -67,6 +67,35 @@ pub struct BcSchedule {
     pub log_every: usize,
     /// A checkpoint every this many episodes.
     pub checkpoint_every: usize,
+    /// π's greedy return on validation episodes (seeded apart from the final evaluation's)
+    /// every this many episodes, logged as `eval/validation_return`; 0: never. It draws on
+    /// no training stream, so the training numbers are the same with it on or off.
+    #[serde(default)]
+    pub validation_every: usize,
+    /// Episodes per validation.
+    #[serde(default = "default_validation_episodes")]
+    pub validation_episodes: usize,
+    /// Which networks the run measures and exports: the last (`"last"`, the thesis') or
+    /// those of the best validation return (`"best"`: π and every prior together, as they
+    /// were after that episode; early stopping on source-task validation rollouts, a named
+    /// option beside the thesis' form).
+    #[serde(default)]
+    pub keep: BcKeep,
+}
+
+fn default_validation_episodes() -> usize {
+    20
+}
+
+/// [`BcSchedule::keep`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BcKeep {
+    /// The networks at the end of the run.
+    #[default]
+    Last,
+    /// The networks at the best validation return (the first of equal ones).
+    Best,
 }
 
 impl Validate for BcConfig {
@@ -119,6 +148,13 @@ impl Validate for BcConfig {
             c.range("eval_episodes", s.eval_episodes, 1, 1_000_000);
             c.at_least_one("log_every", s.log_every);
             c.at_least_one("checkpoint_every", s.checkpoint_every);
+            c.range("validation_episodes", s.validation_episodes, 1, 1_000_000);
+            c.require(
+                s.keep == BcKeep::Last || s.validation_every > 0,
+                "keep",
+                "\"best\"",
+                "\"last\", or \"best\" with validation_every > 0",
+            );
         });
     }
 }
@@ -185,6 +221,10 @@ pub struct BcState {
     pub credit: f64,
     /// The last update's terms.
     pub last: BcTerms,
+    /// The best validation return so far and the episode it was measured after
+    /// (`keep = "best"`; that episode's networks are the checkpoint's `best_nets`).
+    #[serde(default)]
+    pub best: Option<(f64, u64)>,
 }
 
 /// One exported prior in `summary.json`.
@@ -212,6 +252,10 @@ pub struct SeedSummary {
     pub bc_loss: f64,
     /// Updates done.
     pub updates: u64,
+    /// The episode after which the measured and exported networks were taken: the last one,
+    /// or the best validation's with `keep = "best"`.
+    #[serde(default)]
+    pub kept_episode: u64,
     /// Per prior: ρ(m), KL, path.
     pub priors: BTreeMap<String, PriorSummary>,
     /// π's action error against the expert's noise-free action, on π's greedy rollouts and
@@ -389,13 +433,20 @@ impl Domain {
     }
 }
 
-/// The checkpointed parts of a BC seed: every network (one module) and both Adams.
-fn bc_parts<'a>(nets: &'a mut BcNets, opt: &'a mut BcOptimizers) -> Vec<Part<'a>> {
-    vec![
+/// The checkpointed parts of a BC seed: every network (one module), both Adams, and the
+/// best validation's networks when `keep = "best"` has measured one.
+fn bc_parts<'a>(
+    nets: &'a mut BcNets,
+    opt: &'a mut BcOptimizers,
+    best: Option<&'a mut BcNets>,
+) -> Vec<Part<'a>> {
+    let mut parts = vec![
         Part::module("nets", nets),
         Part::optimizer("adam", &mut opt.nets),
         Part::optimizer("adam_mask", &mut opt.mask),
-    ]
+    ];
+    parts.extend(best.map(|b| Part::module("best_nets", b)));
+    parts
 }
 
 fn train_seed(
@@ -426,12 +477,15 @@ fn train_seed(
         },
         ..BcState::default()
     };
+    let mut best: Option<BcNets> = None;
     std::fs::create_dir_all(dir)?;
     if resume {
         if let Some(ck) = latest_checkpoint(dir)? {
-            load_parts(bc_parts(&mut nets, &mut opt), &ck)?;
-            buffer = EpisodeBuffer::load(&ck.join("episodes.bin"), obs_dim, a_dim)?;
             state = read_state(&ck)?;
+            // a placeholder of the right structure for the stored snapshot to load into
+            best = state.best.map(|_| nets.clone());
+            load_parts(bc_parts(&mut nets, &mut opt, best.as_mut()), &ck)?;
+            buffer = EpisodeBuffer::load(&ck.join("episodes.bin"), obs_dim, a_dim)?;
             println!(
                 "seed {seed}: resuming from {} (episode {})",
                 ck.display(),
@@ -444,7 +498,9 @@ fn train_seed(
     pb.set_position(state.episode);
     let tag = format!("seed_{seed}");
     let started = std::time::Instant::now();
-    let spec_refs: Vec<&_> = dom.specs.iter().collect();
+    // owned, so that validation can borrow the whole domain between updates
+    let specs = dom.specs.clone();
+    let spec_refs: Vec<&_> = specs.iter().collect();
     for e in state.episode..h.episodes as u64 {
         // collect: the learner acts with probability `dagger_rate`, the expert labels every step
         let mut rng = episode_rng(seed, e);
@@ -489,7 +545,22 @@ fn train_seed(
         state.episode = e + 1;
         pb.inc(1);
 
-        if state.episode % sched.log_every as u64 == 0 || state.episode == h.episodes as u64 {
+        let validate =
+            sched.validation_every > 0 && state.episode % sched.validation_every as u64 == 0;
+        let validation = if validate {
+            let r = validation_return(&mut dom, &nets, sched.validation_episodes, seed)?;
+            if sched.keep == BcKeep::Best && state.best.is_none_or(|(b, _)| r > b) {
+                state.best = Some((r, state.episode));
+                best = Some(nets.clone());
+            }
+            r
+        } else {
+            f64::NAN
+        };
+        if validate
+            || state.episode % sched.log_every as u64 == 0
+            || state.episode == h.episodes as u64
+        {
             let last = &state.last;
             let mut row = vec![
                 ("losses/total".to_string(), last.total),
@@ -500,6 +571,9 @@ fn train_seed(
                 ("losses/nll_saturated".to_string(), last.nll_saturated),
                 ("charts/updates".to_string(), state.updates as f64),
             ];
+            if sched.validation_every > 0 {
+                row.push(("eval/validation_return".to_string(), validation));
+            }
             // NaN until the first update (the columns are fixed by the first row)
             for (i, name) in cfg.priors.iter().enumerate() {
                 let at = |v: &Vec<f64>| v.get(i).copied().unwrap_or(f64::NAN);
@@ -523,7 +597,7 @@ fn train_seed(
         {
             metrics.flush()?;
             save_checkpoint(dir, state.episode, 0, |d| {
-                save_parts(bc_parts(&mut nets, &mut opt), d)?;
+                save_parts(bc_parts(&mut nets, &mut opt, best.as_mut()), d)?;
                 buffer.save(&d.join("episodes.bin"))?;
                 write_state(d, &state)
             })?;
@@ -535,7 +609,34 @@ fn train_seed(
     }
     pb.finish();
     metrics.flush()?;
-    finish_seed(cfg, &mut dom, dir, seed, nets, &kinds, state, viz)
+    let (nets, kept_episode) = match (best, state.best) {
+        (Some(b), Some((_, at))) => (b, at),
+        _ => (nets, state.episode),
+    };
+    finish_seed(
+        cfg,
+        &mut dom,
+        dir,
+        seed,
+        nets,
+        &kinds,
+        state,
+        kept_episode,
+        viz,
+    )
+}
+
+/// π's mean greedy return over `episodes` validation episodes, seeded apart from training's
+/// (`seed ^ e << 20`), the held-out labels' (`<< 24`) and the final evaluation's episodes.
+fn validation_return(dom: &mut Domain, nets: &BcNets, episodes: usize, seed: u64) -> Result<f64> {
+    let actor = Actor::Hier(nets.pi.valid());
+    let mut rng = episode_rng(seed, u64::MAX - 2);
+    let (obs_dim, specs, bx, plain) = (dom.obs_dim, &dom.specs, &dom.bx, &dom.plain);
+    let (r, _) = mean_return(dom.env.as_mut(), episodes, seed ^ 1 << 48, |ep, _| {
+        let (a, lp) = act(&actor, specs, ep, obs_dim, bx, &mut rng, true, plain);
+        (a, None, lp)
+    })?;
+    Ok(r)
 }
 
 /// Freezes the masks, measures π and every prior on held-out expert episodes, exports the
@@ -550,6 +651,7 @@ fn finish_seed(
     mut nets: BcNets,
     kinds: &[PriorKind],
     state: BcState,
+    kept_episode: u64,
     viz: &Viz,
 ) -> Result<Ended<SeedSummary>> {
     let sched = &cfg.schedule;
@@ -660,6 +762,7 @@ fn finish_seed(
         policy_return,
         bc_loss: terms.nll,
         updates: state.updates,
+        kept_episode,
         priors,
         action_error,
     }))
