@@ -491,6 +491,7 @@ fn bc_validation_leaves_training_alone_and_keep_best_restores_that_snapshot() {
     let kept = s["seeds"][0]["kept_episode"].as_u64().unwrap();
     assert_eq!(kept, first_max.1, "{s}");
     assert_eq!(summary(&plain)["seeds"][0]["kept_episode"], 48);
+    assert!(best.join("plots/eval_validation_return.png").is_file());
 
     // the kept networks are the networks after episode `kept`
     let stopped = bc("stopped", &with(&[&format!("bc.episodes={kept}")]));

@@ -382,6 +382,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         wall_time_s: run.wall_time(),
     };
     run.write_summary(&summary)?;
+    super::plot_seeds(&run, &cfg.seeds);
     for (name, p) in &summary.priors {
         println!(
             "{name:>8}: rho(m) {:.2}  KL {:.3}  -> {}",

@@ -260,6 +260,18 @@ pub fn each_seed<T>(
     Ok(Ok(done))
 }
 
+/// `<run>/plots/<column>.png`: every `metrics.csv` column, mean ± std over the seeds' folders.
+/// A plot that cannot be drawn is reported and does not fail the run.
+pub fn plot_seeds(run: &crate::run::Run, seeds: &[u64]) {
+    let dirs: Vec<_> = seeds
+        .iter()
+        .map(|s| run.dir.join(format!("seed_{s}")))
+        .collect();
+    if let Err(e) = crate::plot::plot_runs(&dirs, Some(&run.path("plots"))) {
+        eprintln!("plots: {e}");
+    }
+}
+
 /// The run-level checkpoint of a multi-seed run (each seed keeps its own in `seed_<s>/`):
 /// what `--resume` finds first.
 #[derive(Serialize, serde::Deserialize)]

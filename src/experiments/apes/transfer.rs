@@ -240,14 +240,7 @@ pub fn run(args: &RunArgs) -> Result<i32> {
         wall_time_s: run.wall_time(),
     };
     run.write_summary(&summary)?;
-    let seed_dirs: Vec<_> = cfg
-        .seeds
-        .iter()
-        .map(|s| run.dir.join(format!("seed_{s}")))
-        .collect();
-    if let Err(e) = crate::plot::plot_runs(&seed_dirs, Some(&run.path("plots"))) {
-        eprintln!("plots: {e}");
-    }
+    super::plot_seeds(&run, &cfg.seeds);
     println!(
         "{}: return {return_mean:.2} ± {return_std:.2} over {} seeds (expert {expert_return:.2})",
         cfg.variant, summary.n_seeds
