@@ -610,8 +610,8 @@ fn train_seed(
     }
     pb.finish();
     metrics.flush()?;
-    let (nets, kept_episode) = match (best, state.best) {
-        (Some(b), Some((_, at))) => (b, at),
+    let (nets, kept_episode) = match (sched.keep, best, state.best) {
+        (BcKeep::Best, Some(b), Some((_, at))) => (b, at),
         _ => (nets, state.episode),
     };
     finish_seed(
