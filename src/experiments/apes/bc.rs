@@ -546,8 +546,8 @@ fn train_seed(
         state.episode = e + 1;
         pb.inc(1);
 
-        let validate =
-            sched.validation_every > 0 && state.episode % sched.validation_every as u64 == 0;
+        let validate = sched.validation_every > 0
+            && state.episode.is_multiple_of(sched.validation_every as u64);
         let validation = if validate {
             let r = validation_return(&mut dom, &nets, sched.validation_episodes, seed)?;
             if sched.keep == BcKeep::Best && state.best.is_none_or(|(b, _)| r > b) {
