@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use burn::module::Module;
+use rand::rngs::StdRng;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -630,11 +631,28 @@ fn train_seed(
 /// π's mean greedy return over `episodes` validation episodes, seeded apart from training's
 /// (`seed ^ e << 20`), the held-out labels' (`<< 24`) and the final evaluation's episodes.
 fn validation_return(dom: &mut Domain, nets: &BcNets, episodes: usize, seed: u64) -> Result<f64> {
-    let actor = Actor::Hier(nets.pi.valid());
     let mut rng = episode_rng(seed, u64::MAX - 2);
+    greedy_return(
+        dom,
+        &Actor::Hier(nets.pi.valid()),
+        episodes,
+        seed ^ 1 << 48,
+        &mut rng,
+    )
+}
+
+/// The mean return of `actor`'s greedy rollouts over `episodes` episodes seeded from
+/// `episode_seed` (as [`mean_return`] seeds them).
+fn greedy_return(
+    dom: &mut Domain,
+    actor: &Actor,
+    episodes: usize,
+    episode_seed: u64,
+    rng: &mut StdRng,
+) -> Result<f64> {
     let (obs_dim, specs, bx, plain) = (dom.obs_dim, &dom.specs, &dom.bx, &dom.plain);
-    let (r, _) = mean_return(dom.env.as_mut(), episodes, seed ^ 1 << 48, |ep, _| {
-        let (a, lp) = act(&actor, specs, ep, obs_dim, bx, &mut rng, true, plain);
+    let (r, _) = mean_return(dom.env.as_mut(), episodes, episode_seed, |ep, _| {
+        let (a, lp) = act(actor, specs, ep, obs_dim, bx, rng, true, plain);
         (a, None, lp)
     })?;
     Ok(r)
@@ -690,12 +708,7 @@ fn finish_seed(
     );
     // π's greedy return on the source task
     let actor = Actor::Hier(nets_plain.pi.clone());
-    let (policy_return, _) = mean_return(dom.env.as_mut(), sched.eval_episodes, seed, |ep, _| {
-        let (a, lp) = act(
-            &actor, &dom.specs, ep, obs_dim, &dom.bx, &mut rng, true, &dom.plain,
-        );
-        (a, None, lp)
-    })?;
+    let policy_return = greedy_return(dom, &actor, sched.eval_episodes, seed, &mut rng)?;
     std::fs::create_dir_all(dir.join("priors"))?;
     let mut priors = BTreeMap::new();
     for (i, (name, prior)) in cfg.priors.iter().zip(&nets.priors).enumerate() {
