@@ -130,4 +130,136 @@ mod tests {
             }
         }
     }
+
+    /// Distance in units of the last place between two f32s (0 for +0 and −0).
+    fn ulps(a: f32, b: f32) -> u64 {
+        let ordered = |x: f32| {
+            let bits = x.to_bits() as i64;
+            if bits & 0x8000_0000 != 0 {
+                -(bits & 0x7fff_ffff)
+            } else {
+                bits
+            }
+        };
+        ordered(a).abs_diff(ordered(b))
+    }
+
+    /// The largest ulp error of vendor/burn-flex.patch's branch-free `tanh_f32` against f64
+    /// `tanh` rounded to f32, over the bit patterns `start, start + step, ...` of one sign
+    /// below `end` (positive ones: the function is odd by construction, the sign bit copied
+    /// back).
+    fn tanh_worst(start: f32, end: f32, step: u32) -> (u64, f32) {
+        worst_ulps(burn_flex::ops::unary::tanh_f32, start, end, step)
+    }
+
+    fn worst_ulps(tanh: impl Fn(f32) -> f32, start: f32, end: f32, step: u32) -> (u64, f32) {
+        let mut worst = (0, 0.0);
+        let mut bits = start.to_bits();
+        while bits < end.to_bits() {
+            let x = f32::from_bits(bits);
+            let e = ulps(tanh(x), (x as f64).tanh() as f32);
+            if e > worst.0 {
+                worst = (e, x);
+            }
+            bits = match bits.checked_add(step) {
+                Some(b) => b,
+                None => break,
+            };
+        }
+        worst
+    }
+
+    /// The patch's tanh: within 1 ulp on a sample of the finite f32s (every 101st bit
+    /// pattern) and on every f32 of [0.6, 0.65], where it switches from the
+    /// polynomial to the exponential form; the special values as libm gives them. An error
+    /// in a coefficient, the ln 2 split or the exponent bits shows as thousands of ulp.
+    #[test]
+    fn flex_tanh_is_within_1_ulp_of_the_correctly_rounded_value() {
+        let (e, x) = tanh_worst(0.0, f32::MAX, 101);
+        assert!(e <= 1, "tanh({x:e}): {e} ulp");
+        let (e, x) = tanh_worst(0.6, 0.65, 1);
+        assert!(e <= 1, "tanh({x:e}) near the switch: {e} ulp");
+        for x in [1e-30f32, 0.3, 0.9, 4.0, 12.0] {
+            let (t, m) = (
+                burn_flex::ops::unary::tanh_f32(x),
+                burn_flex::ops::unary::tanh_f32(-x),
+            );
+            assert_eq!(m.to_bits(), (-t).to_bits(), "odd at {x}");
+        }
+        let tanh = burn_flex::ops::unary::tanh_f32;
+        assert_eq!(tanh(0.0).to_bits(), 0.0f32.to_bits());
+        assert_eq!(tanh(-0.0).to_bits(), (-0.0f32).to_bits());
+        assert_eq!(tanh(f32::INFINITY), 1.0);
+        assert_eq!(tanh(f32::NEG_INFINITY), -1.0);
+        assert_eq!(tanh(f32::MAX), 1.0);
+        assert_eq!(tanh(f32::from_bits(1)), f32::from_bits(1));
+        assert!(tanh(f32::NAN).is_nan());
+    }
+
+    /// The same over every positive finite f32, with libm's `tanhf` beside it (about 80 s
+    /// each pass in the test profile): `cargo test --lib -- --ignored flex_tanh_exhaustive`.
+    #[test]
+    #[ignore]
+    fn flex_tanh_exhaustive() {
+        let (e, x) = tanh_worst(0.0, f32::INFINITY, 1);
+        println!("{{\"name\": \"flex_tanh_worst_ulp\", \"value\": {e}, \"at\": {x:e}}}");
+        let (l, lx) = worst_ulps(f32::tanh, 0.0, f32::INFINITY, 1);
+        println!("{{\"name\": \"libm_tanhf_worst_ulp\", \"value\": {l}, \"at\": {lx:e}}}");
+        let differ = (0..f32::INFINITY.to_bits())
+            .filter(|&b| {
+                let x = f32::from_bits(b);
+                burn_flex::ops::unary::tanh_f32(x).to_bits() != x.tanh().to_bits()
+            })
+            .count();
+        println!("{{\"name\": \"flex_tanh_differs_from_libm\", \"value\": {differ}}}");
+        assert!(e <= 1, "tanh({x:e}): {e} ulp");
+    }
+
+    /// `Tensor::tanh` on Flex goes through the patch's `tanh_f32` on contiguous and strided
+    /// (sliced) tensors, plain and under autodiff, whose backward is still `1 − tanh²`.
+    #[test]
+    fn flex_tensor_tanh_is_the_patched_one_and_differentiates() {
+        let mut rng = StdRng::seed_from_u64(3);
+        let v: Vec<f32> = (0..4096).map(|_| rng.random_range(-6.0f32..6.0)).collect();
+        let want: Vec<u32> = v
+            .iter()
+            .map(|&x| burn_flex::ops::unary::tanh_f32(x).to_bits())
+            .collect();
+        let libm_differs = v
+            .iter()
+            .zip(&want)
+            .filter(|(x, w)| x.tanh().to_bits() != **w)
+            .count();
+        for device in [Device::flex(), Device::flex().autodiff()] {
+            let t = matrix(v.clone(), 1024, 4, &device);
+            let got: Vec<u32> = to_vec(t.clone().tanh())
+                .iter()
+                .map(|x| x.to_bits())
+                .collect();
+            assert_eq!(got, want, "contiguous");
+            let cols = t.clone().slice([0..1024, 1..3]).tanh();
+            let got = to_vec(cols);
+            for (i, g) in got.iter().enumerate() {
+                assert_eq!(g.to_bits(), want[(i / 2) * 4 + 1 + i % 2], "strided {i}");
+            }
+            // one column: blocks of one element
+            let got = to_vec(t.clone().slice([0..1024, 3..4]).tanh());
+            for (i, g) in got.iter().enumerate() {
+                assert_eq!(g.to_bits(), want[i * 4 + 3], "column {i}");
+            }
+        }
+        let device = Device::flex().autodiff();
+        let x = matrix(v.clone(), 1024, 4, &device).require_grad();
+        let grads = x.clone().tanh().sum().backward();
+        let g = to_vec(x.grad(&grads).expect("tanh's gradient"));
+        for (gi, wi) in g.iter().zip(&want) {
+            let y = f32::from_bits(*wi);
+            assert!((gi - (1.0 - y * y)).abs() <= 1e-6, "{gi} vs 1 - {y}^2");
+        }
+        // were the patch dropped, Flex would give libm's values, which differ by 1-2 ulp in places
+        assert!(
+            libm_differs > 0,
+            "libm's tanhf agrees with the patch on every draw"
+        );
+    }
 }
