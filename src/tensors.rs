@@ -149,15 +149,11 @@ mod tests {
     /// below `end` (positive ones: the function is odd by construction, the sign bit copied
     /// back).
     fn tanh_worst(start: f32, end: f32, step: u32) -> (u64, f32) {
-        worst_ulps(burn_flex::ops::unary::tanh_f32, start, end, step)
-    }
-
-    fn worst_ulps(tanh: impl Fn(f32) -> f32, start: f32, end: f32, step: u32) -> (u64, f32) {
         let mut worst = (0, 0.0);
         let mut bits = start.to_bits();
         while bits < end.to_bits() {
             let x = f32::from_bits(bits);
-            let e = ulps(tanh(x), (x as f64).tanh() as f32);
+            let e = ulps(burn_flex::ops::unary::tanh_f32(x), (x as f64).tanh() as f32);
             if e > worst.0 {
                 worst = (e, x);
             }
@@ -196,21 +192,27 @@ mod tests {
         assert!(tanh(f32::NAN).is_nan());
     }
 
-    /// The same over every positive finite f32, with libm's `tanhf` beside it (about 80 s
-    /// each pass in the test profile): `cargo test --lib -- --ignored flex_tanh_exhaustive`.
+    /// The same over every positive finite f32, with libm's `tanhf` beside it, in one pass
+    /// (about 70 s in the test profile): `cargo test --lib -- --ignored flex_tanh_exhaustive`.
     #[test]
     #[ignore]
     fn flex_tanh_exhaustive() {
-        let (e, x) = tanh_worst(0.0, f32::INFINITY, 1);
+        let (mut ours, mut libm, mut differ) = ((0, 0.0f32), (0, 0.0f32), 0u64);
+        for bits in 0..f32::INFINITY.to_bits() {
+            let x = f32::from_bits(bits);
+            let (t, l) = (burn_flex::ops::unary::tanh_f32(x), x.tanh());
+            let want = (x as f64).tanh() as f32;
+            for (worst, got) in [(&mut ours, t), (&mut libm, l)] {
+                let e = ulps(got, want);
+                if e > worst.0 {
+                    *worst = (e, x);
+                }
+            }
+            differ += (t.to_bits() != l.to_bits()) as u64;
+        }
+        let ((e, x), (l, lx)) = (ours, libm);
         println!("{{\"name\": \"flex_tanh_worst_ulp\", \"value\": {e}, \"at\": {x:e}}}");
-        let (l, lx) = worst_ulps(f32::tanh, 0.0, f32::INFINITY, 1);
         println!("{{\"name\": \"libm_tanhf_worst_ulp\", \"value\": {l}, \"at\": {lx:e}}}");
-        let differ = (0..f32::INFINITY.to_bits())
-            .filter(|&b| {
-                let x = f32::from_bits(b);
-                burn_flex::ops::unary::tanh_f32(x).to_bits() != x.tanh().to_bits()
-            })
-            .count();
         println!("{{\"name\": \"flex_tanh_differs_from_libm\", \"value\": {differ}}}");
         assert!(e <= 1, "tanh({x:e}): {e} ulp");
     }
